@@ -1,0 +1,40 @@
+"""Job parameters: one pydantic model shared by the CLI and (later) the HTTP API.
+
+Lengths and areas marked "unit cube" are in the scale where the mesh fits in
+[0, 1]^3, as in the paper (Sec. 8.1); lengths marked "input units" are in the
+units of the uploaded file.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class JobParams(BaseModel):
+    """Parameters of a heightcut run."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    mode: Literal["mold", "mill"] = Field(
+        "mold",
+        description="mold: C1, C2 and the shell constraint, mold pieces; "
+        "mill: C1 and C2 only, height-field parts with flat backs.",
+    )
+    directions: int = Field(600, ge=6, le=5000, description="Direction budget on the Gauss sphere (Sec. 4.3).")
+    adaptive_fraction: float = Field(0.3, ge=0.0, le=0.9, description="Share of the budget spent near area maxima.")
+    gamma: float = Field(0.05, ge=0.0, le=1.0, description="Relaxation threshold, projected area, unit cube (Sec. 4.1).")
+    label_cost: float = Field(1000.0, ge=0.0, le=1e9, description="Cost lambda per label used, unit cube (Sec. 5.1).")
+    restarts: int = Field(4, ge=1, le=64, description="Alpha-expansion restarts with random label orders (Sec. 5.2).")
+    max_sweeps: int = Field(8, ge=1, le=100, description="Expansion sweeps per restart at most.")
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="Seed of every random choice.")
+    min_set_area: float = Field(1e-3, ge=0.0, le=1.0, description="Drop face sets smaller than this when covered elsewhere (unit cube area).")
+    arap_iterations: int = Field(30, ge=0, le=500, description="ARAP iteration cap (Sec. 6.4).")
+    arap_tol: float = Field(1e-5, gt=0.0, le=1.0, description="ARAP stop on relative energy change.")
+    wall_thickness: float | None = Field(
+        None, gt=0.0, description="Mold wall beyond the cast, input units (default 10% of the bbox diagonal)."
+    )
+    unit: Literal["mm", "cm", "m", "in"] = Field("mm", description="Unit of the input file's coordinates.")
+    workers: int = Field(2, ge=1, le=64, description="CPU workers for parallel stages.")
+    max_triangles: int = Field(2_000_000, ge=4, le=20_000_000, description="Refuse larger meshes.")

@@ -1,0 +1,341 @@
+r"""The segmentation energy of Sec. 5.1 (Eq. 5-7) on the face graph.
+
+E(l) = sum_f E_f(l_f) + sum_{(i,j)} E_ij(l_i, l_j) + lambda |{labels used}|
+
+* Unary (Eq. 6): 0 when face f lies in face set l_f, infinite otherwise. The
+  optimizer only ever offers a face the labels whose set contains it, so the
+  unary term is enforced by construction and checked in :func:`check_labeling`.
+* Pairwise (Eq. 7), for faces i, j sharing an interior edge e with labels
+  a = l_i != b = l_j: infinite when i or j is marked (flipped or occluded) in
+  L_a or in L_b (where it is a member), infinite when the shell constraint
+  fails, and the edge length |e| otherwise. Equal labels cost 0. Mesh-boundary
+  edges are not graph edges, so they are never seams.
+* Label cost lambda per distinct label.
+
+Shell constraint (Sec. 3.1, Eq. 4) and its sign
+-----------------------------------------------
+Let the seam edge e separate face i (label a, direction d_a) from face j
+(label b, direction d_b). Let t_i be the unit tangent of face i at e: in i's
+plane, perpendicular to e, pointing *out of* i, i.e. away from i's third
+vertex (Eq. 2: t = n x (v_j1 - v_j2) for the counter-clockwise triangle
+(j0, j1, j2) at edge (j1, j2)). Define t_j likewise.
+
+Mold pieces sit on the outer side of the surface and piece a is pulled off
+along +d_a. Near e the two pieces meet in a contact wall extruded from e
+outwards; for a flat seam (surface y = 0, i at x < 0, j at x > 0, normals +y)
+the wall is the plane x = 0 and its normal pointing from piece a into piece b
+is m = +x = t_i = -t_j. Translating piece a by s d_a (s > 0) moves it into
+piece b iff d_a . m > 0, so piece a comes free iff d_a . m <= 0, i.e.
+d_a . t_j >= 0. Symmetrically piece b, moving along d_b, leaves piece a iff
+d_b . m >= 0, i.e. d_b . t_i >= 0. Hence the seam is valid iff
+
+    d_b . t_i >= 0   and   d_a . t_j >= 0            (Eq. 4)
+
+each direction tested against the *other* face's outward tangent. The
+opposite pairing d_a . t_i >= 0 (Sec. 3.1's (C3) read with a segment's own
+tangent) is the condition for a milled part's side walls to be visible from
+its own tool, and it interlocks mold pieces: a sphere cut at the equator
+with d = +z above and -z below satisfies Eq. 4 (t of the upper face points
+down, d_b = -z) and fails the (C3) pairing. ``tests/test_energy.py`` checks
+both cases on a two-piece configuration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numba as nb
+import numpy as np
+
+from segment.facesets import FaceSets
+from segment.geometry import TOL, FaceGraph, edge_lengths, face_normals_areas
+
+ShellMode = Literal["mold", "mill", "c3"]
+_SHELL_CODE = {"mill": 0, "mold": 1, "c3": 2}
+
+
+@nb.njit(cache=True, inline="always")
+def _find(indptr, labs, f, lab):
+    """Position of label ``lab`` in face f's sorted label row, or -1."""
+    lo, hi = indptr[f], indptr[f + 1]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if labs[mid] < lab:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < indptr[f + 1] and labs[lo] == lab:
+        return lo
+    return -1
+
+
+@nb.njit(cache=True)
+def _lookup(indptr, labs, marked, faces, labels, member_out, marked_out):
+    for k in range(len(faces)):
+        pos = _find(indptr, labs, faces[k], labels[k])
+        member_out[k] = pos >= 0
+        marked_out[k] = pos >= 0 and marked[pos]
+
+
+@nb.njit(cache=True)
+def _pairwise_hard(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps, out):
+    for k in range(len(e)):
+        la, lb = a[k], b[k]
+        if la == lb:
+            out[k] = False
+            continue
+        ed = e[k]
+        i, j = ei[ed], ej[ed]
+        hard = False
+        for f in (i, j):
+            for lab in (la, lb):
+                pos = _find(indptr, labs, f, lab)
+                if pos >= 0 and marked[pos]:
+                    hard = True
+        if not hard and shell != 0:
+            if shell == 1:
+                x = D[lb, 0] * ti[ed, 0] + D[lb, 1] * ti[ed, 1] + D[lb, 2] * ti[ed, 2]
+                y = D[la, 0] * tj[ed, 0] + D[la, 1] * tj[ed, 1] + D[la, 2] * tj[ed, 2]
+            else:
+                x = D[la, 0] * ti[ed, 0] + D[la, 1] * ti[ed, 1] + D[la, 2] * ti[ed, 2]
+                y = D[lb, 0] * tj[ed, 0] + D[lb, 1] * tj[ed, 1] + D[lb, 2] * tj[ed, 2]
+            hard = x < -eps or y < -eps
+        out[k] = hard
+
+
+@dataclass(frozen=True)
+class EnergyOptions:
+    """Options of the segmentation energy.
+
+    Attributes
+    ----------
+    label_cost : float
+        lambda, cost per label used, unit-cube units (default 1000, Sec. 8.1).
+    shell : {"mold", "mill", "c3"}
+        "mold" enforces Eq. 4 (mold pieces pulled along +d); "mill" drops
+        the shell constraint (milling needs C1/C2 only); "c3" uses the
+        own-tangent pairing d_a . t_i >= 0 (for comparison only: it
+        interlocks molds).
+    """
+
+    label_cost: float = 1000.0
+    shell: ShellMode = "mold"
+
+
+@dataclass(frozen=True)
+class Energy:
+    """Energy of a labeling, split in parts (unit-cube scale).
+
+    Attributes
+    ----------
+    seam : float
+        Summed length of finite seam edges.
+    label_cost : float
+        lambda times the number of labels used.
+    hard_violations : int
+        Seam edges with infinite cost (plus faces whose label set lacks
+        their label, which the optimizer never produces).
+    """
+
+    seam: float
+    label_cost: float
+    hard_violations: int
+
+    @property
+    def total(self) -> float:
+        """Finite part; infinite when a hard constraint is violated."""
+        return float("inf") if self.hard_violations else self.seam + self.label_cost
+
+    def key(self) -> tuple[int, float]:
+        """Lexicographic comparison key: fewer violations first, then cost."""
+        return (self.hard_violations, self.seam + self.label_cost)
+
+
+class SegmentationProblem:
+    """Precomputed data of Eq. 5 for one mesh and its face sets.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Unit-cube vertices.
+    F : (m, 3) int64
+    g : FaceGraph
+    facesets : FaceSets
+    options : EnergyOptions
+
+    Attributes
+    ----------
+    ei, ej : (e,) int64
+        Faces of each dual edge.
+    length : (e,) float64
+        Shared edge length.
+    ti, tj : (e, 3) float64
+        Outward tangents of faces ei, ej at the shared edge.
+    D : (L, 3) float64
+        Label directions.
+    big : float
+        The finite stand-in for infinity in graph cuts; larger than any
+        finite energy this problem can have.
+    """
+
+    def __init__(self, V: np.ndarray, F: np.ndarray, g: FaceGraph, facesets: FaceSets, options: EnergyOptions):
+        self.options = options
+        self.m = len(F)
+        self.L = facesets.n_labels
+        self.D = facesets.directions
+        self.facesets = facesets
+        self.ei, self.ej = g.dual_i, g.dual_j
+        E = g.edges[g.dual_edge]
+        self.length = edge_lengths(V, E)
+        N, self.face_area = face_normals_areas(V, F)
+        self.ti = _outward_tangent(V, F, N, self.ei, E)
+        self.tj = _outward_tangent(V, F, N, self.ej, E)
+        # sorted (face, label) keys for membership / mark lookups
+        labels = np.repeat(np.arange(self.L, dtype=np.int64), np.diff(facesets.members_indptr))
+        key = facesets.members * self.L + labels
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        # per-face label lists (CSR by face)
+        self.face_indptr = np.zeros(self.m + 1, dtype=np.int64)
+        np.cumsum(np.bincount(facesets.members, minlength=self.m), out=self.face_indptr[1:])
+        self.face_labels = np.ascontiguousarray(key % self.L, dtype=np.int64)
+        self.face_label_marked = np.ascontiguousarray(facesets.marked[order])
+        self.D = np.ascontiguousarray(self.D)
+        # incident dual edges per face (CSR)
+        both = np.concatenate([self.ei, self.ej])
+        eid = np.concatenate([np.arange(len(self.ei)), np.arange(len(self.ei))])
+        o = np.argsort(both, kind="stable")
+        self.fe_indptr = np.zeros(self.m + 1, dtype=np.int64)
+        np.cumsum(np.bincount(both, minlength=self.m), out=self.fe_indptr[1:])
+        self.fe = eid[o]
+        self.big = 10.0 * (float(self.length.sum()) + options.label_cost * max(1, min(self.L, self.m))) + 1.0
+
+    # -- lookups ---------------------------------------------------------
+    def lookup(self, faces: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Membership and mark of (face, label) pairs.
+
+        Parameters
+        ----------
+        faces, labels : (k,) int64
+
+        Returns
+        -------
+        member : (k,) bool
+        marked : (k,) bool
+            False where not a member.
+        """
+        member = np.empty(len(faces), dtype=np.bool_)
+        marked = np.empty(len(faces), dtype=np.bool_)
+        _lookup(self.face_indptr, self.face_labels, self.face_label_marked,
+                np.ascontiguousarray(faces, dtype=np.int64), np.ascontiguousarray(labels, dtype=np.int64), member, marked)
+        return member, marked
+
+    def pairwise_hard(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Which dual edges ``e`` would be infinite with labels a (face ei) and b (face ej).
+
+        Parameters
+        ----------
+        e : (k,) int64
+            Dual edge indices.
+        a, b : (k,) int64
+            Labels of ``ei[e]`` and ``ej[e]``; equal labels are never hard.
+
+        Returns
+        -------
+        (k,) bool
+        """
+        out = np.empty(len(e), dtype=np.bool_)
+        _pairwise_hard(
+            np.ascontiguousarray(e, dtype=np.int64), np.ascontiguousarray(a, dtype=np.int64),
+            np.ascontiguousarray(b, dtype=np.int64), self.ei, self.ej, self.ti, self.tj, self.D,
+            self.face_indptr, self.face_labels, self.face_label_marked,
+            _SHELL_CODE[self.options.shell], TOL.front_dot, out,
+        )
+        return out
+
+    def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """E_ij(a, b) for dual edges e, with ``big`` standing in for infinity.
+
+        Returns
+        -------
+        (k,) float64
+        """
+        cost = np.where(a != b, self.length[e], 0.0)
+        hard = self.pairwise_hard(e, a, b)
+        return np.where(hard, self.big, cost)
+
+    def energy(self, labels: np.ndarray) -> Energy:
+        """Energy of a full labeling, recomputed from scratch.
+
+        Parameters
+        ----------
+        labels : (m,) int64
+            Label per face.
+        """
+        e = np.arange(len(self.ei))
+        a, b = labels[self.ei], labels[self.ej]
+        seam = a != b
+        hard = self.pairwise_hard(e[seam], a[seam], b[seam])
+        member, _ = self.lookup(np.arange(self.m), labels)
+        n_used = len(np.unique(labels))
+        return Energy(
+            seam=float(self.length[e[seam]][~hard].sum()),
+            label_cost=self.options.label_cost * n_used,
+            hard_violations=int(hard.sum() + (~member).sum()),
+        )
+
+
+def _outward_tangent(V, F, N, faces, E):
+    """Unit tangent of each face at edge E, in its plane, pointing away from its third vertex."""
+    a, b = V[E[:, 0]], V[E[:, 1]]
+    t = np.cross(N[faces], b - a)
+    nrm = np.linalg.norm(t, axis=1)
+    t = t / np.where(nrm > 0, nrm, 1.0)[:, None]
+    Ff = F[faces]
+    third = np.where(
+        (Ff[:, 0] != E[:, 0]) & (Ff[:, 0] != E[:, 1]),
+        Ff[:, 0],
+        np.where((Ff[:, 1] != E[:, 0]) & (Ff[:, 1] != E[:, 1]), Ff[:, 1], Ff[:, 2]),
+    )
+    away = np.einsum("ij,ij->i", t, V[third] - a) > 0
+    t[away] *= -1.0
+    return t
+
+
+@dataclass(frozen=True)
+class Violations:
+    """Hard-constraint violations of a labeling, by location.
+
+    Attributes
+    ----------
+    seam_edges : (k,) int64
+        Dual-edge indices whose seam cost is infinite.
+    seam_faces : (k, 2) int64
+        The two faces of each such edge.
+    unary_faces : (u,) int64
+        Faces whose label's face set does not contain them.
+    """
+
+    seam_edges: np.ndarray
+    seam_faces: np.ndarray
+    unary_faces: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(len(self.seam_edges) + len(self.unary_faces))
+
+
+def check_labeling(problem: SegmentationProblem, labels: np.ndarray) -> Violations:
+    """List every hard-constraint violation of ``labels`` (never hidden)."""
+    e = np.arange(len(problem.ei))
+    a, b = labels[problem.ei], labels[problem.ej]
+    s = a != b
+    hard = problem.pairwise_hard(e[s], a[s], b[s])
+    bad = e[s][hard]
+    member, _ = problem.lookup(np.arange(problem.m), labels)
+    return Violations(
+        seam_edges=bad,
+        seam_faces=np.stack([problem.ei[bad], problem.ej[bad]], 1),
+        unary_faces=np.flatnonzero(~member),
+    )

@@ -1,0 +1,225 @@
+"""Mesh primitives shared by every stage: normals, areas, the face graph, tolerances.
+
+All functions are pure and work on ``V: (n, 3) float64`` and ``F: (m, 3) int64``.
+Tolerances live here (``Tolerances``) and are relative to the mesh scale; the
+pipeline runs on the unit-cube-normalised mesh (Herholz et al. 2015, Sec. 8.1),
+so absolute values below are in unit-cube units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Numerical tolerances, in unit-cube units (the mesh fits in [0, 1]^3).
+
+    Attributes
+    ----------
+    front_dot : float
+        A face is front-facing for direction d when ``d . n >= -front_dot``
+        (unit normals). Default 1e-9: only round-off is forgiven.
+    overlap_area : float
+        Two projected triangles overlap when a strictly positive-area
+        intersection exists; orientation tests smaller than this (squared
+        length units) count as zero. Default 1e-14.
+    degenerate_area : float
+        Faces with area below this are degenerate (dropped on load, masked in
+        the algorithms). Default 1e-14.
+    """
+
+    front_dot: float = 1e-9
+    overlap_area: float = 1e-14
+    degenerate_area: float = 1e-14
+
+
+TOL = Tolerances()
+
+
+def face_normals_areas(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit face normals and face areas.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Vertex positions.
+    F : (m, 3) int64
+        Counter-clockwise triangles (outward normals by the right-hand rule).
+
+    Returns
+    -------
+    N : (m, 3) float64
+        Unit normals; rows of degenerate faces are zero (never NaN).
+    A : (m,) float64
+        Triangle areas.
+    """
+    c = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    norm = np.linalg.norm(c, axis=1)
+    A = 0.5 * norm
+    N = np.zeros_like(c)
+    ok = norm > 0
+    N[ok] = c[ok] / norm[ok, None]
+    return N, A
+
+
+@dataclass(frozen=True)
+class FaceGraph:
+    """Edge topology of a triangle mesh and its dual (face) graph.
+
+    Attributes
+    ----------
+    edges : (k, 2) int64
+        Unique undirected mesh edges, ``edges[:, 0] < edges[:, 1]``.
+    face_edges : (m, 3) int64
+        ``face_edges[f, i]`` is the edge from corner i to corner (i + 1) % 3
+        of face f, as an index into ``edges``.
+    edge_faces : (k, 2) int64
+        The two faces of each interior manifold edge; ``-1`` in column 1 for
+        boundary edges. Non-manifold edges (3+ faces) keep two of their faces
+        and are flagged in ``nonmanifold``.
+    interior : (k,) bool
+        Edges with exactly two incident faces (the dual-graph edges).
+    nonmanifold : (k,) bool
+        Edges with more than two incident faces.
+    dual_i, dual_j : (e,) int64
+        Face pairs joined by an interior edge (one row per interior edge).
+    dual_edge : (e,) int64
+        The mesh edge of each dual edge, index into ``edges``.
+    """
+
+    edges: np.ndarray
+    face_edges: np.ndarray
+    edge_faces: np.ndarray
+    interior: np.ndarray
+    nonmanifold: np.ndarray
+    dual_i: np.ndarray
+    dual_j: np.ndarray
+    dual_edge: np.ndarray
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.face_edges.shape[0])
+
+    def adjacency(self, mask: np.ndarray | None = None) -> sp.csr_matrix:
+        """Symmetric face adjacency over interior edges, optionally restricted.
+
+        Parameters
+        ----------
+        mask : (e,) bool, optional
+            Keep only the dual edges where ``mask`` is true.
+
+        Returns
+        -------
+        (m, m) scipy.sparse.csr_matrix of int8
+        """
+        i, j = self.dual_i, self.dual_j
+        if mask is not None:
+            i, j = i[mask], j[mask]
+        m = self.n_faces
+        data = np.ones(2 * len(i), dtype=np.int8)
+        return sp.csr_matrix(
+            (data, (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(m, m)
+        )
+
+
+def face_graph(F: np.ndarray) -> FaceGraph:
+    """Build the edge topology and face adjacency from index arrays only.
+
+    Parameters
+    ----------
+    F : (m, 3) int64
+        Triangles.
+
+    Returns
+    -------
+    FaceGraph
+    """
+    m = len(F)
+    he = np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2)  # (3m, 2)
+    key = np.sort(he, axis=1)
+    edges, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    face_of_he = np.repeat(np.arange(m, dtype=np.int64), 3)
+    order = np.argsort(inv, kind="stable")
+    first = np.searchsorted(inv[order], np.arange(len(edges)))
+    ef = np.full((len(edges), 2), -1, dtype=np.int64)
+    ef[:, 0] = face_of_he[order[first]]
+    has2 = counts >= 2
+    ef[has2, 1] = face_of_he[order[first[has2] + 1]]
+    interior = counts == 2
+    dual_edge = np.flatnonzero(interior)
+    return FaceGraph(
+        edges=edges.astype(np.int64),
+        face_edges=inv.reshape(m, 3).astype(np.int64),
+        edge_faces=ef,
+        interior=interior,
+        nonmanifold=counts > 2,
+        dual_i=ef[dual_edge, 0],
+        dual_j=ef[dual_edge, 1],
+        dual_edge=dual_edge.astype(np.int64),
+    )
+
+
+def edge_lengths(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Lengths of edges.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    edges : (k, 2) int64
+
+    Returns
+    -------
+    (k,) float64
+    """
+    return np.linalg.norm(V[edges[:, 1]] - V[edges[:, 0]], axis=1)
+
+
+def projection_frame(d: np.ndarray) -> np.ndarray:
+    """Orthonormal frame ``(u, v)`` of the plane orthogonal to ``d``.
+
+    ``(u, v, d)`` is right-handed, so a triangle whose normal has ``d . n > 0``
+    projects counter-clockwise in ``(u, v)`` coordinates.
+
+    Parameters
+    ----------
+    d : (3,) float64
+        Unit direction.
+
+    Returns
+    -------
+    (2, 3) float64
+        Rows ``u`` and ``v``.
+    """
+    d = np.asarray(d, dtype=np.float64)
+    a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(a, d)
+    u /= np.linalg.norm(u)
+    v = np.cross(d, u)
+    return np.stack([u, v])
+
+
+def connected_components(m: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of an undirected graph given by edge index arrays.
+
+    Parameters
+    ----------
+    m : int
+        Number of nodes.
+    i, j : (e,) int64
+        Edge endpoints.
+
+    Returns
+    -------
+    n_comp : int
+    labels : (m,) int64
+    """
+    from scipy.sparse.csgraph import connected_components as cc
+
+    g = sp.csr_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(m, m))
+    n, lab = cc(g, directed=False)
+    return int(n), lab.astype(np.int64)

@@ -1,0 +1,116 @@
+import numpy as np
+import pytest
+
+from conftest import height_grid
+from segment.directions import DirectionOptions, fibonacci_sphere, local_maxima, sample_directions
+from segment.facesets import FaceSetOptions, compute_face_sets
+from segment.geometry import connected_components, face_graph, face_normals_areas
+
+
+def test_sphere_one_hemisphere_per_direction(sphere):
+    V, F = sphere
+    N, _ = face_normals_areas(V, F)
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)))
+    # exactly one face set per sampled direction, and it is that hemisphere
+    assert fs.n_labels == len(fs.sampled) >= 40
+    for j in range(fs.n_labels):
+        d = fs.directions[j]
+        expected = np.flatnonzero(N @ d >= -1e-9)
+        np.testing.assert_array_equal(fs.faces_of(j), expected)
+    assert not fs.marked.any()
+    assert np.all(np.diff(fs.members_indptr) > 0)
+
+
+def _dented_grid():
+    """A grid z=0 with a sheared bump: where the shear folds the surface the
+    faces point down (flipped for d=+z), forming small complement islands."""
+
+    def fn(x, y):
+        return 0.0 * x
+
+    V, F = height_grid(40, fn)
+    c = np.array([0.5, 0.5])
+    r = np.linalg.norm(V[:, :2] - c, axis=1)
+    bump = np.exp(-((r / 0.08) ** 2))
+    V = V.copy()
+    V[:, 0] += 0.12 * bump  # shear in x: dx'/dx < 0 on the far side of the bump
+    V[:, 2] += 0.05 * bump
+    return V, F
+
+
+def _complement_pa(V, F, d):
+    N, A = face_normals_areas(V, F)
+    s = N @ d
+    back = np.flatnonzero(s < 0)
+    g = face_graph(F)
+    keep = (s[g.dual_i] < 0) & (s[g.dual_j] < 0)
+    n, lab = connected_components(len(F), g.dual_i[keep], g.dual_j[keep])
+    comps = np.unique(lab[back])
+    return [float((A * np.abs(s))[lab == c].sum()) for c in comps], back
+
+
+def test_gamma_absorbs_dent_only_above_its_area():
+    V, F = _dented_grid()
+    d = np.array([0.0, 0.0, 1.0])
+    pas, back = _complement_pa(V, F, d)
+    assert len(back) > 0 and len(pas) >= 1
+    total = sum(pas)
+    big = compute_face_sets(V, F, FaceSetOptions(gamma=max(pas) * 1.01, min_set_area=0), directions=d[None])
+    main = int(np.argmax(big.area))
+    assert np.isin(back, big.faces_of(main)).all()
+    flipped_in_main = big.flipped[big.members_indptr[main] : big.members_indptr[main + 1]]
+    assert flipped_in_main.sum() == len(back)
+    assert big.marked[big.members_indptr[main] : big.members_indptr[main + 1]][flipped_in_main].all()
+    small = compute_face_sets(V, F, FaceSetOptions(gamma=min(pas) * 0.99, min_set_area=0), directions=d[None])
+    main = int(np.argmax(small.area))
+    assert not np.isin(back, small.faces_of(main)).any()
+    assert total > 0
+
+
+def test_every_face_covered_and_csr_sorted():
+    from conftest import fold_surface
+
+    V, F = fold_surface()
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=30)))
+    covered = np.zeros(len(F), bool)
+    covered[fs.members] = True
+    assert covered.all()
+    for j in range(fs.n_labels):
+        f = fs.faces_of(j)
+        assert np.all(np.diff(f) > 0)
+    assert fs.marked.shape == fs.members.shape
+    # flipped implies marked
+    assert not (fs.flipped & ~fs.marked).any()
+
+
+def test_fibonacci_near_uniform():
+    D = fibonacci_sphere(600, np.random.default_rng(3))
+    np.testing.assert_allclose(np.linalg.norm(D, axis=1), 1.0)
+    assert np.linalg.norm(D.mean(axis=0)) < 0.01
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(D).query(D, k=2)
+    nn = dist[:, 1]
+    assert nn.max() / nn.min() < 2.0  # no clumps, no gaps
+
+
+def test_adaptive_refinement_goes_to_peaks():
+    peak = np.array([0.0, 0.6, 0.8])
+
+    def score(D):
+        return np.exp(8 * (D @ peak))
+
+    D, s = sample_directions(score, DirectionOptions(budget=200, adaptive_fraction=0.5), np.random.default_rng(0))
+    assert len(D) == 200
+    new = D[100:]
+    # refined directions cluster around the single maximum
+    spacing = np.sqrt(4 * np.pi / 100)
+    assert np.min(new @ peak) > np.cos(2 * spacing)  # all within the cap around the sampled peak
+    assert np.mean(D[:100] @ peak > np.cos(2 * spacing)) < 0.2  # the uniform set is not
+    assert np.all(local_maxima(D[:100], s[:100], 8).size >= 1)
+
+
+def test_same_seed_same_directions():
+    a = fibonacci_sphere(50, np.random.default_rng(7))
+    b = fibonacci_sphere(50, np.random.default_rng(7))
+    np.testing.assert_array_equal(a, b)
