@@ -254,8 +254,9 @@ class SegmentationProblem:
         )
         return out
 
-    def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """E_ij(a, b) for dual edges e, with ``big`` standing in for infinity.
+    def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray, hard_cost: float | None = None) -> np.ndarray:
+        """E_ij(a, b) for dual edges e, with ``big`` (or ``hard_cost`` when
+        softening) standing in for infinity.
 
         Returns
         -------
@@ -263,7 +264,7 @@ class SegmentationProblem:
         """
         cost = np.where(a != b, self.length[e], 0.0)
         hard = self.pairwise_hard(e, a, b)
-        return np.where(hard, self.big, cost)
+        return np.where(hard, self.big if hard_cost is None else hard_cost, cost)
 
     def energy(self, labels: np.ndarray) -> Energy:
         """Energy of a full labeling, recomputed from scratch.

@@ -12,8 +12,9 @@ For an edge (p, q) with current labels a, b:
 
 It is submodular iff E00 <= E01 + E10, which always holds when E00 is finite
 (a != b and neither equals alpha gives E01 + E10 >= 2|e|). Where the current
-labeling already pays a hard term (E00 = big) the term is truncated to
-E00 := E01 + E10 so the move stays a valid cut. A label L != alpha whose
+labeling already pays a hard term (E00 = big) the term is truncated by
+raising the smaller of E01, E10 until E00 = E01 + E10, so the move stays a
+valid cut and still rewards fixing the violated edge. A label L != alpha whose
 faces are all movers gets an auxiliary node z_L that pays lambda while z_L
 stays on the source side, with infinite edges p -> z_L from each face of L:
 if any such face keeps L, z_L must stay and lambda is paid. Alpha's own cost
@@ -23,6 +24,13 @@ without it and accepted only if the exact energy (counting it) decreases.
 Every candidate move is checked against the exact energy, compared
 lexicographically as (hard violations, finite energy); a move that would
 raise it is rejected, so the energy never rises between accepted moves.
+
+A start with violated hard terms (a greedy cover rarely is feasible) is
+first improved in warm-up phases where the hard terms cost a finite amount
+that grows tenfold per phase (notes: "run the first sweep with the hard
+terms softened and raise them afterwards"); the exact, monotone phase
+follows. The history records the exact energy after each warm-up phase and
+after every accepted exact move.
 """
 
 from __future__ import annotations
@@ -174,8 +182,11 @@ class _State:
         return int(hard.sum()), float(self.p.length[e[s]][~hard].sum())
 
 
-def expansion_move(state: _State, alpha: int) -> bool:
+def expansion_move(state: _State, alpha: int, soft: float | None = None) -> bool:
     """Try one alpha-expansion; apply it if it lowers the exact energy.
+
+    With ``soft`` set, hard terms cost ``soft`` each instead of infinity
+    (the warm-up phases) and acceptance compares that softened energy.
 
     Returns
     -------
@@ -204,20 +215,26 @@ def expansion_move(state: _State, alpha: int) -> bool:
     # edges with one mover: unary terms
     if oi.any():
         eb = e[oi]
-        np.add.at(u0, ni[oi], p.pairwise(eb, a[oi], b[oi]))
-        np.add.at(u1, ni[oi], p.pairwise(eb, al[oi], b[oi]))
+        np.add.at(u0, ni[oi], p.pairwise(eb, a[oi], b[oi], soft))
+        np.add.at(u1, ni[oi], p.pairwise(eb, al[oi], b[oi], soft))
     if oj.any():
         eb = e[oj]
-        np.add.at(u0, nj[oj], p.pairwise(eb, a[oj], b[oj]))
-        np.add.at(u1, nj[oj], p.pairwise(eb, a[oj], al[oj]))
+        np.add.at(u0, nj[oj], p.pairwise(eb, a[oj], b[oj], soft))
+        np.add.at(u1, nj[oj], p.pairwise(eb, a[oj], al[oj], soft))
     g = maxflow.Graph[float](k + 16, int(both.sum()) + k)
     nodes = g.add_nodes(k)
     if both.any():
         eb = e[both]
-        E00 = p.pairwise(eb, a[both], b[both])
-        E01 = p.pairwise(eb, a[both], al[both])
-        E10 = p.pairwise(eb, al[both], b[both])
-        E00 = np.minimum(E00, E01 + E10)  # truncation of non-submodular terms
+        E00 = p.pairwise(eb, a[both], b[both], soft)
+        E01 = p.pairwise(eb, a[both], al[both], soft)
+        E10 = p.pairwise(eb, al[both], b[both], soft)
+        # Truncation of non-submodular terms (E00 > E01 + E10, only where the
+        # current labeling already pays a hard term): raise the smaller of
+        # E01, E10 so that fixing the violated edge keeps its full incentive.
+        excess = np.maximum(E00 - E01 - E10, 0.0)
+        raise01 = E01 <= E10
+        E01 = E01 + np.where(raise01, excess, 0.0)
+        E10 = E10 + np.where(raise01, 0.0, excess)
         np.add.at(u1, ni[both], E10 - E00)
         np.add.at(u1, nj[both], -E10)
         C = E01 + E10 - E00
@@ -254,7 +271,15 @@ def expansion_move(state: _State, alpha: int) -> bool:
     count1[alpha] += len(changed)
     old_key = state.key()
     new_key = (state.hard - h0 + h1, state.seam - s0 + s1 + lam * int((count1 > 0).sum()))
-    if new_key[0] < old_key[0] or (new_key[0] == old_key[0] and new_key[1] < old_key[1] - 1e-12 * max(1.0, abs(old_key[1]))):
+    if soft is not None:
+        old_e = old_key[1] + soft * old_key[0]
+        new_e = new_key[1] + soft * new_key[0]
+        better = new_e < old_e - 1e-12 * max(1.0, abs(old_e))
+    else:
+        better = new_key[0] < old_key[0] or (
+            new_key[0] == old_key[0] and new_key[1] < old_key[1] - 1e-12 * max(1.0, abs(old_key[1]))
+        )
+    if better:
         state.labels = new
         state.count = count1
         state.hard = new_key[0]
@@ -276,19 +301,31 @@ def run_expansion(
     history = [state.key()]
     accepted = 0
     sweeps = 0
-    for sweep in range(max_sweeps):
-        sweeps += 1
-        changed = False
-        order = rng.permutation(problem.L)
-        for t, alpha in enumerate(order):
-            if expansion_move(state, int(alpha)):
-                accepted += 1
-                changed = True
-                history.append(state.key())
-            if progress is not None and t % 64 == 0:
-                progress((sweep + t / problem.L) / max_sweeps, f"sweep {sweep + 1}, energy {state.key()[1]:.4g}")
-        if not changed:
-            break
+    # Warm-up: while hard terms are violated, sweep with them softened to a
+    # finite cost that grows tenfold per phase; then the exact energy.
+    base = max(0.01 * problem.options.label_cost, 10.0 * float(np.median(problem.length)))
+    phases: list[float | None] = [base, 10 * base, 100 * base] if state.hard else []
+    phases.append(None)
+    n_total = max_sweeps + len(phases) - 1
+    for soft in phases:
+        for sweep in range(max_sweeps if soft is None else max(1, max_sweeps // 2)):
+            if soft is not None and state.hard == 0:
+                break
+            sweeps += 1
+            changed = False
+            order = rng.permutation(problem.L)
+            for t, alpha in enumerate(order):
+                if expansion_move(state, int(alpha), soft):
+                    accepted += 1
+                    changed = True
+                    if soft is None:
+                        history.append(state.key())
+                if progress is not None and t % 64 == 0:
+                    progress(min(1.0, (sweeps - 1 + t / problem.L) / n_total), f"sweep {sweeps}, energy {state.key()[1]:.4g}")
+            if not changed:
+                break
+        if soft is not None:
+            history.append(state.key())
     return RunResult(state.labels, state.energy(), history, sweeps, accepted, restart)
 
 

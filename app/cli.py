@@ -1,0 +1,110 @@
+"""``heightcut`` command line: facesets, segment, run.
+
+Bad input exits with code 2 and one readable line on stderr; success is 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from importlib import resources
+
+from pydantic import ValidationError
+
+from app.params import JobParams
+
+DEMO_MESH = "spot.obj"
+
+
+def _default_mesh() -> str:
+    return str(resources.files("app") / "data" / DEMO_MESH)
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("mesh", nargs="?", default=None, help="input mesh (STL, OBJ, PLY, OFF, GLB/glTF, 3MF); default: the embedded spot.obj")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--directions", type=int, help="direction budget (default 600)")
+    p.add_argument("--gamma", type=float, help="relaxation threshold, unit-cube area (default 0.05)")
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--label-cost", type=float, dest="label_cost", help="lambda per label, unit cube (default 1000)")
+    p.add_argument("--restarts", type=int, help="alpha-expansion restarts (default 4)")
+    p.add_argument("--mode", choices=["mold", "mill"], help="mold (shell constraint) or mill (default mold)")
+    p.add_argument("--workers", type=int, help="CPU workers (default 2)")
+    p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
+    p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
+    p.add_argument("--params", help="JSON file with job parameters (flags override it)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def _params(ns: argparse.Namespace) -> JobParams:
+    base: dict = {}
+    if ns.params:
+        with open(ns.params) as fh:
+            base = json.load(fh)
+    for k in ("directions", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "unit"):
+        v = getattr(ns, k, None)
+        if v is not None:
+            base[k] = v
+    return JobParams(**base)
+
+
+def _fail(msg: str) -> int:
+    sys.stderr.write(f"heightcut: error: {msg}\n")
+    return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="heightcut", description="Height-field decomposition for molds and 3-axis milling.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name, help_ in (
+        ("facesets", "sample directions, build face sets and occlusion marks"),
+        ("segment", "face sets + alpha-expansion segmentation"),
+        ("run", "the whole pipeline: segment, deform, mold pieces"),
+    ):
+        _add_common(sub.add_parser(name, help=help_))
+    ns = ap.parse_args(argv)
+
+    from app.meshio import MeshError, load_mesh
+    from app.pipeline import run_pipeline
+    from app.progress import ConsoleProgress
+
+    try:
+        params = _params(ns)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(x) for x in err["loc"])
+        return _fail(f"invalid parameter {loc}: {err['msg']}")
+    except (OSError, json.JSONDecodeError) as exc:
+        return _fail(f"cannot read --params: {exc}")
+    path = ns.mesh or _default_mesh()
+    if not os.path.exists(path):
+        return _fail(f"no such file: {path}")
+    try:
+        mesh = load_mesh(path, max_triangles=params.max_triangles)
+    except MeshError as exc:
+        return _fail(f"{path}: {exc}")
+    until = {"facesets": "facesets", "segment": "segment", "run": "mold"}[ns.cmd]
+    prog = ConsoleProgress(quiet=ns.quiet)
+    try:
+        res = run_pipeline(mesh, params, ns.out, until=until, progress=prog)
+    except ValueError as exc:
+        prog.close()
+        return _fail(str(exc).splitlines()[0])
+    prog.close()
+    r = res.report
+    if until == "facesets":
+        print(f"{r['facesets']['face_sets']} face sets from {r['facesets']['directions_sampled']} directions -> {ns.out}")
+    else:
+        line = f"{r['pieces']} pieces, seam length {r['seam_length']:.4g}, hard violations {r['energy']['hard_violations']}"
+        if "deformation" in r:
+            line += f", max deviation {r['deformation']['hausdorff_fraction']:.3%} of diagonal"
+        if "mold" in r:
+            line += f", {r['mold']['valid_pieces']}/{r['pieces']} valid mold pieces"
+        print(f"{line} -> {ns.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

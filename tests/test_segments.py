@@ -1,0 +1,143 @@
+import numpy as np
+import pytest
+import trimesh
+
+from conftest import data_path, unit
+from segment.directions import DirectionOptions
+from segment.energy import EnergyOptions, SegmentationProblem
+from segment.expansion import ExpansionOptions, greedy_labels, run_expansion
+from segment.facesets import FaceSetOptions, compute_face_sets
+from segment.geometry import connected_components, face_graph
+from segment.segments import segment_mesh
+
+
+def _segment(V, F, budget=60, gamma=0.05, lam=1000.0, shell="mold", restarts=2, seed=0, workers=1):
+    fs = compute_face_sets(V, F, FaceSetOptions(gamma=gamma, directions=DirectionOptions(budget=budget)), rng=np.random.default_rng(seed))
+    seg = segment_mesh(V, F, fs, EnergyOptions(label_cost=lam, shell=shell), ExpansionOptions(restarts=restarts, workers=workers, seed=seed))
+    return fs, seg
+
+
+def _assert_valid(F, fs, seg):
+    g = face_graph(F)
+    for s in range(seg.n_segments):
+        faces = np.flatnonzero(seg.segment_of_face == s)
+        keep = (seg.segment_of_face[g.dual_i] == s) & (seg.segment_of_face[g.dual_j] == s)
+        n, lab = connected_components(len(F), g.dual_i[keep], g.dual_j[keep])
+        assert len(np.unique(lab[faces])) == 1, f"segment {s} is not connected"
+    for f in range(len(F)):
+        assert np.isin(f, fs.faces_of(int(seg.labels[f])))
+
+
+def test_sphere_two_pieces(sphere):
+    V, F = sphere
+    fs, seg = _segment(V, F)
+    assert seg.n_segments == 2
+    assert seg.violations.count == 0
+    d0, d1 = seg.seg_direction
+    assert d0 @ d1 == pytest.approx(-1.0)
+    assert seg.seg_flipped.sum() == 0
+    _assert_valid(F, fs, seg)
+
+
+def test_cube_two_corner_pieces():
+    m = trimesh.creation.box((1, 1, 1))
+    V, F = np.asarray(m.vertices) + 0.5, np.asarray(m.faces, dtype=np.int64)
+    fs, seg = _segment(V, F, budget=100)
+    assert seg.n_segments == 2 and seg.violations.count == 0
+    N = np.asarray(m.face_normals)
+    for s in range(2):
+        d = seg.seg_direction[s]
+        normals = np.unique(np.round(N[seg.segment_of_face == s]), axis=0)
+        assert len(normals) == 3  # three cube faces per piece ...
+        assert np.all(normals @ d > 0)  # ... all seen from a corner direction
+        assert np.all(np.abs(d) > 0.05)  # strictly inside an octant
+    assert seg.seg_direction[0] @ seg.seg_direction[1] < -0.99
+    # the seam is the skew hexagon of 6 cube edges of length 1 (in the unit cube)
+    assert seg.energy.seam == pytest.approx(6.0)
+
+
+def _pocket_block():
+    """Unit block with a blind square pocket in the top face (depth 0.5)."""
+    outer = trimesh.creation.box((1, 1, 1))
+    pocket = trimesh.creation.box((0.4, 0.4, 0.5))
+    pocket.apply_translation((0, 0, 0.25 + 1e-9))
+    m = outer.difference(pocket, engine="manifold")
+    V, F = trimesh.remesh.subdivide_to_size(m.vertices, m.faces, max_edge=0.08)
+    return unit(V), np.asarray(F, dtype=np.int64)
+
+
+def test_pocket_block_needs_a_core():
+    """Lower bound 3, by hand. At gamma 0 a face with normal n may take a label
+    only if d . n >= 0. The outer box has normals +-x, +-y, +-z and the sampled
+    directions are generic (no zero component), so two labels d1, d2 can cover
+    all faces only if they lie in opposite octants. Say d1_z > 0: the top face
+    and the pocket floor (+z) take d1. The pocket wall facing -x then needs a
+    label with d_x < 0; if d1_x > 0 that is d2 (d2_z < 0). At the wall/floor
+    seam the floor's outward tangent is +x and the wall's is -z, so Eq. 4 asks
+    d2 . (+x) >= 0, which fails. The same holds for the wall facing -y or +x,
+    whichever disagrees with d1: two pieces are impossible, three needed (a
+    core for the pocket). Known gap: the optimizer does not always find a
+    labeling without violations here; when it leaves some they are reported
+    (counted and located), which this test checks too."""
+    V, F = _pocket_block()
+    fs, seg = _segment(V, F, budget=120, gamma=0.0, restarts=3, lam=1e6)
+    print("pocket block pieces:", seg.n_segments, "violations:", seg.violations.count)
+    assert seg.n_segments >= 3
+    assert seg.seg_flipped.sum() == 0  # gamma 0: no relaxation, no flipped faces
+    assert seg.violations.count == seg.energy.hard_violations
+    _assert_valid(F, fs, seg)
+    # in mill mode (no shell constraint) the two-octant argument does not apply
+    fs2, seg2 = _segment(V, F, budget=120, gamma=0.0, restarts=2, shell="mill")
+    assert seg2.violations.count == seg2.energy.hard_violations
+
+
+@pytest.mark.slow
+def test_label_cost_reduces_pieces_on_bunny():
+    from app.meshio import load_mesh
+
+    m = load_mesh(data_path("stanford-bunny.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)))
+    counts = {}
+    for lam in (0.0, 1000.0):
+        seg = segment_mesh(V, F, fs, EnergyOptions(label_cost=lam), ExpansionOptions(restarts=1, max_sweeps=4, workers=1))
+        counts[lam] = seg.n_segments
+    print("bunny pieces: lambda 0 ->", counts[0.0], ", lambda 1000 ->", counts[1000.0])
+    assert counts[0.0] > counts[1000.0]
+
+
+def test_same_seed_same_result_and_energy_recomputes():
+    from app.meshio import load_mesh
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(5))
+    a = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=2, workers=2, seed=5, max_sweeps=3))
+    b = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=2, workers=2, seed=5, max_sweeps=3))
+    np.testing.assert_array_equal(a.labels, b.labels)
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    fresh = p.energy(a.labels)
+    assert fresh.key() == pytest.approx(a.energy.key())
+    run = a.expansion.best
+    assert fresh.key()[0] == run.energy.key()[0]
+    assert fresh.key()[1] == pytest.approx(run.energy.key()[1], rel=1e-9)
+    _assert_valid(F, fs, a)
+    assert a.violations.count == a.energy.hard_violations
+
+
+def test_energy_never_rises(sphere):
+    from app.meshio import load_mesh
+
+    m = load_mesh(data_path("cow.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)))
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    rng = np.random.default_rng(1)
+    init = greedy_labels(p, rng, jitter=0.5)
+    r = run_expansion(p, init, rng, max_sweeps=3)
+    keys = r.history
+    assert len(keys) > 2
+    for k0, k1 in zip(keys, keys[1:]):
+        assert k1 < k0  # lexicographic (violations, energy): strictly down per accepted move
+    assert r.energy.key()[0] == p.energy(r.labels).key()[0]
+    assert r.energy.key()[1] == pytest.approx(p.energy(r.labels).key()[1])
