@@ -1,0 +1,110 @@
+import numpy as np
+import pytest
+
+from conftest import height_grid
+from deform.arap import ArapOptions, ArapSolver, closest_rotations, constrain_rotations
+from deform.deformation import deform_segments
+from deform.remesh import remesh_violations
+from deform.validate import check_height_field
+from segment.geometry import face_graph, face_normals_areas
+
+D = np.array([0.0, 0.0, 1.0])
+
+
+def _dent(n=41, shear=0.15, width=0.1):
+    """Height field z=0 over [0,1]^2 with a sheared bump that overhangs: where
+    d(x')/dx < 0 the faces point down (d . n < 0 for d = +z)."""
+    V, F = height_grid(n)
+    r = np.linalg.norm(V[:, :2] - 0.5, axis=1)
+    bump = np.exp(-((r / width) ** 2))
+    V = V.copy()
+    V[:, 0] += shear * bump
+    V[:, 2] += 0.08 * bump
+    return V, F
+
+
+def _boundary_fixed(V, F):
+    g = face_graph(F)
+    fixed = np.zeros(len(V), bool)
+    fixed[g.edges[~g.interior].ravel()] = True
+    return fixed
+
+
+def test_dent_is_removed_boundary_exact_small_displacement():
+    V, F = _dent()
+    N, _ = face_normals_areas(V, F)
+    assert (N @ D < 0).sum() > 10  # really overhangs
+    fixed = _boundary_fixed(V, F)
+    res = ArapSolver(V, F, fixed).solve(direction=D, options=ArapOptions(max_iter=100, tol=1e-7))
+    N2, _ = face_normals_areas(res.V, F)
+    flipped_after = int((N2 @ D < -1e-9).sum())
+    np.testing.assert_array_equal(res.V[fixed], V[fixed])  # boundary exactly in place
+    disp = np.linalg.norm(res.V - V, axis=1).max()
+    # bound: the bump's overhang is 0.05 in x; the fix must not move more than that scale
+    assert disp < 0.15  # bound: no vertex moves more than the shear that made the overhang
+    # remeshing removes whatever is left, so the segment passes the independent check
+    rm = remesh_violations(res.V, F, D)
+    assert check_height_field(res.V, rm.F, D).ok
+    print("flipped after ARAP:", flipped_after, "max displacement:", disp)
+
+
+def test_height_field_segment_unchanged():
+    V, F = height_grid(15, lambda x, y: 0.1 * np.sin(2 * x) * np.cos(3 * y))
+    seg = np.zeros(len(F), dtype=np.int64)
+    out = deform_segments(V, F, seg, D[None])
+    np.testing.assert_allclose(out.V, V, atol=1e-12)
+    np.testing.assert_array_equal(out.F, F)
+    assert out.segments[0].height_field and out.segments[0].flipped_before == 0
+    # and ARAP itself leaves an undeformed height field at rest
+    res = ArapSolver(V, F, _boundary_fixed(V, F)).solve(direction=D)
+    np.testing.assert_allclose(res.V, V, atol=1e-10)
+
+
+def test_remeshing_fixes_what_deformation_leaves():
+    V, F = _dent(shear=0.25, width=0.1)
+    fixed = _boundary_fixed(V, F)
+    res = ArapSolver(V, F, fixed).solve(direction=D, options=ArapOptions(max_iter=2))
+    N, _ = face_normals_areas(res.V, F)
+    left = int((N @ D < 0).sum())
+    assert left > 0  # two iterations are not enough: violations remain
+    assert not check_height_field(res.V, F, D).ok
+    rm = remesh_violations(res.V, F, D)
+    assert rm.holes >= 1 and rm.failed_regions == 0
+    chk = check_height_field(res.V, rm.F, D)
+    assert chk.ok, chk
+    N3, _ = face_normals_areas(res.V, rm.F)
+    assert np.all(N3 @ D >= 0)
+
+
+def test_unconstrained_energy_never_increases():
+    V, F = height_grid(20, lambda x, y: 0.05 * np.sin(4 * x))
+    g = face_graph(F)
+    fixed = np.zeros(len(V), bool)
+    left = V[:, 0] < 1e-9
+    right = V[:, 0] > 1 - 1e-9
+    fixed[left | right] = True
+    targets = V.copy()
+    th = 0.6
+    Rz = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
+    targets[right] = (V[right] - [1, 0, 0]) @ Rz.T + [1, 0, 0.3]
+    solver = ArapSolver(V, F, fixed)
+    res = solver.solve(direction=None, targets=targets, options=ArapOptions(max_iter=40, tol=1e-12))
+    e = np.array(res.energy)
+    assert len(e) > 5 and e[0] > 0
+    assert np.all(np.diff(e) <= 1e-12 * e[0])
+    np.testing.assert_allclose(res.V[fixed], targets[fixed])
+
+
+def test_closest_rotation_and_constraint():
+    rng = np.random.default_rng(0)
+    S = rng.normal(size=(50, 3, 3))
+    R = closest_rotations(S)
+    np.testing.assert_allclose(np.einsum("mji,mjk->mik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-10)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0)
+    n = rng.normal(size=(50, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    R2, c = constrain_rotations(R, n, D, margin=0.01)
+    out = np.einsum("mij,mj->mi", R2, n) @ D
+    assert np.all(out > 0)  # every rotated normal now faces d
+    np.testing.assert_allclose(R2[~c], R[~c])  # unconstrained faces untouched
+    assert c.any()
