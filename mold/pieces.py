@@ -101,14 +101,27 @@ def solid_checks(s: Solid) -> dict:
     return {"watertight": watertight, "volume": signed_volume(s.V, s.F)}
 
 
-def ray_hits(origins: np.ndarray, d: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Which rays origin + t d (t > 0) hit the triangle mesh (V, F): (k,) bool."""
+def ray_hits(origins: np.ndarray, d: np.ndarray, V: np.ndarray, F: np.ndarray, min_t: float = 0.0) -> np.ndarray:
+    """Which rays origin + t d hit the triangle mesh (V, F) at some t > min_t: (k,) bool.
+
+    ``min_t`` ignores contacts at the ray's start (points lying on a shared
+    contact surface touch the obstacle without entering it), and only hits
+    that *enter* the obstacle (d . n < -0.01 for its outward face normal)
+    count, so rays grazing along a wall do not.
+    """
     import trimesh
 
+    out = np.zeros(len(origins), dtype=bool)
     if len(origins) == 0 or len(F) == 0:
-        return np.zeros(len(origins), dtype=bool)
+        return out
     mesh = trimesh.Trimesh(V, F, process=False)
-    return mesh.ray.intersects_any(origins, np.broadcast_to(d, origins.shape).copy())
+    locs, idx, tri = mesh.ray.intersects_location(origins, np.broadcast_to(d, origins.shape).copy(), multiple_hits=True)
+    if len(idx):
+        t = np.einsum("ij,j->i", locs - origins[idx], d)
+        N, _ = face_normals_areas(np.asarray(V, dtype=np.float64), np.asarray(F))
+        entering = N[tri] @ d < -0.01
+        out[idx[(t > min_t) & entering]] = True
+    return out
 
 
 def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | None, eps: float, max_points: int = 4000, rng=None) -> list[dict]:
@@ -123,8 +136,10 @@ def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | 
     rng = np.random.default_rng(0) if rng is None else rng
 
     def pts(s: Solid) -> np.ndarray:
-        c = s.V[s.F].mean(1)
-        P = np.concatenate([s.V, c])
+        # face centroids moved 10 eps inside the solid: a point on a shared
+        # contact wall must be tested from within its own piece
+        N, _ = face_normals_areas(s.V, s.F)
+        P = s.V[s.F].mean(1) - 10 * eps * N
         if len(P) > max_points:
             P = P[rng.choice(len(P), max_points, replace=False)]
         return P
@@ -135,15 +150,15 @@ def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | 
     by_cast = [False] * k
     for i in range(k):
         d = directions[i]
-        Oi = samples[i] + eps * d
+        Oi = samples[i]
         for j in range(k):
             if i == j:
                 continue
-            if ray_hits(Oi, d, pieces[j].V, pieces[j].F).any() or ray_hits(samples[j] - eps * d, -d, pieces[i].V, pieces[i].F).any():
+            if ray_hits(Oi, d, pieces[j].V, pieces[j].F, eps).any() or ray_hits(samples[j], -d, pieces[i].V, pieces[i].F, eps).any():
                 blocked[i].add(j)
         if cast is not None:
             cs = pts(cast)
-            by_cast[i] = bool(ray_hits(Oi, d, cast.V, cast.F).any() or ray_hits(cs - eps * d, -d, pieces[i].V, pieces[i].F).any())
+            by_cast[i] = bool(ray_hits(Oi, d, cast.V, cast.F, eps).any() or ray_hits(cs, -d, pieces[i].V, pieces[i].F, eps).any())
     order: list[int] = []
     removed: set[int] = set()
     progress = True
@@ -225,7 +240,7 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
     if progress is not None:
         progress("mold", 0.6, "removability")
     rem = removal_analysis(
-        solids, D if mode == "mold" else -D, Solid(Vc, Fc) if mode == "mold" else None, eps=1e-6 * diag
+        solids, D if mode == "mold" else -D, Solid(Vc, Fc) if mode == "mold" else None, eps=1e-4 * diag
     )
     # exports
     pieces_dir = os.path.join(out_dir, "pieces")

@@ -1,0 +1,61 @@
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from conftest import data_path
+
+
+def test_facesets_cli_outputs(tmp_path, capsys):
+    out = tmp_path / "fs"
+    rc = main(["facesets", data_path("spot.obj"), "--out", str(out), "--directions", "30", "--gamma", "0.05", "--seed", "3", "--quiet"])
+    assert rc == 0
+    z = np.load(out / "facesets.npz")
+    L = len(z["directions"])
+    assert z["members_indptr"].shape == (L + 1,) and z["marked"].shape == z["members"].shape
+    np.testing.assert_allclose(np.linalg.norm(z["directions"], axis=1), 1.0)
+    for j in range(L):
+        f = z["members"][z["members_indptr"][j] : z["members_indptr"][j + 1]]
+        assert np.all(np.diff(f) > 0)
+    summary = json.loads((out / "facesets.json").read_text())
+    assert summary["face_sets"] == L and summary["directions_sampled"] == 30
+    assert os.path.getsize(out / "mesh.ply") > 0
+
+
+def test_run_cli_sphere(tmp_path):
+    import trimesh
+
+    p = tmp_path / "sphere.stl"
+    trimesh.creation.icosphere(3, radius=20.0).export(p)
+    out = tmp_path / "run"
+    rc = main(["run", str(p), "--out", str(out), "--directions", "60", "--restarts", "2", "--quiet"])
+    assert rc == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["pieces"] == 2 and rep["energy"]["hard_violations"] == 0
+    assert rep["deformation"]["all_height_fields"]
+    m = rep["mold"]
+    assert m["valid_pieces"] == 2 and m["all_removable"] and not m["piece_overlaps"]
+    # a great circle in input units, zigzagging along mesh edges: between the
+    # circumference (minus chord shortening) and pi/2 times it (edges at most 45 deg off)
+    c = 2 * np.pi * 20.0
+    assert 0.97 * c < rep["seam_length"] < np.pi / 2 * c
+    lab = json.loads((out / "labels.json").read_text())
+    assert len(lab["segment_of_face"]) == 1280 and len(lab["segments"]) == 2
+    for a in m["artifacts"]:
+        assert os.path.getsize(out / a["name"]) == a["size"]
+    man = json.loads((out / "mill" / "manifest.json").read_text())
+    assert len(man["pieces"]) == 2
+
+
+def test_bad_input_exit_2_one_line(tmp_path):
+    bad = tmp_path / "bad.stl"
+    bad.write_bytes(b"")
+    r = subprocess.run([sys.executable, "-m", "app.cli", "segment", str(bad), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "empty" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "app.cli", "segment", "--out", str(tmp_path / "o"), "--gamma", "-1"], capture_output=True, text=True)
+    assert r.returncode == 2 and "gamma" in r.stderr and r.stderr.count("\n") == 1

@@ -1,0 +1,110 @@
+import io
+import struct
+import zipfile
+
+import numpy as np
+import pytest
+import trimesh
+
+from app.meshio import MeshError, clean_mesh, load_mesh, sniff_format
+from conftest import data_path
+
+
+def test_spot_one_watertight_body():
+    m = load_mesh(data_path("spot.obj"))
+    assert m.bodies == 1 and m.watertight and len(m.F) == 5856
+
+
+def test_spot_with_split_uv_vertices_merges():
+    # rebuild spot as a triangle soup (every face with its own vertices, as UV seams do)
+    m = load_mesh(data_path("spot.obj"))
+    V = m.V[m.F].reshape(-1, 3)
+    F = np.arange(len(V)).reshape(-1, 3)
+    c = clean_mesh(V, F)
+    assert c.bodies == 1 and c.watertight and len(c.F) == 5856 and c.merged_vertices > 0
+
+
+def test_bunny_open_with_holes():
+    m = load_mesh(data_path("stanford-bunny.obj"))
+    assert m.bodies == 1 and not m.watertight and len(m.F) == 69451
+
+
+def test_outward_orientation_and_units():
+    box = trimesh.creation.box((10, 20, 30))
+    F = np.asarray(box.faces)[:, ::-1].copy()  # inside-out
+    F[:3] = F[:3][:, ::-1]  # and inconsistent
+    data = trimesh.Trimesh(box.vertices, F, process=False).export(file_type="stl")
+    m = load_mesh(data)
+    tm = trimesh.Trimesh(m.V, m.F, process=False)
+    assert tm.is_winding_consistent and tm.volume == pytest.approx(6000.0)
+    np.testing.assert_allclose(m.V.max(0) - m.V.min(0), [10, 20, 30])  # input units kept
+    np.testing.assert_allclose(m.V_unit.max(0), [1 / 3, 2 / 3, 1.0])
+    np.testing.assert_allclose(m.to_input(m.V_unit), m.V)
+
+
+def test_two_bodies_degenerate_and_duplicate_faces():
+    a = trimesh.creation.icosphere(1)
+    b = trimesh.creation.icosphere(1)
+    b.apply_translation((5, 0, 0))
+    V = np.concatenate([a.vertices, b.vertices])
+    F = np.concatenate([a.faces, b.faces + len(a.vertices)])
+    F = np.concatenate([F, F[:2], [[0, 0, 1]], [[0, 1, 1]]])
+    c = clean_mesh(V, F)
+    assert c.bodies == 2 and c.watertight
+    assert c.dropped_duplicate == 2 and c.dropped_degenerate == 2
+
+
+@pytest.mark.parametrize("fmt", ["stl", "obj", "ply", "off", "glb", "3mf"])
+def test_formats_roundtrip(fmt):
+    box = trimesh.creation.box((1, 2, 3))
+    data = box.export(file_type=fmt)
+    if isinstance(data, str):
+        data = data.encode()
+    assert sniff_format(data) == fmt
+    m = load_mesh(data)
+    assert len(m.F) == 12 and m.watertight
+
+
+def test_ascii_stl():
+    data = trimesh.creation.box().export(file_type="stl_ascii").encode()
+    assert sniff_format(data) == "stl"
+    assert len(load_mesh(data).F) == 12
+
+
+def _ply_tristrips():
+    return (
+        b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+        b"element tristrips 1\nproperty list int int vertex_indices\nend_header\n"
+        b"0 0 0\n1 0 0\n0 1 0\n1 1 0\n4 0 1 2 3\n"
+    )
+
+
+@pytest.mark.parametrize(
+    "data,msg",
+    [
+        (b"", "empty"),
+        (b"hello world, this is not a mesh\n" * 5, "unknown mesh format"),
+        (_ply_tristrips(), "no triangles"),
+        (b"v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n", "non-finite"),
+        (b"\0" * 80 + struct.pack("<I", 10) + b"\0" * 100, "truncated"),
+    ],
+)
+def test_refused_inputs(data, msg):
+    with pytest.raises(MeshError, match=msg):
+        load_mesh(data)
+
+
+def test_triangle_cap():
+    data = trimesh.creation.icosphere(2).export(file_type="stl")
+    with pytest.raises(MeshError, match="more than the limit of 100"):
+        load_mesh(data, max_triangles=100)
+
+
+def test_zip_bomb_3mf_refused():
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("3D/3dmodel.model", b"\0" * (1 << 20))
+        for i in range(10_001):
+            z.writestr(f"x/{i}", b"")
+    with pytest.raises(MeshError, match="entries"):
+        load_mesh(buf.getvalue())
