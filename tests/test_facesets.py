@@ -105,9 +105,16 @@ def test_adaptive_refinement_goes_to_peaks():
     new = D[100:]
     # refined directions cluster around the single maximum
     spacing = np.sqrt(4 * np.pi / 100)
-    assert np.min(new @ peak) > np.cos(2 * spacing)  # all within the cap around the sampled peak
+    # all within the cap around the sampled peak, or its antipode (the set is symmetric)
+    assert np.min(np.abs(new @ peak)) > np.cos(2 * spacing)
+    assert np.sum(new @ peak > 0) == len(new) // 2
     assert np.mean(D[:100] @ peak > np.cos(2 * spacing)) < 0.2  # the uniform set is not
     assert np.all(local_maxima(D[:100], s[:100], 8).size >= 1)
+
+
+def test_directions_antipodal():
+    D = fibonacci_sphere(40, np.random.default_rng(1))
+    np.testing.assert_allclose(D[20:], -D[:20])
 
 
 def test_same_seed_same_directions():
