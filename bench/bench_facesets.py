@@ -30,7 +30,7 @@ def subdivided_bunny(target: int):
 
     m = load_mesh(os.path.join(os.path.dirname(__file__), "..", "tests", "data", "stanford-bunny.obj"))
     V, F = m.V_unit, m.F
-    while len(F) < target:
+    while len(F) * 4 <= 1.5 * target:
         V, F = trimesh.remesh.subdivide(V, F)
     return np.asarray(V), np.asarray(F, dtype=np.int64)
 
