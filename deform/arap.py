@@ -97,12 +97,12 @@ def closest_rotations(S: np.ndarray) -> np.ndarray:
     (m, 3, 3) float64
     """
     U, _, Vt = np.linalg.svd(S)
-    R = np.einsum("mji,mkj->mik", Vt, U)  # V U^T
+    R = Vt.transpose(0, 2, 1) @ U.transpose(0, 2, 1)  # V U^T
     neg = np.linalg.det(R) < 0
     if neg.any():
         Vt2 = Vt[neg].copy()
         Vt2[:, 2, :] *= -1
-        R[neg] = np.einsum("mji,mkj->mik", Vt2, U[neg])
+        R[neg] = Vt2.transpose(0, 2, 1) @ U[neg].transpose(0, 2, 1)
     return R
 
 
@@ -201,22 +201,23 @@ class ArapSolver:
     def energy(self, Vd: np.ndarray, R: np.ndarray) -> float:
         """Eq. 13 for deformed vertices Vd (n, 3) and rotations R (m, 3, 3)."""
         Ed = Vd[self.J] - Vd[self.K]
-        res = Ed - np.einsum("mij,mej->mei", R, self.Erest)
+        res = Ed - self.Erest @ R.transpose(0, 2, 1)
         return float((self.W * (res**2).sum(-1)).sum())
 
     def local_step(self, Vd: np.ndarray) -> np.ndarray:
         """Closest rotation per face: (m, 3, 3)."""
         Ed = Vd[self.J] - Vd[self.K]
-        S = np.einsum("me,mei,mej->mij", self.W, self.Erest, Ed)
+        S = (self.W[..., None] * self.Erest).transpose(0, 2, 1) @ Ed  # sum_e w e e'^T
         return closest_rotations(S)
 
     def global_step(self, R: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Solve for the free vertices given rotations; fixed ones at ``targets``."""
         n = len(self.V)
-        rhs_e = self.W[..., None] * np.einsum("mij,mej->mei", R, self.Erest)  # (m, 3 edges, 3)
-        b = np.zeros((n, 3))
-        np.add.at(b, self.J.ravel(), rhs_e.reshape(-1, 3))
-        np.add.at(b, self.K.ravel(), -rhs_e.reshape(-1, 3))
+        rhs_e = (self.W[..., None] * (self.Erest @ R.transpose(0, 2, 1))).reshape(-1, 3)  # (3m, 3)
+        b = np.stack(
+            [np.bincount(self.J.ravel(), rhs_e[:, c], n) - np.bincount(self.K.ravel(), rhs_e[:, c], n) for c in range(3)],
+            axis=1,
+        )
         Vd = targets.copy()
         if self._lu is not None:
             rhs = b[self.free] - self.L_fc @ targets[self.fixed_idx]
