@@ -8,7 +8,6 @@ mesh and writes every artifact in input units.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import time
 from dataclasses import dataclass, field

@@ -17,7 +17,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from deform.arap import ArapOptions, ArapSolver  # noqa: E402
+from deform.arap import ArapSolver  # noqa: E402
 from segment.geometry import face_graph  # noqa: E402
 
 

@@ -222,7 +222,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None) -> bool
         np.add.at(u0, nj[oj], p.pairwise(eb, a[oj], b[oj], soft))
         np.add.at(u1, nj[oj], p.pairwise(eb, a[oj], al[oj], soft))
     g = maxflow.Graph[float](k + 16, int(both.sum()) + k)
-    nodes = g.add_nodes(k)
+    g.add_nodes(k)
     if both.any():
         eb = e[both]
         E00 = p.pairwise(eb, a[both], b[both], soft)

@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from conftest import height_grid
 from deform.arap import ArapOptions, ArapSolver, closest_rotations, constrain_rotations
@@ -78,7 +77,7 @@ def test_remeshing_fixes_what_deformation_leaves():
 
 def test_unconstrained_energy_never_increases():
     V, F = height_grid(20, lambda x, y: 0.05 * np.sin(4 * x))
-    g = face_graph(F)
+    face_graph(F)
     fixed = np.zeros(len(V), bool)
     left = V[:, 0] < 1e-9
     right = V[:, 0] > 1 - 1e-9

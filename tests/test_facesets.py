@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from conftest import height_grid
 from segment.directions import DirectionOptions, fibonacci_sphere, local_maxima, sample_directions
