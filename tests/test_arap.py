@@ -77,7 +77,6 @@ def test_remeshing_fixes_what_deformation_leaves():
 
 def test_unconstrained_energy_never_increases():
     V, F = height_grid(20, lambda x, y: 0.05 * np.sin(4 * x))
-    face_graph(F)
     fixed = np.zeros(len(V), bool)
     left = V[:, 0] < 1e-9
     right = V[:, 0] > 1 - 1e-9
