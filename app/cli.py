@@ -1,4 +1,4 @@
-"""``heightcut`` command line: facesets, segment, run.
+"""``heightcut`` command line: facesets, segment, run; serve, worker, keys, openapi.
 
 Bad input exits with code 2 and one readable line on stderr; success is 0.
 """
@@ -50,6 +50,38 @@ def _params(ns: argparse.Namespace) -> JobParams:
     return JobParams(**base)
 
 
+def _add_service(sub) -> None:
+    def data_dir(p):
+        p.add_argument("--data-dir", dest="data_dir", help="data directory (env HEIGHTCUT_DATA_DIR, default ./heightcut-data)")
+
+    p = sub.add_parser("serve", help="HTTP API with its job workers")
+    data_dir(p)
+    p.add_argument("--host", help="bind address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, help="port (default 8000)")
+    p.add_argument("--workers", type=int, help="concurrent jobs of the embedded worker (default 1)")
+    p.add_argument("--no-workers", action="store_true", help="API only; jobs run in `heightcut worker` processes")
+    p.add_argument("--no-auth", action="store_true", help="no API keys (loopback addresses only)")
+    p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
+
+    p = sub.add_parser("worker", help="job worker process (for API nodes started with --no-workers)")
+    data_dir(p)
+    p.add_argument("--threads", type=int, default=None, help="concurrent jobs (default: HEIGHTCUT_WORKERS or 1)")
+
+    p = sub.add_parser("keys", help="create, revoke and list API keys")
+    ks = p.add_subparsers(dest="keys_cmd", required=True)
+    c = ks.add_parser("create", help="create a key; the key alone is printed on the last line")
+    data_dir(c)
+    c.add_argument("--name", default="default", help="a label for the key")
+    r = ks.add_parser("revoke", help="revoke a key by id")
+    data_dir(r)
+    r.add_argument("key_id")
+    lst = ks.add_parser("list", help="list keys (ids and names; keys themselves are not stored)")
+    data_dir(lst)
+
+    p = sub.add_parser("openapi", help="print the OpenAPI document (YAML)")
+    p.add_argument("--out", help="write to this file instead of stdout")
+
+
 def _fail(msg: str) -> int:
     sys.stderr.write(f"heightcut: error: {msg}\n")
     return 2
@@ -64,7 +96,12 @@ def main(argv: list[str] | None = None) -> int:
         ("run", "the whole pipeline: segment, deform, mold pieces"),
     ):
         _add_common(sub.add_parser(name, help=help_))
+    _add_service(sub)
     ns = ap.parse_args(argv)
+    if ns.cmd in ("serve", "worker", "keys", "openapi"):
+        from app import service_cli
+
+        return service_cli.dispatch(ns)
 
     from app.meshio import MeshError, load_mesh
     from app.pipeline import run_pipeline

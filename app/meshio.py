@@ -30,6 +30,14 @@ class MeshError(ValueError):
     """Input mesh is unusable; the message is one sentence meant for users."""
 
 
+class UnknownFormat(MeshError):
+    """No known mesh signature in the bytes (HTTP 415)."""
+
+
+class EmptyFile(MeshError):
+    """Zero bytes (HTTP 400)."""
+
+
 @dataclass(frozen=True)
 class CleanMesh:
     """A cleaned triangle mesh in input units plus its unit-cube transform.
@@ -98,7 +106,7 @@ def sniff_format(data: bytes) -> Format:
         Empty input or no known signature.
     """
     if len(data) == 0:
-        raise MeshError("the file is empty")
+        raise EmptyFile("the file is empty")
     head = data[:512]
     if head.startswith(b"glTF"):
         return "glb"
@@ -129,7 +137,7 @@ def sniff_format(data: bytes) -> Format:
     lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
     if any(ln.startswith(("v ", "f ", "vn ", "vt ", "o ", "g ", "mtllib")) for ln in lines):
         return "obj"
-    raise MeshError(
+    raise UnknownFormat(
         "unknown mesh format: expected STL, OBJ, PLY, OFF, GLB/glTF or 3MF content"
     )
 

@@ -1,13 +1,11 @@
-import io
-import struct
-import zipfile
 
 import numpy as np
 import pytest
 import trimesh
+from conftest import data_path
+from helpers_bad import NAN_OBJ, NOT_A_MESH, TRUNCATED_STL, ply_tristrips, zip_bomb_3mf
 
 from app.meshio import MeshError, clean_mesh, load_mesh, sniff_format
-from conftest import data_path
 
 
 def test_spot_one_watertight_body():
@@ -71,22 +69,14 @@ def test_ascii_stl():
     assert len(load_mesh(data).F) == 12
 
 
-def _ply_tristrips():
-    return (
-        b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
-        b"element tristrips 1\nproperty list int int vertex_indices\nend_header\n"
-        b"0 0 0\n1 0 0\n0 1 0\n1 1 0\n4 0 1 2 3\n"
-    )
-
-
 @pytest.mark.parametrize(
     "data,msg",
     [
         (b"", "empty"),
-        (b"hello world, this is not a mesh\n" * 5, "unknown mesh format"),
-        (_ply_tristrips(), "no triangles"),
-        (b"v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n", "non-finite"),
-        (b"\0" * 80 + struct.pack("<I", 10) + b"\0" * 100, "truncated"),
+        (NOT_A_MESH, "unknown mesh format"),
+        (ply_tristrips(), "no triangles"),
+        (NAN_OBJ, "non-finite"),
+        (TRUNCATED_STL, "truncated"),
     ],
 )
 def test_refused_inputs(data, msg):
@@ -101,10 +91,5 @@ def test_triangle_cap():
 
 
 def test_zip_bomb_3mf_refused():
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
-        z.writestr("3D/3dmodel.model", b"\0" * (1 << 20))
-        for i in range(10_001):
-            z.writestr(f"x/{i}", b"")
     with pytest.raises(MeshError, match="entries"):
-        load_mesh(buf.getvalue())
+        load_mesh(zip_bomb_3mf())

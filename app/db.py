@@ -1,0 +1,432 @@
+"""Job records: API keys, meshes, jobs, idempotency keys, worker heartbeats.
+
+One data layer over SQLAlchemy Core, so the embedded mode (SQLite in the data
+directory, WAL journal) and the distributed mode (PostgreSQL) share the schema
+and every query. Times are seconds since the epoch (float); JSON columns hold
+text.
+
+Job life cycle::
+
+    queued --claim--> running --finish--> succeeded | failed | canceled
+      ^                  |
+      +---- requeue -----+   (worker died: lease expired, attempts left)
+
+A claim takes a lease (random token); every later write by that worker
+(heartbeat, progress, finish) names the token, so a worker whose lease was
+taken over can no longer change the job.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import secrets
+import time
+import uuid
+from dataclasses import dataclass
+from typing import Any
+
+import sqlalchemy as sa
+from sqlalchemy import event
+
+metadata = sa.MetaData()
+
+api_keys = sa.Table(
+    "api_keys",
+    metadata,
+    sa.Column("id", sa.String(40), primary_key=True),
+    sa.Column("name", sa.String(200), nullable=False),
+    sa.Column("key_hash", sa.String(64), nullable=False, unique=True),
+    sa.Column("created_at", sa.Float, nullable=False),
+    sa.Column("revoked_at", sa.Float),
+)
+
+meshes = sa.Table(
+    "meshes",
+    metadata,
+    sa.Column("id", sa.String(40), primary_key=True),
+    sa.Column("owner", sa.String(40), nullable=False, index=True),
+    sa.Column("sha256", sa.String(64), nullable=False),
+    sa.Column("format", sa.String(16), nullable=False),
+    sa.Column("size_bytes", sa.BigInteger, nullable=False),
+    sa.Column("summary", sa.Text, nullable=False),
+    sa.Column("path", sa.Text, nullable=False),
+    sa.Column("created_at", sa.Float, nullable=False),
+)
+
+jobs = sa.Table(
+    "jobs",
+    metadata,
+    sa.Column("id", sa.String(40), primary_key=True),
+    sa.Column("owner", sa.String(40), nullable=False),
+    sa.Column("mesh_id", sa.String(40), nullable=False),
+    sa.Column("params", sa.Text, nullable=False),
+    sa.Column("status", sa.String(16), nullable=False),
+    sa.Column("stage", sa.String(32)),
+    sa.Column("percent", sa.Float, nullable=False, default=0.0),
+    sa.Column("message", sa.Text),
+    sa.Column("progress_at", sa.Float),
+    sa.Column("created_at", sa.Float, nullable=False),
+    sa.Column("enqueued_at", sa.Float),
+    sa.Column("started_at", sa.Float),
+    sa.Column("finished_at", sa.Float),
+    sa.Column("updated_at", sa.Float, nullable=False),
+    sa.Column("error", sa.Text),
+    sa.Column("artifacts", sa.Text),
+    sa.Column("attempts", sa.Integer, nullable=False, default=0),
+    sa.Column("lease", sa.String(40)),
+    sa.Column("lease_worker", sa.String(80)),
+    sa.Column("heartbeat_at", sa.Float),
+    sa.Column("cancel_requested", sa.Boolean, nullable=False, default=False),
+    sa.Column("callback_url", sa.Text),
+    sa.Column("callback_status", sa.String(32)),
+    sa.Column("from_job", sa.String(40)),
+    sa.Index("ix_jobs_owner_created", "owner", "created_at", "id"),
+    sa.Index("ix_jobs_status", "status"),
+)
+
+idempotency = sa.Table(
+    "idempotency",
+    metadata,
+    sa.Column("owner", sa.String(40), primary_key=True),
+    sa.Column("key", sa.String(200), primary_key=True),
+    sa.Column("body_hash", sa.String(64), nullable=False),
+    sa.Column("status_code", sa.Integer, nullable=False),
+    sa.Column("response", sa.Text, nullable=False),
+    sa.Column("created_at", sa.Float, nullable=False),
+)
+
+workers = sa.Table(
+    "workers",
+    metadata,
+    sa.Column("id", sa.String(80), primary_key=True),
+    sa.Column("host", sa.String(200), nullable=False),
+    sa.Column("pid", sa.Integer, nullable=False),
+    sa.Column("threads", sa.Integer, nullable=False),
+    sa.Column("started_at", sa.Float, nullable=False),
+    sa.Column("heartbeat_at", sa.Float, nullable=False),
+)
+
+TERMINAL = ("succeeded", "failed", "canceled")
+ACTIVE = ("queued", "running")
+
+
+def hash_key(key: str) -> str:
+    """sha256 hex of an API key (keys are 256-bit random, so no slow hash is needed)."""
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A job taken by a worker: the lease token and the attempt number (1-based)."""
+
+    job: dict
+    lease: str
+    attempt: int
+
+
+class DatabaseUnavailable(RuntimeError):
+    """The job database cannot be reached (the API answers 503)."""
+
+
+class Store:
+    """All reads and writes of job records.
+
+    Parameters
+    ----------
+    url : str
+        SQLAlchemy URL (``sqlite:////abs/path.db`` or ``postgresql+psycopg://...``).
+    """
+
+    def __init__(self, url: str):
+        self.url = url
+        self.sqlite = url.startswith("sqlite")
+        kw: dict[str, Any] = {"future": True}
+        if self.sqlite:
+            path = url.split("///", 1)[1]
+            os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+            kw["connect_args"] = {"timeout": 30, "check_same_thread": False}
+        else:
+            kw.update(pool_pre_ping=True, pool_size=5, max_overflow=10, pool_timeout=5)
+        self.engine = sa.create_engine(url, **kw)
+        if self.sqlite:
+
+            @event.listens_for(self.engine, "connect")
+            def _pragmas(dbapi_conn, _rec):  # pragma: no cover - trivial
+                cur = dbapi_conn.cursor()
+                cur.execute("PRAGMA journal_mode=WAL")
+                cur.execute("PRAGMA synchronous=NORMAL")
+                cur.execute("PRAGMA busy_timeout=30000")
+                cur.close()
+
+    def create_schema(self) -> None:
+        """Create missing tables (idempotent)."""
+        metadata.create_all(self.engine)
+
+    def _tx(self):
+        try:
+            return self.engine.begin()
+        except sa.exc.OperationalError as exc:  # pragma: no cover - depends on the server
+            raise DatabaseUnavailable(str(exc).splitlines()[0]) from None
+
+    def ping(self) -> None:
+        """Raise :class:`DatabaseUnavailable` if the database does not answer."""
+        try:
+            with self.engine.connect() as c:
+                c.execute(sa.text("SELECT 1"))
+        except sa.exc.SQLAlchemyError as exc:
+            raise DatabaseUnavailable(str(exc).splitlines()[0]) from None
+
+    # ---------------------------------------------------------------- keys
+    def create_key(self, name: str) -> tuple[str, str]:
+        """Create an API key; returns ``(key_id, key)``. Only the hash is stored."""
+        key = "hck_" + secrets.token_urlsafe(32)
+        kid = "key_" + secrets.token_hex(6)
+        with self._tx() as c:
+            c.execute(api_keys.insert().values(id=kid, name=name, key_hash=hash_key(key), created_at=time.time()))
+        return kid, key
+
+    def revoke_key(self, kid: str) -> bool:
+        with self._tx() as c:
+            r = c.execute(
+                api_keys.update().where(api_keys.c.id == kid, api_keys.c.revoked_at.is_(None)).values(revoked_at=time.time())
+            )
+        return r.rowcount == 1
+
+    def list_keys(self) -> list[dict]:
+        with self.engine.connect() as c:
+            rows = c.execute(api_keys.select().order_by(api_keys.c.created_at)).mappings().all()
+        return [{k: v for k, v in r.items() if k != "key_hash"} for r in rows]
+
+    def key_owner(self, key: str) -> str | None:
+        """The key id of a valid (not revoked) key, else None."""
+        with self.engine.connect() as c:
+            r = c.execute(
+                sa.select(api_keys.c.id).where(api_keys.c.key_hash == hash_key(key), api_keys.c.revoked_at.is_(None))
+            ).first()
+        return r[0] if r else None
+
+    # -------------------------------------------------------------- meshes
+    def add_mesh(self, owner: str, sha256: str, fmt: str, size: int, summary: dict, path: str, mesh_id: str) -> dict:
+        row = dict(
+            id=mesh_id, owner=owner, sha256=sha256, format=fmt, size_bytes=size,
+            summary=json.dumps(summary), path=path, created_at=time.time(),
+        )
+        with self._tx() as c:
+            c.execute(meshes.insert().values(**row))
+        return row
+
+    def get_mesh(self, owner: str | None, mesh_id: str) -> dict | None:
+        q = meshes.select().where(meshes.c.id == mesh_id)
+        if owner is not None:
+            q = q.where(meshes.c.owner == owner)
+        with self.engine.connect() as c:
+            r = c.execute(q).mappings().first()
+        return dict(r) if r else None
+
+    # ---------------------------------------------------------------- jobs
+    def create_job(self, owner: str, mesh_id: str, params: dict, callback_url: str | None, from_job: str | None = None) -> dict:
+        now = time.time()
+        row = dict(
+            id="job_" + uuid.uuid4().hex, owner=owner, mesh_id=mesh_id, params=json.dumps(params),
+            status="queued", stage="queued", percent=0.0, message="waiting for a worker", progress_at=now,
+            created_at=now, enqueued_at=now, updated_at=now, attempts=0, cancel_requested=False,
+            callback_url=callback_url, from_job=from_job,
+        )
+        with self._tx() as c:
+            c.execute(jobs.insert().values(**row))
+        return self.get_job(None, row["id"])
+
+    def count_active(self, owner: str) -> int:
+        with self.engine.connect() as c:
+            return int(
+                c.execute(
+                    sa.select(sa.func.count()).select_from(jobs).where(jobs.c.owner == owner, jobs.c.status.in_(ACTIVE))
+                ).scalar_one()
+            )
+
+    def get_job(self, owner: str | None, job_id: str) -> dict | None:
+        q = jobs.select().where(jobs.c.id == job_id)
+        if owner is not None:
+            q = q.where(jobs.c.owner == owner)
+        with self.engine.connect() as c:
+            r = c.execute(q).mappings().first()
+        return dict(r) if r else None
+
+    def list_jobs(self, owner: str, status: str | None, after: tuple[float, str] | None, limit: int) -> list[dict]:
+        """Jobs of ``owner`` newest first; ``after`` is the (created_at, id) of the last row seen."""
+        q = jobs.select().where(jobs.c.owner == owner)
+        if status:
+            q = q.where(jobs.c.status == status)
+        if after is not None:
+            t, jid = after
+            q = q.where(sa.or_(jobs.c.created_at < t, sa.and_(jobs.c.created_at == t, jobs.c.id < jid)))
+        q = q.order_by(jobs.c.created_at.desc(), jobs.c.id.desc()).limit(limit)
+        with self.engine.connect() as c:
+            return [dict(r) for r in c.execute(q).mappings().all()]
+
+    def delete_job(self, owner: str, job_id: str) -> dict | None:
+        with self._tx() as c:
+            r = c.execute(jobs.select().where(jobs.c.id == job_id, jobs.c.owner == owner)).mappings().first()
+            if r is None:
+                return None
+            c.execute(jobs.delete().where(jobs.c.id == job_id))
+        return dict(r)
+
+    def request_cancel(self, owner: str, job_id: str) -> dict | None:
+        """Cancel a queued job at once; flag a running one for its worker. Returns the job after."""
+        now = time.time()
+        with self._tx() as c:
+            c.execute(
+                jobs.update()
+                .where(jobs.c.id == job_id, jobs.c.owner == owner, jobs.c.status == "queued")
+                .values(status="canceled", finished_at=now, updated_at=now, stage="canceled", message="canceled while queued", cancel_requested=True)
+            )
+            c.execute(
+                jobs.update()
+                .where(jobs.c.id == job_id, jobs.c.owner == owner, jobs.c.status == "running")
+                .values(cancel_requested=True, updated_at=now, message="cancel requested")
+            )
+        return self.get_job(owner, job_id)
+
+    def claim(self, job_id: str, worker: str) -> Claim | None:
+        """Take a queued job (atomic: of two workers at most one wins)."""
+        lease = secrets.token_hex(16)
+        now = time.time()
+        with self._tx() as c:
+            r = c.execute(
+                jobs.update()
+                .where(jobs.c.id == job_id, jobs.c.status == "queued", jobs.c.cancel_requested.is_(False))
+                .values(
+                    status="running", lease=lease, lease_worker=worker, heartbeat_at=now, attempts=jobs.c.attempts + 1,
+                    started_at=sa.func.coalesce(jobs.c.started_at, now), updated_at=now, stage="starting", percent=0.0,
+                    message="starting", progress_at=now,
+                )
+            )
+        if r.rowcount != 1:
+            return None
+        job = self.get_job(None, job_id)
+        if job is None or job["lease"] != lease:
+            return None
+        return Claim(job=job, lease=lease, attempt=int(job["attempts"]))
+
+    def heartbeat(self, job_id: str, lease: str) -> tuple[bool, bool]:
+        """Renew the lease. Returns ``(still_ours, cancel_requested)``."""
+        now = time.time()
+        with self._tx() as c:
+            r = c.execute(
+                jobs.update().where(jobs.c.id == job_id, jobs.c.lease == lease, jobs.c.status == "running").values(heartbeat_at=now)
+            )
+            if r.rowcount != 1:
+                return False, False
+            cancel = c.execute(sa.select(jobs.c.cancel_requested).where(jobs.c.id == job_id)).scalar_one()
+        return True, bool(cancel)
+
+    def set_progress(self, job_id: str, lease: str, stage: str, percent: float, message: str) -> bool:
+        now = time.time()
+        with self._tx() as c:
+            r = c.execute(
+                jobs.update()
+                .where(jobs.c.id == job_id, jobs.c.lease == lease, jobs.c.status == "running")
+                .values(stage=stage, percent=float(percent), message=message[:500], progress_at=now, updated_at=now)
+            )
+        return r.rowcount == 1
+
+    def finish(self, job_id: str, lease: str, status: str, *, error: dict | None = None, artifacts: list | None = None, message: str = "") -> bool:
+        assert status in TERMINAL
+        now = time.time()
+        vals: dict[str, Any] = dict(status=status, finished_at=now, updated_at=now, lease=None, stage=status, message=message or status)
+        if status == "succeeded":
+            vals["percent"] = 100.0
+        if error is not None:
+            vals["error"] = json.dumps(error)
+        if artifacts is not None:
+            vals["artifacts"] = json.dumps(artifacts)
+        with self._tx() as c:
+            r = c.execute(jobs.update().where(jobs.c.id == job_id, jobs.c.lease == lease, jobs.c.status == "running").values(**vals))
+        return r.rowcount == 1
+
+    def requeue(self, job_id: str, lease: str | None, message: str) -> bool:
+        """Put a running job back in the queue (its worker died or gave it up)."""
+        now = time.time()
+        q = jobs.update().where(jobs.c.id == job_id, jobs.c.status == "running")
+        if lease is not None:
+            q = q.where(jobs.c.lease == lease)
+        with self._tx() as c:
+            r = c.execute(
+                q.values(status="queued", lease=None, lease_worker=None, stage="queued", percent=0.0, message=message, enqueued_at=now, updated_at=now)
+            )
+        return r.rowcount == 1
+
+    def fail_unleased(self, job_id: str, lease: str | None, error: dict) -> bool:
+        now = time.time()
+        q = jobs.update().where(jobs.c.id == job_id, jobs.c.status == "running")
+        if lease is not None:
+            q = q.where(jobs.c.lease == lease)
+        with self._tx() as c:
+            r = c.execute(q.values(status="failed", lease=None, finished_at=now, updated_at=now, stage="failed", message=error["detail"], error=json.dumps(error)))
+        return r.rowcount == 1
+
+    def stale_running(self, older_than: float) -> list[dict]:
+        with self.engine.connect() as c:
+            rows = c.execute(
+                jobs.select().where(jobs.c.status == "running", jobs.c.heartbeat_at < older_than)
+            ).mappings().all()
+        return [dict(r) for r in rows]
+
+    def queued_before(self, t: float) -> list[dict]:
+        with self.engine.connect() as c:
+            rows = c.execute(
+                sa.select(jobs.c.id, jobs.c.enqueued_at).where(jobs.c.status == "queued", jobs.c.enqueued_at < t)
+            ).mappings().all()
+        return [dict(r) for r in rows]
+
+    def touch_enqueued(self, job_id: str) -> None:
+        with self._tx() as c:
+            c.execute(jobs.update().where(jobs.c.id == job_id, jobs.c.status == "queued").values(enqueued_at=time.time()))
+
+    def set_callback_status(self, job_id: str, status: str) -> None:
+        with self._tx() as c:
+            c.execute(jobs.update().where(jobs.c.id == job_id).values(callback_status=status))
+
+    def jobs_by_status(self) -> dict[str, int]:
+        with self.engine.connect() as c:
+            rows = c.execute(sa.select(jobs.c.status, sa.func.count()).group_by(jobs.c.status)).all()
+        return {s: int(n) for s, n in rows}
+
+    # --------------------------------------------------------- idempotency
+    def idempotent_get(self, owner: str, key: str) -> dict | None:
+        with self.engine.connect() as c:
+            r = c.execute(idempotency.select().where(idempotency.c.owner == owner, idempotency.c.key == key)).mappings().first()
+        return dict(r) if r else None
+
+    def idempotent_put(self, owner: str, key: str, body_hash: str, status_code: int, response: dict) -> bool:
+        """Store the first response for a key; False if another request stored one first."""
+        try:
+            with self._tx() as c:
+                c.execute(
+                    idempotency.insert().values(
+                        owner=owner, key=key, body_hash=body_hash, status_code=status_code,
+                        response=json.dumps(response), created_at=time.time(),
+                    )
+                )
+            return True
+        except sa.exc.IntegrityError:
+            return False
+
+    # ------------------------------------------------------------- workers
+    def worker_beat(self, wid: str, host: str, pid: int, threads: int, started: float) -> None:
+        now = time.time()
+        with self._tx() as c:
+            r = c.execute(workers.update().where(workers.c.id == wid).values(heartbeat_at=now))
+            if r.rowcount == 0:
+                c.execute(workers.insert().values(id=wid, host=host, pid=pid, threads=threads, started_at=started, heartbeat_at=now))
+
+    def worker_gone(self, wid: str) -> None:
+        with self._tx() as c:
+            c.execute(workers.delete().where(workers.c.id == wid))
+
+    def live_workers(self, since: float) -> list[dict]:
+        with self.engine.connect() as c:
+            return [dict(r) for r in c.execute(workers.select().where(workers.c.heartbeat_at >= since)).mappings().all()]

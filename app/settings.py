@@ -1,0 +1,153 @@
+"""Service settings: one frozen dataclass, filled from ``HEIGHTCUT_*`` variables.
+
+Every field can be set by an environment variable named ``HEIGHTCUT_`` plus
+the field name in upper case (``HEIGHTCUT_DATA_DIR``, ``HEIGHTCUT_WORKERS``,
+...); command-line flags override the environment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Configuration of the API server and its workers.
+
+    Attributes
+    ----------
+    data_dir : str
+        Root of everything the service stores locally: the SQLite job records,
+        the SQLite queue, uploaded meshes and job artifacts.
+    database_url : str
+        SQLAlchemy URL of the job records; empty means SQLite in ``data_dir``.
+    queue_url : str
+        Queue backend: empty means Huey on SQLite in ``data_dir``;
+        ``redis://host:port/db`` means Huey on Redis.
+    workers : int
+        Job worker threads of ``serve`` (each supervises one job process);
+        0 runs the API alone.
+    host, port : str, int
+        Bind address of ``serve``.
+    auth : bool
+        Require ``Authorization: Bearer <key>``; ``--no-auth`` turns it off
+        (refused on non-loopback addresses).
+    max_upload_bytes : int
+        Largest accepted upload (default 200 MB), enforced while streaming.
+    max_triangles : int
+        Largest accepted mesh (default 2,000,000 triangles).
+    max_active_jobs : int
+        Queued plus running jobs per API key before 429.
+    job_timeout_s : float
+        Wall-clock limit of one job attempt, seconds.
+    heartbeat_s : float
+        How often a worker renews a running job's lease, seconds.
+    heartbeat_timeout_s : float
+        A running job whose lease is older than this is taken as dead and
+        re-queued, seconds.
+    max_attempts : int
+        Attempts per job (first run plus re-runs after a worker died).
+    webhook_secret : str
+        ``whsec_<base64>`` secret for callback signatures; empty means one is
+        generated once and kept in ``data_dir/webhook_secret``.
+    artifact_store : str
+        Directory of job artifacts (shared by all machines in distributed
+        mode); empty means ``data_dir/jobs``.
+    """
+
+    data_dir: str = "heightcut-data"
+    database_url: str = ""
+    queue_url: str = ""
+    workers: int = 1
+    host: str = "127.0.0.1"
+    port: int = 8000
+    auth: bool = True
+    max_upload_bytes: int = 200 * 1024 * 1024
+    max_triangles: int = 2_000_000
+    max_active_jobs: int = 4
+    job_timeout_s: float = 3600.0
+    heartbeat_s: float = 2.0
+    heartbeat_timeout_s: float = 30.0
+    max_attempts: int = 3
+    webhook_secret: str = ""
+    artifact_store: str = ""
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @classmethod
+    def from_env(cls, environ: dict[str, str] | None = None, **overrides: Any) -> "Settings":
+        """Settings from ``HEIGHTCUT_*`` variables, then ``overrides`` (None is skipped).
+
+        Raises
+        ------
+        ValueError
+            A variable that does not parse as its field's type.
+        """
+        env = os.environ if environ is None else environ
+        values: dict[str, Any] = {}
+        for f in fields(cls):
+            if f.name == "extra":
+                continue
+            raw = env.get(f"HEIGHTCUT_{f.name.upper()}")
+            if raw is None:
+                continue
+            typ = type(f.default)
+            try:
+                if typ is bool:
+                    if raw.lower() not in ("1", "0", "true", "false", "yes", "no"):
+                        raise ValueError
+                    values[f.name] = raw.lower() in ("1", "true", "yes")
+                else:
+                    values[f.name] = typ(raw)
+            except ValueError:
+                raise ValueError(
+                    f"HEIGHTCUT_{f.name.upper()} must be a {typ.__name__}, got {raw!r}"
+                ) from None
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        s = cls(**values)
+        s.validate()
+        return s
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first out-of-range field."""
+        checks = [
+            ("workers", self.workers >= 0, ">= 0"),
+            ("port", 0 <= self.port <= 65535, "in [0, 65535]"),
+            ("max_upload_bytes", self.max_upload_bytes > 0, "> 0"),
+            ("max_triangles", self.max_triangles >= 4, ">= 4"),
+            ("max_active_jobs", self.max_active_jobs >= 1, ">= 1"),
+            ("job_timeout_s", self.job_timeout_s > 0, "> 0"),
+            ("heartbeat_s", self.heartbeat_s > 0, "> 0"),
+            ("heartbeat_timeout_s", self.heartbeat_timeout_s > 2 * self.heartbeat_s, "> 2 * heartbeat_s"),
+            ("max_attempts", self.max_attempts >= 1, ">= 1"),
+        ]
+        for name, ok, want in checks:
+            if not ok:
+                raise ValueError(f"setting {name} must be {want}, got {getattr(self, name)!r}")
+
+    def replace(self, **kw: Any) -> "Settings":
+        return dataclasses.replace(self, **kw)
+
+    @property
+    def db_url(self) -> str:
+        return self.database_url or f"sqlite:///{os.path.abspath(os.path.join(self.data_dir, 'heightcut.db'))}"
+
+    @property
+    def jobs_dir(self) -> str:
+        return os.path.abspath(self.artifact_store or os.path.join(self.data_dir, "jobs"))
+
+    @property
+    def meshes_dir(self) -> str:
+        return os.path.abspath(os.path.join(self.artifact_store or self.data_dir, "meshes"))
+
+    def env(self) -> dict[str, str]:
+        """These settings as ``HEIGHTCUT_*`` variables (for child processes)."""
+        out = {}
+        for f in fields(self):
+            if f.name == "extra":
+                continue
+            v = getattr(self, f.name)
+            out[f"HEIGHTCUT_{f.name.upper()}"] = ("1" if v else "0") if isinstance(v, bool) else str(v)
+        return out

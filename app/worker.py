@@ -1,0 +1,377 @@
+"""Job queue and workers on Huey.
+
+Embedded mode keeps the queue in SQLite beside the job records
+(``SqliteHuey``); ``HEIGHTCUT_QUEUE_URL=redis://...`` moves the same tasks to
+``RedisHuey`` for many machines.
+
+A Huey worker thread runs :func:`supervise`: it claims the job (a lease in the
+job record), starts the pipeline in a child process (``python -m
+app.jobrun``), renews the lease every ``heartbeat_s``, kills the child's
+process group on cancel, on the time limit or when the lease was lost, and
+records the outcome. Artifacts are written into a temporary directory that is
+renamed into place only when the job succeeded, so they appear all at once or
+not at all. A reaper thread in every worker process re-queues jobs whose lease
+expired (their worker died: kill -9, machine loss) until ``max_attempts``,
+then fails them with a clear error, and re-enqueues queued jobs that are
+missing from the queue (a crash between the record and the enqueue).
+"""
+
+from __future__ import annotations
+
+import base64
+import ctypes
+import hashlib
+import hmac
+import json
+import logging
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+import uuid
+
+from huey import RedisHuey, SqliteHuey
+from huey.api import Huey
+
+from app.db import Store
+from app.settings import Settings
+
+log = logging.getLogger("heightcut.worker")
+
+MEDIA_TYPES = {
+    ".ply": "application/vnd.ply",
+    ".stl": "model/stl",
+    ".json": "application/json",
+    ".npz": "application/octet-stream",
+    ".3mf": "model/3mf",
+    ".glb": "model/gltf-binary",
+    ".png": "image/png",
+    ".txt": "text/plain",
+}
+
+EXIT_INPUT = 2  # jobrun: the input or the params were refused (no retry)
+EXIT_ERROR = 1  # jobrun: an unexpected error (no retry; the log is kept)
+
+
+class Runtime:
+    """Settings, store and queue of one process (API or worker)."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.store = Store(settings.db_url)
+        self.store.create_schema()
+        os.makedirs(settings.jobs_dir, exist_ok=True)
+        os.makedirs(os.path.join(settings.meshes_dir, "_incoming"), exist_ok=True)
+        self.huey = make_huey(settings)
+        self.run_job = self.huey.task(name="run_job")(self._run_job)
+        self.deliver_webhook = self.huey.task(name="deliver_webhook", retries=6, retry_delay=1, retry_backoff=2.0)(
+            self._deliver_webhook
+        )
+        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
+
+    # ----------------------------------------------------------- enqueue
+    def enqueue(self, job_id: str) -> None:
+        self.run_job(job_id)
+
+    def pending_job_ids(self) -> set[str]:
+        out = set()
+        for t in self.huey.pending():
+            if getattr(t, "name", "") == "run_job" and t.args:
+                out.add(t.args[0])
+        return out
+
+    # ------------------------------------------------------------- tasks
+    def _run_job(self, job_id: str) -> None:
+        supervise(self, job_id)
+
+    def _deliver_webhook(self, job_id: str) -> None:
+        job = self.store.get_job(None, job_id)
+        if job is None or not job.get("callback_url"):
+            return
+        from app.api import job_view  # the same body the API returns
+
+        body = json.dumps(
+            {"type": f"job.{job['status']}", "timestamp": _rfc3339(time.time()), "data": job_view(job)},
+            separators=(",", ":"),
+        ).encode()
+        msg_id = f"msg_{job_id}_{job['status']}"
+        headers = sign_webhook(webhook_secret(self.settings), msg_id, int(time.time()), body)
+        headers["Content-Type"] = "application/json"
+        req = urllib.request.Request(job["callback_url"], data=body, headers=headers, method="POST")
+        try:
+            with urllib.request.urlopen(req, timeout=10) as resp:
+                code = resp.status
+        except urllib.error.HTTPError as exc:
+            code = exc.code
+        except (urllib.error.URLError, OSError) as exc:
+            self.store.set_callback_status(job_id, "retrying")
+            raise RuntimeError(f"callback failed: {exc}") from None
+        if not 200 <= code < 300:
+            self.store.set_callback_status(job_id, f"retrying ({code})")
+            raise RuntimeError(f"callback answered {code}")
+        self.store.set_callback_status(job_id, f"delivered ({code})")
+
+    def notify(self, job_id: str) -> None:
+        job = self.store.get_job(None, job_id)
+        if job is not None and job.get("callback_url"):
+            self.store.set_callback_status(job_id, "pending")
+            self.deliver_webhook(job_id)
+
+    # ------------------------------------------------------------ reaper
+    def reap_once(self) -> dict:
+        """Re-queue or fail jobs whose lease expired; re-enqueue lost queued jobs."""
+        s = self.settings
+        now = time.time()
+        requeued = failed = reenqueued = 0
+        for job in self.store.stale_running(now - s.heartbeat_timeout_s):
+            if job["attempts"] >= s.max_attempts:
+                err = problem(
+                    "worker-died", "Worker died", 500,
+                    f"the worker running this job stopped responding {job['attempts']} times "
+                    f"(limit {s.max_attempts}); the job was given up",
+                )
+                if self.store.fail_unleased(job["id"], job["lease"], err):
+                    failed += 1
+                    self.notify(job["id"])
+            elif self.store.requeue(job["id"], job["lease"], f"re-queued: worker {job['lease_worker']} stopped responding"):
+                requeued += 1
+                self.enqueue(job["id"])
+        pending = None
+        for job in self.store.queued_before(now - max(10.0, 2 * s.heartbeat_timeout_s)):
+            if pending is None:
+                pending = self.pending_job_ids()
+            if job["id"] not in pending:
+                self.store.touch_enqueued(job["id"])
+                self.enqueue(job["id"])
+                reenqueued += 1
+        return {"requeued": requeued, "failed": failed, "reenqueued": reenqueued}
+
+
+def make_huey(settings: Settings) -> Huey:
+    if settings.queue_url.startswith("redis"):
+        return RedisHuey("heightcut", url=settings.queue_url, results=False, blocking=True)
+    path = os.path.abspath(os.path.join(settings.data_dir, "queue.db"))
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    return SqliteHuey("heightcut", filename=path, results=False, timeout=30)
+
+
+def problem(kind: str, title: str, status: int, detail: str) -> dict:
+    """An RFC 9457 problem object."""
+    return {"type": f"https://heightcut.dev/problems/{kind}", "title": title, "status": status, "detail": detail}
+
+
+def _rfc3339(t: float | None) -> str | None:
+    if t is None:
+        return None
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t)) + f".{int((t % 1) * 1000):03d}Z"
+
+
+# ------------------------------------------------------------------ webhooks
+def webhook_secret(settings: Settings) -> str:
+    """The ``whsec_`` secret: from the settings, else generated once into the data dir."""
+    if settings.webhook_secret:
+        return settings.webhook_secret
+    path = os.path.join(settings.data_dir, "webhook_secret")
+    try:
+        with open(path) as fh:
+            return fh.read().strip()
+    except FileNotFoundError:
+        secret = "whsec_" + base64.b64encode(os.urandom(32)).decode()
+        tmp = f"{path}.{os.getpid()}.tmp"
+        with open(tmp, "w") as fh:
+            fh.write(secret + "\n")
+        os.chmod(tmp, 0o600)
+        try:
+            os.link(tmp, path)  # first writer wins
+        except FileExistsError:
+            pass
+        os.unlink(tmp)
+        with open(path) as fh:
+            return fh.read().strip()
+
+
+def sign_webhook(secret: str, msg_id: str, timestamp: int, body: bytes) -> dict[str, str]:
+    """Standard Webhooks headers: HMAC-SHA256 over ``id.timestamp.body``, base64, ``v1,`` prefix."""
+    key = base64.b64decode(secret.removeprefix("whsec_"))
+    sig = hmac.new(key, f"{msg_id}.{timestamp}.".encode() + body, hashlib.sha256).digest()
+    return {
+        "webhook-id": msg_id,
+        "webhook-timestamp": str(timestamp),
+        "webhook-signature": "v1," + base64.b64encode(sig).decode(),
+    }
+
+
+# ------------------------------------------------------------ supervision
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child
+    """preexec: the child gets SIGKILL when its supervising thread's process dies."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+    os.setpgrp()
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:  # pragma: no cover
+        pass
+
+
+def list_artifacts(out_dir: str, job_id: str) -> list[dict]:
+    """Every file under ``out_dir`` with media type, size and sha256 (sorted by name)."""
+    from app.pipeline import sha256_file
+
+    arts = []
+    for root, _dirs, files in os.walk(out_dir):
+        for fn in files:
+            p = os.path.join(root, fn)
+            name = os.path.relpath(p, out_dir).replace(os.sep, "/")
+            if name.startswith("_"):
+                continue
+            ext = os.path.splitext(fn)[1].lower()
+            arts.append({
+                "name": name,
+                "media_type": MEDIA_TYPES.get(ext, "application/octet-stream"),
+                "size": os.path.getsize(p),
+                "sha256": sha256_file(p),
+            })
+    arts.sort(key=lambda a: a["name"])
+    return arts
+
+
+def supervise(rt: Runtime, job_id: str) -> str:
+    """Run one job attempt in a child process; returns the outcome (for logs and tests)."""
+    s, store = rt.settings, rt.store
+    claim = store.claim(job_id, rt.worker_id)
+    if claim is None:
+        return "not-claimed"
+    job_dir = os.path.join(s.jobs_dir, job_id)
+    work = os.path.join(job_dir, f"attempt-{claim.attempt}.tmp")
+    out = os.path.join(job_dir, "out")
+    shutil.rmtree(work, ignore_errors=True)
+    os.makedirs(work, exist_ok=True)
+    env = dict(os.environ)
+    env.update(s.env())
+    cmd = [sys.executable, "-m", "app.jobrun", "--job", job_id, "--lease", claim.lease, "--work", work]
+    with open(os.path.join(work, "_log.txt"), "wb") as logf:
+        proc = subprocess.Popen(cmd, env=env, stdout=logf, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
+    t0 = time.monotonic()
+    next_beat = t0 + s.heartbeat_s
+    outcome = None
+    while True:
+        try:
+            rc = proc.wait(timeout=0.2)
+            break
+        except subprocess.TimeoutExpired:
+            pass
+        now = time.monotonic()
+        if now >= next_beat:
+            next_beat = now + s.heartbeat_s
+            try:
+                ours, cancel = store.heartbeat(job_id, claim.lease)
+            except Exception as exc:  # database briefly down: keep the job, try again
+                log.warning("heartbeat for %s failed: %s", job_id, exc)
+                continue
+            if not ours:
+                _kill_group(proc)
+                shutil.rmtree(work, ignore_errors=True)
+                if store.get_job(None, job_id) is None:
+                    shutil.rmtree(job_dir, ignore_errors=True)
+                return "lease-lost"
+            if cancel:
+                _kill_group(proc)
+                shutil.rmtree(work, ignore_errors=True)
+                store.finish(job_id, claim.lease, "canceled", message="canceled while running")
+                rt.notify(job_id)
+                return "canceled"
+        if now - t0 > s.job_timeout_s:
+            _kill_group(proc)
+            shutil.rmtree(work, ignore_errors=True)
+            store.finish(
+                job_id, claim.lease, "failed",
+                error=problem("time-limit", "Time limit exceeded", 500,
+                              f"the job ran longer than the limit of {s.job_timeout_s:g} s and was stopped"),
+            )
+            rt.notify(job_id)
+            return "timeout"
+    err_path = os.path.join(work, "_error.json")
+    if rc == 0:
+        shutil.rmtree(out, ignore_errors=True)
+        os.replace(work, out)  # atomic: all artifacts appear at once
+        arts = list_artifacts(out, job_id)
+        if store.finish(job_id, claim.lease, "succeeded", artifacts=arts, message="done"):
+            outcome = "succeeded"
+        else:  # lost the lease at the last moment; the new owner redoes it
+            outcome = "lease-lost"
+    elif rc in (EXIT_INPUT, EXIT_ERROR) and os.path.exists(err_path):
+        with open(err_path) as fh:
+            err = json.load(fh)
+        store.finish(job_id, claim.lease, "failed", error=err, message=err.get("detail", "failed"))
+        outcome = "failed"
+    else:
+        how = f"signal {-rc}" if rc < 0 else f"exit code {rc}"
+        if claim.attempt < s.max_attempts:
+            store.requeue(job_id, claim.lease, f"re-queued: job process died ({how}), attempt {claim.attempt}/{s.max_attempts}")
+            rt.enqueue(job_id)
+            outcome = "requeued"
+        else:
+            store.finish(
+                job_id, claim.lease, "failed",
+                error=problem("worker-died", "Worker died", 500,
+                              f"the job process died ({how}) on each of {claim.attempt} attempts"),
+            )
+            outcome = "failed"
+        shutil.rmtree(work, ignore_errors=True)
+    if outcome in ("succeeded", "failed"):
+        rt.notify(job_id)
+    return outcome
+
+
+class _Beat(threading.Thread):
+    def __init__(self, rt: Runtime, threads: int):
+        super().__init__(daemon=True, name="heightcut-reaper")
+        self.rt, self.threads = rt, threads
+        self.stop = threading.Event()
+        self.started = time.time()
+
+    def run(self) -> None:
+        period = max(0.5, min(self.rt.settings.heartbeat_s, self.rt.settings.heartbeat_timeout_s / 4))
+        while not self.stop.is_set():
+            try:
+                self.rt.store.worker_beat(self.rt.worker_id, socket.gethostname(), os.getpid(), self.threads, self.started)
+                self.rt.reap_once()
+            except Exception as exc:  # keep reaping after a database outage
+                log.warning("reaper: %s", exc)
+            self.stop.wait(period)
+
+
+def run_worker(settings: Settings, threads: int) -> None:
+    """Run a Huey consumer with ``threads`` job slots until SIGINT/SIGTERM."""
+    rt = Runtime(settings)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    beat = _Beat(rt, threads)
+    beat.start()
+    consumer = rt.huey.create_consumer(
+        workers=max(1, threads), worker_type="thread", periodic=False, initial_delay=0.05, backoff=1.5, max_delay=0.5,
+        check_worker_health=True,
+    )
+    try:
+        consumer.run()
+    finally:
+        beat.stop.set()
+        try:
+            rt.store.worker_gone(rt.worker_id)
+        except Exception:
+            pass

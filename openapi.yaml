@@ -1,0 +1,1138 @@
+openapi: 3.1.0
+info:
+  title: heightcut
+  description: Decompose a triangle mesh into height-field pieces for multi-piece molds and 3-axis milling (Herholz, Matusik,
+    Alexa 2015). Upload a mesh, create a job, poll it, download the pieces. All errors are application/problem+json (RFC 9457).
+  license:
+    name: GPL-3.0-or-later
+    identifier: GPL-3.0-or-later
+  version: 1.0.0
+paths:
+  /healthz:
+    get:
+      tags:
+      - health
+      summary: Liveness
+      operationId: healthz_healthz_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+  /readyz:
+    get:
+      tags:
+      - health
+      summary: 'Readiness: database, storage, workers'
+      operationId: readyz_readyz_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+        '503':
+          description: Not ready.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+  /v1/meshes:
+    post:
+      tags:
+      - meshes
+      summary: Upload a mesh
+      operationId: upload_mesh_v1_meshes_post
+      parameters:
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MeshOut'
+        '400':
+          description: Empty or malformed body.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '413':
+          description: Larger than the upload limit.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '415':
+          description: Not a known mesh format.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Unparsable, no triangles, non-finite, over the triangle cap.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+      requestBody:
+        required: true
+        description: The mesh file, as the raw body (any Content-Type, e.g. model/stl, application/octet-stream) or as multipart/form-data
+          with a part named `file`. The format is sniffed from the bytes. At most HEIGHTCUT_MAX_UPLOAD_BYTES (default 200
+          MB), checked while streaming.
+        content:
+          application/octet-stream:
+            schema:
+              type: string
+              format: binary
+          multipart/form-data:
+            schema:
+              type: object
+              required:
+              - file
+              properties:
+                file:
+                  type: string
+                  format: binary
+  /v1/meshes/{mesh_id}:
+    get:
+      tags:
+      - meshes
+      summary: A mesh's summary
+      operationId: get_mesh_v1_meshes__mesh_id__get
+      parameters:
+      - name: mesh_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Mesh Id
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MeshOut'
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs:
+    post:
+      tags:
+      - jobs
+      summary: Create a job
+      description: JSON `{mesh_id, params, callback_url}`, or multipart with the mesh as `file` and `params` as a JSON string
+        (upload and job in one call). An `Idempotency-Key` header replays the first response for the same key and body; the
+        same key with another body is refused with 422.
+      operationId: create_job_v1_jobs_post
+      parameters:
+      - name: idempotency-key
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 200
+          - type: 'null'
+          title: Idempotency-Key
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobOut'
+        '400':
+          description: Malformed body.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '413':
+          description: Upload larger than the limit.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '415':
+          description: Not a known mesh format.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Invalid params or mesh, or idempotency key reused.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '429':
+          description: Too many active jobs for this key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/JobCreate'
+          multipart/form-data:
+            schema:
+              type: object
+              required:
+              - file
+              properties:
+                file:
+                  type: string
+                  format: binary
+                  description: The mesh file.
+                params:
+                  type: string
+                  description: JobParams as a JSON string.
+                callback_url:
+                  type: string
+    get:
+      tags:
+      - jobs
+      summary: List jobs, newest first
+      operationId: list_jobs_v1_jobs_get
+      parameters:
+      - name: status
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - queued
+            - running
+            - succeeded
+            - failed
+            - canceled
+            type: string
+          - type: 'null'
+          title: Status
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 200
+          minimum: 1
+          default: 20
+          title: Limit
+      - name: cursor
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 500
+          - type: 'null'
+          title: Cursor
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobList'
+        '400':
+          description: Bad cursor.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}:
+    get:
+      tags:
+      - jobs
+      summary: A job's status, progress and artifacts
+      operationId: get_job_v1_jobs__job_id__get
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      - name: if-none-match
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: If-None-Match
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobOut'
+        '304':
+          description: Not modified (If-None-Match).
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+    delete:
+      tags:
+      - jobs
+      summary: Delete a job and its files
+      operationId: delete_job_v1_jobs__job_id__delete
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '204':
+          description: Successful Response
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}/cancel:
+    post:
+      tags:
+      - jobs
+      summary: Cancel a job
+      description: A queued job is canceled at once; a running one is stopped by its worker within seconds.
+      operationId: cancel_job_v1_jobs__job_id__cancel_post
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobOut'
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '409':
+          description: The job already finished.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}/report:
+    get:
+      tags:
+      - jobs
+      summary: report.json of a finished job
+      operationId: get_report_v1_jobs__job_id__report_get
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: object
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}/artifacts/{name}:
+    get:
+      tags:
+      - jobs
+      summary: Download one artifact
+      operationId: get_artifact_v1_jobs__job_id__artifacts__name__get
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Name
+      - name: if-none-match
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: If-None-Match
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '200':
+          description: The file, streamed.
+          content:
+            application/json:
+              schema: {}
+            application/octet-stream:
+              schema:
+                type: string
+                format: binary
+        '304':
+          description: Not modified.
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}/bundle.zip:
+    get:
+      tags:
+      - jobs
+      summary: All artifacts as one zip
+      operationId: get_bundle_v1_jobs__job_id__bundle_zip_get
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '200':
+          description: The zip.
+          content:
+            application/json:
+              schema: {}
+            application/zip:
+              schema:
+                type: string
+                format: binary
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProblemModel'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+components:
+  schemas:
+    ArtifactOut:
+      properties:
+        name:
+          type: string
+          title: Name
+        media_type:
+          type: string
+          title: Media Type
+        size:
+          type: integer
+          title: Size
+        sha256:
+          type: string
+          title: Sha256
+        url:
+          type: string
+          title: Url
+      type: object
+      required:
+      - name
+      - media_type
+      - size
+      - sha256
+      - url
+      title: ArtifactOut
+    BBox:
+      properties:
+        min:
+          items:
+            type: number
+          type: array
+          title: Min
+          description: Minimum corner, input units.
+        max:
+          items:
+            type: number
+          type: array
+          title: Max
+          description: Maximum corner, input units.
+      type: object
+      required:
+      - min
+      - max
+      title: BBox
+    HTTPValidationError:
+      properties:
+        detail:
+          items:
+            $ref: '#/components/schemas/ValidationError'
+          type: array
+          title: Detail
+      type: object
+      title: HTTPValidationError
+    Health:
+      properties:
+        status:
+          type: string
+          title: Status
+        checks:
+          additionalProperties: true
+          type: object
+          title: Checks
+          default: {}
+      type: object
+      required:
+      - status
+      title: Health
+    JobList:
+      properties:
+        items:
+          items:
+            $ref: '#/components/schemas/JobOut'
+          type: array
+          title: Items
+        next_cursor:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Next Cursor
+          description: Pass as `cursor` for the next page; null on the last page.
+      type: object
+      required:
+      - items
+      - next_cursor
+      title: JobList
+    JobOut:
+      properties:
+        id:
+          type: string
+          title: Id
+        status:
+          type: string
+          enum:
+          - queued
+          - running
+          - succeeded
+          - failed
+          - canceled
+          title: Status
+        mesh_id:
+          type: string
+          title: Mesh Id
+        params:
+          $ref: '#/components/schemas/JobParams'
+        progress:
+          $ref: '#/components/schemas/ProgressOut'
+        attempts:
+          type: integer
+          title: Attempts
+          description: Attempts started (a worker that died counts).
+        created_at:
+          type: string
+          title: Created At
+        started_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Started At
+        finished_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Finished At
+        error:
+          anyOf:
+          - $ref: '#/components/schemas/ProblemModel'
+          - type: 'null'
+        artifacts:
+          items:
+            $ref: '#/components/schemas/ArtifactOut'
+          type: array
+          title: Artifacts
+          default: []
+        callback_url:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Callback Url
+        callback_status:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Callback Status
+        links:
+          additionalProperties:
+            type: string
+          type: object
+          title: Links
+      type: object
+      required:
+      - id
+      - status
+      - mesh_id
+      - params
+      - progress
+      - attempts
+      - created_at
+      - started_at
+      - finished_at
+      - links
+      title: JobOut
+    JobParams:
+      properties:
+        mode:
+          type: string
+          enum:
+          - mold
+          - mill
+          title: Mode
+          description: 'mold: C1, C2 and the shell constraint, mold pieces; mill: C1 and C2 only, height-field parts with
+            flat backs.'
+          default: mold
+        directions:
+          type: integer
+          maximum: 5000.0
+          minimum: 6.0
+          title: Directions
+          description: Direction budget on the Gauss sphere (Sec. 4.3).
+          default: 600
+        adaptive_fraction:
+          type: number
+          maximum: 0.9
+          minimum: 0.0
+          title: Adaptive Fraction
+          description: Share of the budget spent near area maxima.
+          default: 0.3
+        gamma:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Gamma
+          description: Relaxation threshold, projected area, unit cube (Sec. 4.1).
+          default: 0.05
+        label_cost:
+          type: number
+          maximum: 1000000000.0
+          minimum: 0.0
+          title: Label Cost
+          description: Cost lambda per label used, unit cube (Sec. 5.1).
+          default: 1000.0
+        restarts:
+          type: integer
+          maximum: 64.0
+          minimum: 1.0
+          title: Restarts
+          description: Alpha-expansion restarts with random label orders (Sec. 5.2).
+          default: 4
+        max_sweeps:
+          type: integer
+          maximum: 100.0
+          minimum: 1.0
+          title: Max Sweeps
+          description: Expansion sweeps per restart at most.
+          default: 8
+        seed:
+          type: integer
+          maximum: 4294967295.0
+          minimum: 0.0
+          title: Seed
+          description: Seed of every random choice.
+          default: 0
+        min_set_area:
+          type: number
+          maximum: 1.0
+          minimum: 0.0
+          title: Min Set Area
+          description: Drop face sets smaller than this when covered elsewhere (unit cube area).
+          default: 0.001
+        arap_iterations:
+          type: integer
+          maximum: 500.0
+          minimum: 0.0
+          title: Arap Iterations
+          description: ARAP iteration cap (Sec. 6.4).
+          default: 30
+        arap_tol:
+          type: number
+          maximum: 1.0
+          exclusiveMinimum: 0.0
+          title: Arap Tol
+          description: ARAP stop on relative energy change.
+          default: 1.0e-05
+        wall_thickness:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Wall Thickness
+          description: Mold wall beyond the cast, input units (default 10% of the bbox diagonal).
+        unit:
+          type: string
+          enum:
+          - mm
+          - cm
+          - m
+          - in
+          title: Unit
+          description: Unit of the input file's coordinates.
+          default: mm
+        workers:
+          type: integer
+          maximum: 64.0
+          minimum: 1.0
+          title: Workers
+          description: CPU workers for parallel stages.
+          default: 2
+        max_triangles:
+          type: integer
+          maximum: 20000000.0
+          minimum: 4.0
+          title: Max Triangles
+          description: Refuse larger meshes.
+          default: 2000000
+      additionalProperties: false
+      type: object
+      title: JobParams
+      description: Parameters of a heightcut run.
+    MeshOut:
+      properties:
+        id:
+          type: string
+          title: Id
+        sha256:
+          type: string
+          title: Sha256
+          description: sha256 of the uploaded bytes.
+        format:
+          type: string
+          title: Format
+          description: 'Format sniffed from the bytes: stl, obj, ply, off, glb, gltf, 3mf.'
+        size_bytes:
+          type: integer
+          title: Size Bytes
+        triangles:
+          type: integer
+          title: Triangles
+          description: Triangles after cleaning.
+        vertices:
+          type: integer
+          title: Vertices
+        bounding_box:
+          $ref: '#/components/schemas/BBox'
+        bodies:
+          type: integer
+          title: Bodies
+          description: Connected bodies.
+        watertight:
+          type: boolean
+          title: Watertight
+        created_at:
+          type: string
+          title: Created At
+      type: object
+      required:
+      - id
+      - sha256
+      - format
+      - size_bytes
+      - triangles
+      - vertices
+      - bounding_box
+      - bodies
+      - watertight
+      - created_at
+      title: MeshOut
+    ProblemModel:
+      properties:
+        type:
+          type: string
+          title: Type
+          description: URI naming the kind of problem.
+        title:
+          type: string
+          title: Title
+        status:
+          type: integer
+          title: Status
+        detail:
+          type: string
+          title: Detail
+        instance:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Instance
+        errors:
+          anyOf:
+          - items:
+              additionalProperties: true
+              type: object
+            type: array
+          - type: 'null'
+          title: Errors
+          description: Field errors of a refused request body.
+      type: object
+      required:
+      - type
+      - title
+      - status
+      - detail
+      title: ProblemModel
+      description: RFC 9457 problem details.
+    ProgressOut:
+      properties:
+        stage:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Stage
+          description: queued, load, facesets, segment, deform, mold, or a final status.
+        percent:
+          type: number
+          maximum: 100.0
+          minimum: 0.0
+          title: Percent
+          description: Progress of the current stage.
+        message:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Message
+        updated_at:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Updated At
+      type: object
+      required:
+      - stage
+      - percent
+      - message
+      - updated_at
+      title: ProgressOut
+    ValidationError:
+      properties:
+        loc:
+          items:
+            anyOf:
+            - type: string
+            - type: integer
+          type: array
+          title: Location
+        msg:
+          type: string
+          title: Message
+        type:
+          type: string
+          title: Error Type
+        input:
+          title: Input
+        ctx:
+          type: object
+          title: Context
+      type: object
+      required:
+      - loc
+      - msg
+      - type
+      title: ValidationError

@@ -1,0 +1,238 @@
+"""API v1 in-process (no workers): uploads, refusals, idempotency, ETags, paging, auth, openapi.yaml."""
+
+import base64
+import json
+import os
+
+import pytest
+import trimesh
+from fastapi.testclient import TestClient
+
+from app.api import create_app, write_openapi
+from app.settings import Settings
+from app.worker import Runtime, sign_webhook
+from conftest import data_path
+from helpers_bad import NAN_OBJ, NOT_A_MESH, TRUNCATED_STL, ply_tristrips, zip_bomb_3mf
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PROBLEM = "application/problem+json"
+
+
+@pytest.fixture()
+def svc(tmp_path):
+    s = Settings(data_dir=str(tmp_path), max_upload_bytes=3_000_000, max_triangles=100_000, max_active_jobs=3)
+    rt = Runtime(s)
+    _, key_a = rt.store.create_key("a")
+    _, key_b = rt.store.create_key("b")
+    with TestClient(create_app(s, rt)) as c:
+        c.headers["Authorization"] = f"Bearer {key_a}"
+        yield c, rt, key_a, key_b
+
+
+def _cube_stl() -> bytes:
+    return trimesh.creation.box().export(file_type="stl")
+
+
+def _upload(c, data: bytes, ctype="application/octet-stream"):
+    return c.post("/v1/meshes", content=data, headers={"Content-Type": ctype})
+
+
+def _is_problem(r, status):
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith(PROBLEM)
+    body = r.json()
+    assert body["status"] == status and body["title"] and body["detail"] and body["type"].startswith("https://")
+    return body
+
+
+def test_upload_raw_and_multipart(svc):
+    c, rt, *_ = svc
+    r = _upload(c, _cube_stl(), "model/stl")
+    assert r.status_code == 201, r.text
+    m = r.json()
+    assert r.headers["location"] == f"/v1/meshes/{m['id']}"
+    assert (m["format"], m["triangles"], m["bodies"], m["watertight"]) == ("stl", 12, 1, True)
+    assert m["bounding_box"] == {"min": [-0.5, -0.5, -0.5], "max": [0.5, 0.5, 0.5]}
+    # the format is sniffed from the bytes, not from the file name
+    with open(data_path("spot.obj"), "rb") as fh:
+        spot = fh.read()
+    r2 = c.post("/v1/meshes", files={"file": ("spot.stl", spot, "model/stl")})
+    assert r2.status_code == 201, r2.text
+    assert r2.json()["format"] == "obj" and r2.json()["triangles"] == 5856 and r2.json()["bodies"] == 1
+    assert c.get(f"/v1/meshes/{m['id']}").json()["sha256"] == m["sha256"]
+    assert os.listdir(os.path.join(rt.settings.meshes_dir, "_incoming")) == []
+
+
+@pytest.mark.parametrize(
+    "data,status,needle",
+    [
+        (b"", 400, "empty"),
+        (NOT_A_MESH, 415, "unknown mesh format"),
+        (TRUNCATED_STL, 422, "truncated"),
+        (ply_tristrips(), 422, "no triangles"),
+        (NAN_OBJ, 422, "non-finite"),
+        (zip_bomb_3mf(), 422, "entries"),
+        (b"solid x\n" + b" " * 3_100_000, 413, "limit"),
+        (trimesh.creation.icosphere(7).export(file_type="stl"), 413, "limit"),
+    ],
+    ids=["empty", "not-a-mesh", "truncated-stl", "tristrip-ply", "nan", "zip-bomb", "oversize-streamed", "oversize"],
+)
+def test_refused_uploads(svc, data, status, needle):
+    c, rt, *_ = svc
+    body = _is_problem(_upload(c, data), status)
+    assert needle in body["detail"]
+    assert os.listdir(os.path.join(rt.settings.meshes_dir, "_incoming")) == []
+
+
+def test_triangle_cap_is_422(svc):
+    c, *_ = svc
+    small = Settings(data_dir=c.app.state.settings.data_dir, max_triangles=1000)
+    with TestClient(create_app(small, Runtime(small))) as c2:
+        c2.headers.update(c.headers)
+        body = _is_problem(_upload(c2, trimesh.creation.icosphere(4).export(file_type="stl")), 422)  # 5120 triangles
+    assert "more than the limit of 1000" in body["detail"]
+
+
+def test_oversize_streamed_without_content_length(svc):
+    c, rt, *_ = svc
+
+    def gen():
+        for _ in range(40):
+            yield b"\0" * 100_000
+
+    body = _is_problem(c.post("/v1/meshes", content=gen()), 413)
+    assert "3000000" in body["detail"]
+    assert os.listdir(os.path.join(rt.settings.meshes_dir, "_incoming")) == []
+
+
+def test_auth_and_tenants(svc):
+    c, rt, key_a, key_b = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    job = c.post("/v1/jobs", json={"mesh_id": mid, "params": {"directions": 20}}).json()
+    for hdr in ({}, {"Authorization": "Bearer nope"}, {"Authorization": "Basic abc"}):
+        r = c.get(f"/v1/jobs/{job['id']}", headers=hdr) if hdr else TestClient(c.app).get(f"/v1/jobs/{job['id']}")
+        _is_problem(r, 401)
+        assert r.headers["www-authenticate"].startswith("Bearer")
+    other = {"Authorization": f"Bearer {key_b}"}
+    for method, url in (("GET", f"/v1/jobs/{job['id']}"), ("POST", f"/v1/jobs/{job['id']}/cancel"),
+                        ("DELETE", f"/v1/jobs/{job['id']}"), ("GET", f"/v1/meshes/{mid}")):
+        _is_problem(c.request(method, url, headers=other), 404)
+    _is_problem(c.post("/v1/jobs", json={"mesh_id": mid}, headers=other), 404)
+    assert c.get("/v1/jobs", headers=other).json()["items"] == []
+    # a revoked key stops working
+    kid = [k["id"] for k in rt.store.list_keys() if k["name"] == "b"][0]
+    assert rt.store.revoke_key(kid)
+    _is_problem(c.get("/v1/jobs", headers=other), 401)
+
+
+def test_job_params_validated(svc):
+    c, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    body = _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "params": {"colour": "red"}}), 422)
+    assert body["errors"][0]["loc"][-1] == "colour"
+    body = _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "params": {"directions": 2}}), 422)
+    assert "directions" in body["detail"]
+    _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "bogus": 1}), 422)
+    _is_problem(c.post("/v1/jobs", content=b"{not json", headers={"Content-Type": "application/json"}), 422)
+    _is_problem(c.post("/v1/jobs", json={"mesh_id": "mesh_missing"}), 404)
+
+
+def test_job_lifecycle_without_workers(svc):
+    c, rt, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    r = c.post("/v1/jobs", json={"mesh_id": mid, "params": {"directions": 20, "seed": 3}})
+    assert r.status_code == 202 and r.headers["retry-after"] and r.headers["location"].startswith("/v1/jobs/job_")
+    job = r.json()
+    assert job["status"] == "queued" and job["params"]["seed"] == 3 and job["params"]["gamma"] == 0.05
+    assert job["id"] in rt.pending_job_ids()
+    g = c.get(job["links"]["self"])
+    assert g.status_code == 200 and g.headers["etag"].startswith('"')
+    assert c.get(job["links"]["self"], headers={"If-None-Match": g.headers["etag"]}).status_code == 304
+    _is_problem(c.get(f"{job['links']['self']}/report"), 404)
+    cz = c.post(job["links"]["cancel"])
+    assert cz.status_code == 202 and cz.json()["status"] == "canceled"
+    g2 = c.get(job["links"]["self"], headers={"If-None-Match": g.headers["etag"]})
+    assert g2.status_code == 200 and g2.json()["status"] == "canceled"  # the ETag changed with the status
+    _is_problem(c.post(job["links"]["cancel"]), 409)
+    # a canceled job is never claimed by a worker
+    assert rt.store.claim(job["id"], "w") is None
+    assert c.delete(job["links"]["self"]).status_code == 204
+    _is_problem(c.get(job["links"]["self"]), 404)
+
+
+def test_idempotency_key(svc):
+    c, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    body = {"mesh_id": mid, "params": {"directions": 20}}
+    h = {"Idempotency-Key": "order-42"}
+    r1 = c.post("/v1/jobs", json=body, headers=h)
+    r2 = c.post("/v1/jobs", json=body, headers=h)
+    assert r1.status_code == r2.status_code == 202
+    assert r1.json()["id"] == r2.json()["id"] and r2.headers["idempotent-replayed"] == "true"
+    assert len(c.get("/v1/jobs").json()["items"]) == 1
+    b = _is_problem(c.post("/v1/jobs", json={**body, "params": {"directions": 21}}, headers=h), 422)
+    assert "Idempotency-Key" in b["detail"]
+
+
+def test_active_job_limit_429(svc):
+    c, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    for _ in range(3):
+        assert c.post("/v1/jobs", json={"mesh_id": mid}).status_code == 202
+    r = c.post("/v1/jobs", json={"mesh_id": mid})
+    _is_problem(r, 429)
+    assert int(r.headers["retry-after"]) > 0
+
+
+def test_list_filter_and_cursor_pages(svc):
+    c, rt, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    ids = []
+    for i in range(3):
+        ids.append(c.post("/v1/jobs", json={"mesh_id": mid, "params": {"seed": i}}).json()["id"])
+        c.post(f"/v1/jobs/{ids[-1]}/cancel")
+    seen, cursor = [], None
+    while True:
+        page = c.get("/v1/jobs", params={"limit": 2, **({"cursor": cursor} if cursor else {})}).json()
+        seen += [j["id"] for j in page["items"]]
+        cursor = page["next_cursor"]
+        if cursor is None:
+            break
+    assert seen == ids[::-1]  # newest first, each once
+    assert [j["id"] for j in c.get("/v1/jobs", params={"status": "canceled"}).json()["items"]] == ids[::-1]
+    assert c.get("/v1/jobs", params={"status": "running"}).json()["items"] == []
+    _is_problem(c.get("/v1/jobs", params={"cursor": "garbage!"}), 400)
+    _is_problem(c.get("/v1/jobs", params={"status": "sleeping"}), 422)
+
+
+def test_multipart_job_in_one_call(svc):
+    c, rt, *_ = svc
+    r = c.post("/v1/jobs", files={"file": ("cube.stl", _cube_stl())}, data={"params": json.dumps({"directions": 30})})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert job["params"]["directions"] == 30 and c.get(f"/v1/meshes/{job['mesh_id']}").json()["triangles"] == 12
+    b = _is_problem(c.post("/v1/jobs", files={"file": ("c.stl", _cube_stl())}, data={"params": '{"nope": 1}'}), 422)
+    assert "nope" in b["detail"]
+
+
+def test_health(svc):
+    c, *_ = svc
+    assert c.get("/healthz").json()["status"] == "ok"
+    r = c.get("/readyz").json()
+    assert r["status"] == "ok" and r["checks"]["database"] == "ok"
+    _is_problem(c.get("/v1/nothing-here"), 404)
+
+
+def test_openapi_yaml_is_current(tmp_path):
+    """openapi.yaml at the root is generated from the app: regenerate with `heightcut openapi --out openapi.yaml`."""
+    text = write_openapi(create_app(Settings(data_dir=str(tmp_path))))
+    with open(os.path.join(ROOT, "openapi.yaml")) as fh:
+        assert fh.read() == text, "openapi.yaml is stale: run `heightcut openapi --out openapi.yaml`"
+
+
+def test_webhook_signature_matches_standard_vector():
+    h = sign_webhook("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw", "msg_p5jXN8AQM9LWM0D4loKWxJek", 1614265330,
+                     b'{"test": 2432232314}')
+    assert h["webhook-signature"] == "v1,g0hM9SsE+OTPJTGt/tmIKtSyZlE3uFJELVlNIOLJ1OE="
+    assert h["webhook-id"] == "msg_p5jXN8AQM9LWM0D4loKWxJek" and h["webhook-timestamp"] == "1614265330"
+    assert len(base64.b64decode(h["webhook-signature"][3:])) == 32
