@@ -1,0 +1,212 @@
+"""End to end against a real ``heightcut serve`` process over HTTP.
+
+Upload, run, poll with progress, download and verify every artifact; cancel a
+running job; a job process killed with SIGKILL is retried; the whole server
+killed with SIGKILL and restarted finishes both its running and its queued job;
+callbacks arrive signed.
+"""
+
+import base64
+import hashlib
+import hmac
+import http.server
+import io
+import json
+import os
+import threading
+import time
+import zipfile
+
+import httpx
+import pytest
+
+from conftest import data_path
+from service_helpers import LiveServer, job_pids, wait_for
+
+SMALL = {"directions": 16, "restarts": 1, "arap_iterations": 5, "workers": 1}
+
+
+@pytest.fixture()
+def server(tmp_path):
+    srv = LiveServer(str(tmp_path / "data"), workers=1)
+    os.makedirs(srv.data_dir, exist_ok=True)
+    key = srv.create_key()
+    srv.start()
+    client = httpx.Client(base_url=srv.url, headers={"Authorization": f"Bearer {key}"}, timeout=30)
+    yield srv, client
+    client.close()
+    srv.stop()
+
+
+def _upload(client, name):
+    with open(data_path(name), "rb") as fh:
+        r = client.post("/v1/meshes", content=fh.read(), headers={"Content-Type": "application/octet-stream"})
+    assert r.status_code == 201, r.text
+    return r.json()
+
+
+def _job(client, mesh_id, params=SMALL, **kw):
+    r = client.post("/v1/jobs", json={"mesh_id": mesh_id, "params": params, **kw})
+    assert r.status_code == 202, r.text
+    return r.json()
+
+
+@pytest.mark.slow
+def test_bunny_job_end_to_end(server):
+    srv, client = server
+    mesh = _upload(client, "stanford-bunny.obj")
+    assert mesh["triangles"] == 69451 and mesh["watertight"] is False and mesh["format"] == "obj"
+    job = _job(client, mesh["id"], {**SMALL, "directions": 12})
+    stages = []
+    done = wait_for(client, job["id"], seen_stages=stages, timeout=300)
+    assert done["status"] == "succeeded", done["error"]
+    moving = {s for s, p in stages if 0 < p < 100}
+    assert len({s for s, _ in stages} & {"facesets", "segment", "deform", "mold"}) >= 2, stages
+    assert moving, f"no stage reported a partial percent: {stages}"
+    names = {a["name"] for a in done["artifacts"]}
+    assert {"report.json", "mesh.ply", "labels.json", "assembly.3mf", "preview.glb", "mill/manifest.json"} <= names
+    assert any(n.startswith("pieces/piece_") for n in names)
+    for a in done["artifacts"]:
+        r = client.get(a["url"])
+        assert r.status_code == 200, a
+        assert hashlib.sha256(r.content).hexdigest() == a["sha256"] and len(r.content) == a["size"]
+        assert int(r.headers["content-length"]) == a["size"] and r.headers["etag"] == f'"{a["sha256"]}"'
+        assert client.get(a["url"], headers={"If-None-Match": r.headers["etag"]}).status_code == 304
+    report = client.get(f"/v1/jobs/{job['id']}/report").json()
+    assert report["pieces"] >= 2 and report["input"]["triangles"] == 69451
+    z = zipfile.ZipFile(io.BytesIO(client.get(f"/v1/jobs/{job['id']}/bundle.zip").content))
+    assert set(z.namelist()) == names
+    assert hashlib.sha256(z.read("report.json")).hexdigest() == {a["name"]: a for a in done["artifacts"]}["report.json"]["sha256"]
+    # nothing half-written is left beside the artifacts
+    job_dir = os.path.join(srv.data_dir, "jobs", job["id"])
+    assert sorted(os.listdir(job_dir)) == ["bundle.zip", "out"]
+
+
+def test_cancel_running_job(server):
+    srv, client = server
+    mesh = _upload(client, "stanford-bunny.obj")
+    job = _job(client, mesh["id"], {"directions": 300, "restarts": 2, "workers": 1})
+    wait_for(client, job["id"], statuses=("running",), timeout=60)
+    t0 = time.monotonic()
+    while not job_pids(job["id"]) and time.monotonic() - t0 < 20:
+        time.sleep(0.1)
+    assert job_pids(job["id"])
+    r = client.post(f"/v1/jobs/{job['id']}/cancel")
+    assert r.status_code == 202
+    t_cancel = time.monotonic()
+    done = wait_for(client, job["id"], timeout=30)
+    took = time.monotonic() - t_cancel
+    assert done["status"] == "canceled" and done["artifacts"] == []
+    assert took < 5.0, f"cancel took {took:.1f} s"
+    time.sleep(0.5)
+    assert job_pids(job["id"]) == []  # the job process is gone
+    assert client.post(f"/v1/jobs/{job['id']}/cancel").status_code == 409
+
+
+def test_killed_job_process_is_retried(server):
+    srv, client = server
+    mesh = _upload(client, "spot.obj")
+    job = _job(client, mesh["id"], {**SMALL, "directions": 40})
+    t0 = time.monotonic()
+    while not job_pids(job["id"]) and time.monotonic() - t0 < 30:
+        time.sleep(0.05)
+    for pid in job_pids(job["id"]):
+        os.kill(pid, 9)
+    done = wait_for(client, job["id"], timeout=180)
+    assert done["status"] == "succeeded", done["error"]
+    assert done["attempts"] == 2
+
+
+def test_server_killed_and_restarted_finishes_running_and_queued(tmp_path):
+    srv = LiveServer(str(tmp_path / "data"), workers=1)
+    os.makedirs(srv.data_dir)
+    key = srv.create_key()
+    srv.start()
+    h = {"Authorization": f"Bearer {key}"}
+    with httpx.Client(base_url=srv.url, headers=h, timeout=30) as c:
+        mesh = _upload(c, "spot.obj")
+        a = _job(c, mesh["id"], {**SMALL, "directions": 60})
+        b = _job(c, mesh["id"], SMALL)
+        wait_for(c, a["id"], statuses=("running",), timeout=60)
+        while not job_pids(a["id"]):
+            time.sleep(0.05)
+        assert c.get(f"/v1/jobs/{b['id']}").json()["status"] == "queued"
+    srv.kill9()
+    time.sleep(0.5)
+    assert job_pids(a["id"]) == []  # the job process died with its server
+    srv2 = LiveServer(srv.data_dir, workers=1)
+    srv2.start()
+    try:
+        with httpx.Client(base_url=srv2.url, headers=h, timeout=30) as c:
+            da = wait_for(c, a["id"], timeout=240)
+            db = wait_for(c, b["id"], timeout=240)
+        assert da["status"] == "succeeded" and db["status"] == "succeeded", (da["error"], db["error"])
+        assert da["attempts"] == 2 and db["attempts"] == 1
+    finally:
+        srv2.stop()
+
+
+class _Hook(http.server.BaseHTTPRequestHandler):
+    received: list = []
+    fail_first = 1
+
+    def do_POST(self):  # noqa: N802
+        body = self.rfile.read(int(self.headers["Content-Length"]))
+        if _Hook.fail_first > 0:
+            _Hook.fail_first -= 1
+            self.send_response(503)
+            self.end_headers()
+            return
+        _Hook.received.append((dict(self.headers), body))
+        self.send_response(204)
+        self.end_headers()
+
+    def log_message(self, *a):
+        pass
+
+
+def test_callback_signed_and_retried(server):
+    srv, client = server
+    hook = http.server.HTTPServer(("127.0.0.1", 0), _Hook)
+    threading.Thread(target=hook.serve_forever, daemon=True).start()
+    try:
+        mesh = _upload(client, "spot.obj")
+        job = _job(client, mesh["id"], SMALL, callback_url=f"http://127.0.0.1:{hook.server_port}/hook")
+        done = wait_for(client, job["id"], timeout=180)
+        assert done["status"] == "succeeded"
+        t0 = time.monotonic()
+        while not _Hook.received and time.monotonic() - t0 < 30:
+            time.sleep(0.1)
+        assert _Hook.received, "no callback arrived"
+        headers, body = _Hook.received[0]
+        headers = {k.lower(): v for k, v in headers.items()}
+        with open(os.path.join(srv.data_dir, "webhook_secret")) as fh:
+            secret = base64.b64decode(fh.read().strip().removeprefix("whsec_"))
+        signed = f"{headers['webhook-id']}.{headers['webhook-timestamp']}.".encode() + body
+        expected = "v1," + base64.b64encode(hmac.new(secret, signed, hashlib.sha256).digest()).decode()
+        assert headers["webhook-signature"] == expected
+        msg = json.loads(body)
+        assert msg["type"] == "job.succeeded" and msg["data"]["id"] == job["id"]
+        t0 = time.monotonic()
+        while "delivered" not in (client.get(f"/v1/jobs/{job['id']}").json()["callback_status"] or ""):
+            assert time.monotonic() - t0 < 10
+            time.sleep(0.1)
+    finally:
+        hook.shutdown()
+
+
+def test_job_time_limit(tmp_path):
+    srv = LiveServer(str(tmp_path / "data"), workers=1, env={"HEIGHTCUT_JOB_TIMEOUT_S": "1.5"})
+    os.makedirs(srv.data_dir)
+    key = srv.create_key()
+    srv.start()
+    try:
+        with httpx.Client(base_url=srv.url, headers={"Authorization": f"Bearer {key}"}, timeout=30) as c:
+            mesh = _upload(c, "stanford-bunny.obj")
+            job = _job(c, mesh["id"], {"directions": 300})
+            done = wait_for(c, job["id"], timeout=60)
+        assert done["status"] == "failed"
+        assert done["error"]["title"] == "Time limit exceeded" and "1.5 s" in done["error"]["detail"]
+        assert job_pids(job["id"]) == []
+    finally:
+        srv.stop()
