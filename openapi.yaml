@@ -37,9 +37,9 @@ paths:
         '503':
           description: Not ready.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Health'
+            application/problem+json:
+              schema: &id001
+                $ref: '#/components/schemas/ProblemModel'
   /v1/meshes:
     post:
       tags:
@@ -67,39 +67,33 @@ paths:
         '400':
           description: Empty or malformed body.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '413':
           description: Larger than the upload limit.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '415':
           description: Not a known mesh format.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Unparsable, no triangles, non-finite, over the triangle cap.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
       requestBody:
         required: true
         description: The mesh file, as the raw body (any Content-Type, e.g. model/stl, application/octet-stream) or as multipart/form-data
@@ -152,27 +146,23 @@ paths:
         '404':
           description: Not found (or owned by another key).
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Validation Error
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+            application/problem+json:
+              schema: *id001
   /v1/jobs:
     post:
       tags:
@@ -212,51 +202,43 @@ paths:
         '400':
           description: Malformed body.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '404':
           description: Not found (or owned by another key).
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '413':
           description: Upload larger than the limit.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '415':
           description: Not a known mesh format.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Invalid params or mesh, or idempotency key reused.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '429':
           description: Too many active jobs for this key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
       requestBody:
         required: true
         content:
@@ -336,27 +318,23 @@ paths:
         '400':
           description: Bad cursor.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Validation Error
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+            application/problem+json:
+              schema: *id001
   /v1/jobs/{job_id}:
     get:
       tags:
@@ -400,27 +378,23 @@ paths:
         '404':
           description: Not found (or owned by another key).
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Validation Error
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+            application/problem+json:
+              schema: *id001
     delete:
       tags:
       - jobs
@@ -449,27 +423,23 @@ paths:
         '404':
           description: Not found (or owned by another key).
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Validation Error
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+            application/problem+json:
+              schema: *id001
   /v1/jobs/{job_id}/cancel:
     post:
       tags:
@@ -504,33 +474,28 @@ paths:
         '404':
           description: Not found (or owned by another key).
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '409':
           description: The job already finished.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Validation Error
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+            application/problem+json:
+              schema: *id001
   /v1/jobs/{job_id}/report:
     get:
       tags:
@@ -564,27 +529,23 @@ paths:
         '404':
           description: Not found (or owned by another key).
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Validation Error
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+            application/problem+json:
+              schema: *id001
   /v1/jobs/{job_id}/artifacts/{name}:
     get:
       tags:
@@ -637,27 +598,23 @@ paths:
         '404':
           description: Not found (or owned by another key).
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Validation Error
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+            application/problem+json:
+              schema: *id001
   /v1/jobs/{job_id}/bundle.zip:
     get:
       tags:
@@ -694,27 +651,23 @@ paths:
         '404':
           description: Not found (or owned by another key).
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '401':
           description: Missing or invalid API key.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '503':
           description: Job database unavailable; retry after Retry-After seconds.
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ProblemModel'
+            application/problem+json:
+              schema: *id001
         '422':
           description: Validation Error
           content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/HTTPValidationError'
+            application/problem+json:
+              schema: *id001
 components:
   schemas:
     ArtifactOut:
@@ -761,15 +714,6 @@ components:
       - min
       - max
       title: BBox
-    HTTPValidationError:
-      properties:
-        detail:
-          items:
-            $ref: '#/components/schemas/ValidationError'
-          type: array
-          title: Detail
-      type: object
-      title: HTTPValidationError
     Health:
       properties:
         status:
@@ -1110,29 +1054,3 @@ components:
       - message
       - updated_at
       title: ProgressOut
-    ValidationError:
-      properties:
-        loc:
-          items:
-            anyOf:
-            - type: string
-            - type: integer
-          type: array
-          title: Location
-        msg:
-          type: string
-          title: Message
-        type:
-          type: string
-          title: Error Type
-        input:
-          title: Input
-        ctx:
-          type: object
-          title: Context
-      type: object
-      required:
-      - loc
-      - msg
-      - type
-      title: ValidationError

@@ -235,6 +235,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
         yield
         if pool["p"] is not None:
             pool["p"].shutdown(wait=False, cancel_futures=True)
+            pool["p"] = None
 
     app = FastAPI(
         title="heightcut",
@@ -595,6 +596,29 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             os.replace(tmp, path)
         return FileResponse(path, media_type="application/zip", filename=f"{job_id}.zip")
 
+    def custom_openapi():
+        if app.openapi_schema:
+            return app.openapi_schema
+        from fastapi.openapi.utils import get_openapi
+
+        doc = get_openapi(title=app.title, version=app.version, description=app.description,
+                          routes=app.routes, license_info=app.license_info)
+        ref = {"$ref": "#/components/schemas/ProblemModel"}
+        for path_item in doc.get("paths", {}).values():
+            for op in path_item.values():
+                for code, resp in op.get("responses", {}).items():
+                    if code.isdigit() and int(code) >= 400:
+                        resp["content"] = {PROBLEM: {"schema": ref}}
+                if any(p.get("in") == "header" and p.get("name") == "authorization" for p in op.get("parameters", [])):
+                    op.setdefault("responses", {}).setdefault(
+                        "401", {"description": "Missing or invalid API key.", "content": {PROBLEM: {"schema": ref}}})
+        schemas = doc.get("components", {}).get("schemas", {})
+        schemas.pop("HTTPValidationError", None)
+        schemas.pop("ValidationError", None)
+        app.openapi_schema = doc
+        return doc
+
+    app.openapi = custom_openapi
     return app
 
 

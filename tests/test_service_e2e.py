@@ -210,3 +210,23 @@ def test_job_time_limit(tmp_path):
         assert job_pids(job["id"]) == []
     finally:
         srv.stop()
+
+
+def test_readme_walkthrough_runs_verbatim(server, tmp_path):
+    import re
+    import subprocess
+
+    srv, client = server
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with open(os.path.join(root, "README.md")) as fh:
+        readme = fh.read()
+    block = re.search(r"<!-- walkthrough:start -->\n```sh\n(.*?)```\n<!-- walkthrough:end -->", readme, re.S).group(1)
+    key = client.headers["Authorization"].split()[1]
+    env = {**os.environ, "HC": srv.url, "KEY": key, "MESH": os.path.join(root, "app", "data", "spot.obj")}
+    out = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr + out.stdout
+    assert out.stdout.strip().splitlines()[-1].startswith("succeeded")
+    assert json.load(open(tmp_path / "report.json"))["pieces"] >= 2
+    assert zipfile.ZipFile(tmp_path / "bundle.zip").testzip() is None
+    assert (tmp_path / "piece_00.stl").stat().st_size > 84
