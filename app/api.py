@@ -283,13 +283,25 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
         return await _db_down(request, DatabaseUnavailable(str(exc)))
 
     # -------------------------------------------------------------- auth
-    def owner(authorization: str | None = Header(None, description="`Bearer <API key>`")) -> str:
+    key_cache: dict[str, tuple[str | None, float]] = {}
+
+    async def owner(authorization: str | None = Header(None, description="`Bearer <API key>`")) -> str:
         if not settings.auth:
             return "local"
         hdr = {"WWW-Authenticate": 'Bearer realm="heightcut"'}
         if not authorization or not authorization.lower().startswith("bearer "):
             raise ApiError(401, "unauthorized", "Unauthorized", "send an API key as 'Authorization: Bearer <key>'", hdr)
-        kid = store.key_owner(authorization[7:].strip())
+        key = authorization[7:].strip()
+        now = time.monotonic()
+        hit = key_cache.get(key)
+        if hit is not None and hit[1] > now:
+            kid = hit[0]
+        else:
+            kid = await asyncio.to_thread(store.key_owner, key)
+            if settings.auth_cache_s > 0:
+                if len(key_cache) > 10_000:
+                    key_cache.clear()
+                key_cache[key] = (kid, now + settings.auth_cache_s)
         if kid is None:
             raise ApiError(401, "unauthorized", "Unauthorized", "the API key is unknown or revoked", hdr)
         return kid
@@ -502,8 +514,8 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
 
     @app.get("/v1/jobs/{job_id}", response_model=JobOut, tags=["jobs"], summary="A job's status, progress and artifacts",
              responses={304: {"description": "Not modified (If-None-Match)."}, 404: NOT_FOUND, **ERR})
-    def get_job(job_id: str, who: str = Depends(owner), if_none_match: str | None = Header(None)):
-        view = job_view(_job(who, job_id))
+    async def get_job(job_id: str, who: str = Depends(owner), if_none_match: str | None = Header(None)):
+        view = job_view(await asyncio.to_thread(_job, who, job_id))
         tag = _etag(view)
         headers = {"ETag": tag, "Cache-Control": "no-cache"}
         if view["status"] not in TERMINAL:

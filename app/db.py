@@ -130,6 +130,48 @@ class DatabaseUnavailable(RuntimeError):
     """The job database cannot be reached (the API answers 503)."""
 
 
+MIGRATIONS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "migrations")
+_ADVISORY_LOCK = 0x4843_7574  # "HCut"
+
+
+def migrate(engine: sa.Engine) -> None:
+    """Run the Alembic migrations up to head under a cross-process lock.
+
+    PostgreSQL: a session advisory lock; SQLite: an flock beside the file.
+    """
+    from alembic import command
+    from alembic.config import Config
+
+    cfg = Config()
+    cfg.set_main_option("script_location", MIGRATIONS)
+    if engine.dialect.name == "postgresql":
+        with engine.connect() as conn:
+            conn.execute(sa.text("SELECT pg_advisory_lock(:k)"), {"k": _ADVISORY_LOCK})
+            conn.commit()
+            try:
+                with conn.begin():
+                    cfg.attributes["connection"] = conn
+                    command.upgrade(cfg, "head")
+            finally:
+                conn.execute(sa.text("SELECT pg_advisory_unlock(:k)"), {"k": _ADVISORY_LOCK})
+                conn.commit()
+        return
+    import fcntl
+
+    path = engine.url.database or ""
+    lock_path = (path + ".migrate.lock") if path and path != ":memory:" else None
+    fh = open(lock_path, "w") if lock_path else None
+    try:
+        if fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        with engine.begin() as conn:
+            cfg.attributes["connection"] = conn
+            command.upgrade(cfg, "head")
+    finally:
+        if fh:
+            fh.close()
+
+
 class Store:
     """All reads and writes of job records.
 
@@ -148,7 +190,8 @@ class Store:
             os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
             kw["connect_args"] = {"timeout": 30, "check_same_thread": False}
         else:
-            kw.update(pool_pre_ping=True, pool_size=5, max_overflow=10, pool_timeout=5)
+            kw.update(pool_pre_ping=True, pool_size=5, max_overflow=20, pool_timeout=5,
+                      connect_args={"connect_timeout": 5})
         self.engine = sa.create_engine(url, **kw)
         if self.sqlite:
 
@@ -161,8 +204,8 @@ class Store:
                 cur.close()
 
     def create_schema(self) -> None:
-        """Create missing tables (idempotent)."""
-        metadata.create_all(self.engine)
+        """Bring the schema to the newest migration (idempotent, safe from many processes)."""
+        migrate(self.engine)
 
     def _tx(self):
         try:

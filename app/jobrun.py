@@ -16,7 +16,7 @@ import sys
 import time
 import traceback
 
-from app.worker import EXIT_ERROR, EXIT_INPUT, problem
+from app.worker import EXIT_ERROR, EXIT_INPUT, EXIT_TRANSIENT, problem
 
 
 class DbProgress:
@@ -60,12 +60,18 @@ def main(argv: list[str] | None = None) -> int:
         from app.pipeline import run_pipeline
         from app.settings import Settings
 
+        import sqlalchemy as sa
+
         settings = Settings.from_env()
         store = Store(settings.db_url)
-        job = store.get_job(None, ns.job)
+        try:
+            job = store.get_job(None, ns.job)
+            mesh_row = store.get_mesh(None, job["mesh_id"]) if job is not None else None
+        except sa.exc.SQLAlchemyError as exc:
+            print(f"database unreachable: {exc}", file=sys.stderr)
+            return EXIT_TRANSIENT
         if job is None:
             return fail(EXIT_INPUT, problem("not-found", "Job not found", 404, f"job {ns.job} no longer exists"))
-        mesh_row = store.get_mesh(None, job["mesh_id"])
         if mesh_row is None:
             return fail(EXIT_INPUT, problem("not-found", "Mesh not found", 404, f"mesh {job['mesh_id']} no longer exists"))
         params = JobParams(**json.loads(job["params"]))

@@ -53,6 +53,9 @@ class Settings:
     webhook_secret : str
         ``whsec_<base64>`` secret for callback signatures; empty means one is
         generated once and kept in ``data_dir/webhook_secret``.
+    auth_cache_s : float
+        How long the API trusts a key lookup, seconds (a revoked key stops
+        working within this time; 0 looks every request up).
     artifact_store : str
         Directory of job artifacts (shared by all machines in distributed
         mode); empty means ``data_dir/jobs``.
@@ -74,6 +77,7 @@ class Settings:
     max_attempts: int = 3
     webhook_secret: str = ""
     artifact_store: str = ""
+    auth_cache_s: float = 5.0
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
@@ -122,6 +126,7 @@ class Settings:
             ("heartbeat_s", self.heartbeat_s > 0, "> 0"),
             ("heartbeat_timeout_s", self.heartbeat_timeout_s > 2 * self.heartbeat_s, "> 2 * heartbeat_s"),
             ("max_attempts", self.max_attempts >= 1, ">= 1"),
+            ("auth_cache_s", self.auth_cache_s >= 0, ">= 0"),
         ]
         for name, ok, want in checks:
             if not ok:

@@ -57,6 +57,21 @@ MEDIA_TYPES = {
 
 EXIT_INPUT = 2  # jobrun: the input or the params were refused (no retry)
 EXIT_ERROR = 1  # jobrun: an unexpected error (no retry; the log is kept)
+EXIT_TRANSIENT = 3  # jobrun: the database was unreachable (re-queued like a crash)
+
+
+def _retrying(fn, *args, patience_s: float = 300.0, **kw):
+    """Call a job-record write, retrying through a database outage (up to ``patience_s``)."""
+    delay, t0 = 0.5, time.monotonic()
+    while True:
+        try:
+            return fn(*args, **kw)
+        except Exception as exc:
+            if time.monotonic() - t0 > patience_s:
+                raise
+            log.warning("database write %s failed (%s); retrying in %.1f s", getattr(fn, "__name__", fn), exc, delay)
+            time.sleep(delay)
+            delay = min(5.0, delay * 2)
 
 
 class Runtime:
@@ -177,7 +192,7 @@ def webhook_secret(settings: Settings) -> str:
     """The ``whsec_`` secret: from the settings, else generated once into the data dir."""
     if settings.webhook_secret:
         return settings.webhook_secret
-    path = os.path.join(settings.data_dir, "webhook_secret")
+    path = os.path.join(settings.artifact_store or settings.data_dir, "webhook_secret")
     try:
         with open(path) as fh:
             return fh.read().strip()
@@ -209,7 +224,15 @@ def sign_webhook(secret: str, msg_id: str, timestamp: int, body: bytes) -> dict[
 
 # ------------------------------------------------------------ supervision
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
-    """preexec: the child gets SIGKILL when its supervising thread's process dies."""
+    """preexec: the child gets SIGKILL when its supervising thread's process dies.
+
+    Job processes also run at a lower priority (nice 10), so CPU-bound jobs do
+    not slow down the API's answers on the same machine.
+    """
+    try:
+        os.nice(10)
+    except OSError:
+        pass
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
@@ -254,7 +277,7 @@ def list_artifacts(out_dir: str, job_id: str) -> list[dict]:
 def supervise(rt: Runtime, job_id: str) -> str:
     """Run one job attempt in a child process; returns the outcome (for logs and tests)."""
     s, store = rt.settings, rt.store
-    claim = store.claim(job_id, rt.worker_id)
+    claim = _retrying(store.claim, job_id, rt.worker_id)
     if claim is None:
         return "not-claimed"
     job_dir = os.path.join(s.jobs_dir, job_id)
@@ -293,14 +316,14 @@ def supervise(rt: Runtime, job_id: str) -> str:
             if cancel:
                 _kill_group(proc)
                 shutil.rmtree(work, ignore_errors=True)
-                store.finish(job_id, claim.lease, "canceled", message="canceled while running")
+                _retrying(store.finish, job_id, claim.lease, "canceled", message="canceled while running")
                 rt.notify(job_id)
                 return "canceled"
         if now - t0 > s.job_timeout_s:
             _kill_group(proc)
             shutil.rmtree(work, ignore_errors=True)
-            store.finish(
-                job_id, claim.lease, "failed",
+            _retrying(
+                store.finish, job_id, claim.lease, "failed",
                 error=problem("time-limit", "Time limit exceeded", 500,
                               f"the job ran longer than the limit of {s.job_timeout_s:g} s and was stopped"),
             )
@@ -311,24 +334,25 @@ def supervise(rt: Runtime, job_id: str) -> str:
         shutil.rmtree(out, ignore_errors=True)
         os.replace(work, out)  # atomic: all artifacts appear at once
         arts = list_artifacts(out, job_id)
-        if store.finish(job_id, claim.lease, "succeeded", artifacts=arts, message="done"):
+        if _retrying(store.finish, job_id, claim.lease, "succeeded", artifacts=arts, message="done"):
             outcome = "succeeded"
         else:  # lost the lease at the last moment; the new owner redoes it
             outcome = "lease-lost"
     elif rc in (EXIT_INPUT, EXIT_ERROR) and os.path.exists(err_path):
         with open(err_path) as fh:
             err = json.load(fh)
-        store.finish(job_id, claim.lease, "failed", error=err, message=err.get("detail", "failed"))
+        _retrying(store.finish, job_id, claim.lease, "failed", error=err, message=err.get("detail", "failed"))
         outcome = "failed"
     else:
-        how = f"signal {-rc}" if rc < 0 else f"exit code {rc}"
+        how = f"signal {-rc}" if rc < 0 else ("database unreachable" if rc == EXIT_TRANSIENT else f"exit code {rc}")
         if claim.attempt < s.max_attempts:
-            store.requeue(job_id, claim.lease, f"re-queued: job process died ({how}), attempt {claim.attempt}/{s.max_attempts}")
+            _retrying(store.requeue, job_id, claim.lease,
+                      f"re-queued: job process died ({how}), attempt {claim.attempt}/{s.max_attempts}")
             rt.enqueue(job_id)
             outcome = "requeued"
         else:
-            store.finish(
-                job_id, claim.lease, "failed",
+            _retrying(
+                store.finish, job_id, claim.lease, "failed",
                 error=problem("worker-died", "Worker died", 500,
                               f"the job process died ({how}) on each of {claim.attempt} attempts"),
             )

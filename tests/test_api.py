@@ -20,7 +20,8 @@ PROBLEM = "application/problem+json"
 
 @pytest.fixture()
 def svc(tmp_path):
-    s = Settings(data_dir=str(tmp_path), max_upload_bytes=3_000_000, max_triangles=100_000, max_active_jobs=3)
+    s = Settings(data_dir=str(tmp_path), max_upload_bytes=3_000_000, max_triangles=100_000, max_active_jobs=3,
+                 auth_cache_s=0)
     rt = Runtime(s)
     _, key_a = rt.store.create_key("a")
     _, key_b = rt.store.create_key("b")
