@@ -100,3 +100,37 @@ def wait_for(client: httpx.Client, job_id: str, statuses=("succeeded", "failed",
 def job_pids(job_id: str) -> list[int]:
     out = subprocess.run(["pgrep", "-f", f"app.jobrun --job {job_id}"], capture_output=True, text=True)
     return [int(p) for p in out.stdout.split()]
+
+
+class WorkerProc:
+    """``heightcut worker`` in its own process group."""
+
+    def __init__(self, data_dir: str, env: dict, threads: int = 1):
+        os.makedirs(data_dir, exist_ok=True)
+        self.data_dir = data_dir
+        self.log = open(os.path.join(data_dir, f"worker-{time.monotonic_ns()}.log"), "ab")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "worker", "--data-dir", data_dir, "--threads", str(threads)],
+            env={**os.environ, **FAST_ENV, **env}, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True,
+        )
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def kill9(self) -> None:
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        self.proc.wait(timeout=10)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
+        self.kill9()
+        self.log.close()
