@@ -36,7 +36,7 @@ after every accepted exact move.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 import multiprocessing as mp
 from typing import Callable
@@ -329,11 +329,27 @@ def run_expansion(
     return RunResult(state.labels, state.energy(), history, sweeps, accepted, restart)
 
 
+_SHARED_PROGRESS = None  # per-restart fractions, shared with forked workers
+
+
+def _init_worker(shared) -> None:
+    global _SHARED_PROGRESS
+    _SHARED_PROGRESS = shared
+
+
 def _restart_job(args):
     problem, seed, r, max_sweeps = args
     rng = np.random.default_rng([seed, r])
     init = greedy_labels(problem, rng if r > 0 else None, jitter=0.3 if r > 0 else 0.0)
-    return run_expansion(problem, init, rng, max_sweeps, restart=r)
+
+    def prog(f, msg):
+        if _SHARED_PROGRESS is not None:
+            _SHARED_PROGRESS[r] = f
+
+    res = run_expansion(problem, init, rng, max_sweeps, prog, restart=r)
+    if _SHARED_PROGRESS is not None:
+        _SHARED_PROGRESS[r] = 1.0
+    return res
 
 
 def minimize(
@@ -367,11 +383,17 @@ def minimize(
             runs.append(run_expansion(problem, init, rng, options.max_sweeps, prog, restart=r))
     else:
         ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-        with ProcessPoolExecutor(max_workers=options.workers, mp_context=ctx) as ex:
+        shared = ctx.Array("d", options.restarts, lock=False)
+        with ProcessPoolExecutor(max_workers=options.workers, mp_context=ctx, initializer=_init_worker,
+                                 initargs=(shared,)) as ex:
             futs = [ex.submit(_restart_job, (problem, options.seed, r, options.max_sweeps)) for r in range(options.restarts)]
-            for n, f in enumerate(futs):
-                runs.append(f.result())
+            pending = set(futs)
+            while pending:
+                _done, pending = wait(pending, timeout=0.5)
                 if progress is not None:
-                    progress("segment", (n + 1) / options.restarts, f"restart {n + 1}/{options.restarts} done")
+                    n_done = options.restarts - len(pending)
+                    progress("segment", float(np.mean(shared[:])),
+                             f"{n_done}/{options.restarts} restarts done")
+            runs = [f.result() for f in futs]
     best = min(runs, key=lambda r: (r.energy.key(), r.restart))
     return ExpansionResult(best=best, runs=runs)
