@@ -58,3 +58,26 @@ def test_bad_input_exit_2_one_line(tmp_path):
     assert r.stderr.count("\n") == 1 and "empty" in r.stderr and "Traceback" not in r.stderr
     r = subprocess.run([sys.executable, "-m", "app.cli", "segment", "--out", str(tmp_path / "o"), "--gamma", "-1"], capture_output=True, text=True)
     assert r.returncode == 2 and "gamma" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_serve_refuses_no_auth_on_public_address(tmp_path, capsys):
+    rc = main(["serve", "--data-dir", str(tmp_path), "--host", "0.0.0.0", "--no-auth"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--no-auth is only allowed on loopback" in err[0]
+
+
+def test_keys_create_list_revoke(tmp_path, capsys):
+    assert main(["keys", "create", "--data-dir", str(tmp_path), "--name", "shop"]) == 0
+    key = capsys.readouterr().out.strip().splitlines()[-1]
+    assert key.startswith("hck_") and len(key) > 40
+    assert main(["keys", "list", "--data-dir", str(tmp_path)]) == 0
+    kid, name, state = capsys.readouterr().out.split("\t")[:3]
+    assert (name, state) == ("shop", "active")
+    from app.db import Store
+    from app.settings import Settings
+
+    store = Store(Settings(data_dir=str(tmp_path)).db_url)
+    assert store.key_owner(key) == kid
+    assert main(["keys", "revoke", kid, "--data-dir", str(tmp_path)]) == 0
+    assert store.key_owner(key) is None
+    assert main(["keys", "revoke", kid, "--data-dir", str(tmp_path)]) == 2  # already revoked
