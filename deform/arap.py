@@ -8,16 +8,25 @@ weights w_jk^t (half the cotangent of the angle opposite edge jk in t):
 minimised by alternation: the global step solves the cotangent Laplacian
 system for the free vertices (factorised once in the constructor); the local
 step sets R_t to the closest rotation of S_t = sum_jk w_jk e_jk e'_jk^T
-(batched SVD, Eq. 10-11) and, where the rotated rest normal would face away
-from the fabrication direction (d . R_t n_t < 0), replaces it by R*_t R_t,
-the shortest rotation turning R_t n_t into the plane orthogonal to d
-(Sec. 6.3, Eq. 15), pushed a small margin past it.
+(Eq. 10-11) and, where the rotated rest normal would face away from the
+fabrication direction (d . R_t n_t < 0), replaces it by R*_t R_t, the
+shortest rotation turning R_t n_t into the plane orthogonal to d (Sec. 6.3,
+Eq. 15), pushed a small margin past it.
+
+The solver's local step is one fused numba kernel over faces (parallel): it
+builds S_t, extracts the rotation by the quaternion iteration of Mueller et
+al. 2016 ("A robust method to extract the rotational part of
+deformations"), warm-started from the previous iteration's rotation, and
+applies the constraint. The SVD formulation (:func:`closest_rotations`,
+:func:`constrain_rotations`) stays as the vectorised reference the tests
+compare it with.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
@@ -38,11 +47,15 @@ class ArapOptions:
     margin : float
         Radians past the plane orthogonal to d that constrained rotations aim
         for, so the least-squares fit lands on the front side (default 0.02).
+    rotation_iterations : int
+        Cap of the per-face quaternion iterations of the rotation extraction
+        (default 40; warm-started, it usually stops after 1-3).
     """
 
     max_iter: int = 30
     tol: float = 1e-5
     margin: float = 0.02
+    rotation_iterations: int = 40
 
 
 @dataclass
@@ -147,6 +160,219 @@ def constrain_rotations(R: np.ndarray, n: np.ndarray, d: np.ndarray, margin: flo
     return R, bad
 
 
+ROT_TOL = 1e-9  # radians: stop the per-face rotation iteration below this step
+
+
+@nb.njit(cache=True, inline="always")
+def _quat_to_rot(q0, q1, q2, q3, R, t):
+    R[t, 0, 0] = 1 - 2 * (q2 * q2 + q3 * q3)
+    R[t, 0, 1] = 2 * (q1 * q2 - q0 * q3)
+    R[t, 0, 2] = 2 * (q1 * q3 + q0 * q2)
+    R[t, 1, 0] = 2 * (q1 * q2 + q0 * q3)
+    R[t, 1, 1] = 1 - 2 * (q1 * q1 + q3 * q3)
+    R[t, 1, 2] = 2 * (q2 * q3 - q0 * q1)
+    R[t, 2, 0] = 2 * (q1 * q3 - q0 * q2)
+    R[t, 2, 1] = 2 * (q2 * q3 + q0 * q1)
+    R[t, 2, 2] = 1 - 2 * (q1 * q1 + q2 * q2)
+
+
+@nb.njit(parallel=True, cache=True)
+def _local_kernel(Vd, J, K, W, Erest, N, d, use_d, margin, max_rot_iter, Q, R, constrained):
+    """Fused local step: S_t, rotation by quaternion iteration (warm start Q), constraint.
+
+    Parameters
+    ----------
+    Vd : (n, 3) float64
+        Current deformed vertices.
+    J, K : (m, 3) int64
+        Edge endpoints opposite each corner; W : (m, 3) float64 their weights.
+    Erest : (m, 3, 3) float64
+        Rest edges [face, edge, xyz].
+    N : (m, 3) float64
+        Rest unit normals.
+    d : (3,) float64, use_d : bool
+        Fabrication direction and whether to constrain.
+    margin : float
+    max_rot_iter : int
+    Q : (m, 4) float64
+        Unit quaternions (w, x, y, z), warm start; updated in place.
+    R : (m, 3, 3) float64
+        Output rotations.
+    constrained : (m,) bool
+        Output: faces whose rotation was constrained.
+
+    Notes
+    -----
+    No heap allocation per face: everything is scalar locals.
+    """
+    m = J.shape[0]
+    for t in nb.prange(m):
+        # A = sum_e w e' e^T (deformed times rest^T); the rotation maximises tr(R^T A)
+        a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+        for i in range(3):
+            w = W[t, i]
+            j, k = J[t, i], K[t, i]
+            e0 = w * (Vd[j, 0] - Vd[k, 0])
+            e1 = w * (Vd[j, 1] - Vd[k, 1])
+            e2 = w * (Vd[j, 2] - Vd[k, 2])
+            r0, r1, r2 = Erest[t, i, 0], Erest[t, i, 1], Erest[t, i, 2]
+            a00 += e0 * r0
+            a01 += e0 * r1
+            a02 += e0 * r2
+            a10 += e1 * r0
+            a11 += e1 * r1
+            a12 += e1 * r2
+            a20 += e2 * r0
+            a21 += e2 * r1
+            a22 += e2 * r2
+        # A has rank 2 for a triangle; adding s n' n^T (deformed normal times rest
+        # normal) keeps the maximiser (it already maps n to n') and makes every
+        # axis converge at a similar rate.
+        u0 = Vd[J[t, 1], 0] - Vd[K[t, 1], 0]
+        u1 = Vd[J[t, 1], 1] - Vd[K[t, 1], 1]
+        u2 = Vd[J[t, 1], 2] - Vd[K[t, 1], 2]
+        v0 = Vd[J[t, 2], 0] - Vd[K[t, 2], 0]
+        v1 = Vd[J[t, 2], 1] - Vd[K[t, 2], 1]
+        v2 = Vd[J[t, 2], 2] - Vd[K[t, 2], 2]
+        c0, c1, c2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+        cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        if cn > 0:
+            sc = np.sqrt(0.5 * (a00 * a00 + a01 * a01 + a02 * a02 + a10 * a10 + a11 * a11 + a12 * a12
+                                + a20 * a20 + a21 * a21 + a22 * a22)) / cn
+            # (v2 - v0) x (v0 - v1) = (v1 - v0) x (v2 - v0): the same orientation as N
+            c0, c1, c2 = sc * c0, sc * c1, sc * c2
+            n0, n1, n2 = N[t, 0], N[t, 1], N[t, 2]
+            a00 += c0 * n0
+            a01 += c0 * n1
+            a02 += c0 * n2
+            a10 += c1 * n0
+            a11 += c1 * n1
+            a12 += c1 * n2
+            a20 += c2 * n0
+            a21 += c2 * n1
+            a22 += c2 * n2
+        q0, q1, q2, q3 = Q[t, 0], Q[t, 1], Q[t, 2], Q[t, 3]
+        for _ in range(max_rot_iter):
+            # rotation columns c0, c1, c2 of R(q)
+            x00 = 1 - 2 * (q2 * q2 + q3 * q3)
+            x10 = 2 * (q1 * q2 + q0 * q3)
+            x20 = 2 * (q1 * q3 - q0 * q2)
+            x01 = 2 * (q1 * q2 - q0 * q3)
+            x11 = 1 - 2 * (q1 * q1 + q3 * q3)
+            x21 = 2 * (q2 * q3 + q0 * q1)
+            x02 = 2 * (q1 * q3 + q0 * q2)
+            x12 = 2 * (q2 * q3 - q0 * q1)
+            x22 = 1 - 2 * (q1 * q1 + q2 * q2)
+            # M = A R^T; gradient g = vee(M - M^T) (= sum_c r_c x a_c), Hessian
+            # H = tr(M) I - sym(M). Newton step H^-1 g where H is positive
+            # definite (always near the optimum), else the step g / |tr M| of
+            # Mueller et al.; either way q <- exp(omega) q.
+            m00 = a00 * x00 + a01 * x01 + a02 * x02
+            m01 = a00 * x10 + a01 * x11 + a02 * x12
+            m02 = a00 * x20 + a01 * x21 + a02 * x22
+            m10 = a10 * x00 + a11 * x01 + a12 * x02
+            m11 = a10 * x10 + a11 * x11 + a12 * x12
+            m12 = a10 * x20 + a11 * x21 + a12 * x22
+            m20 = a20 * x00 + a21 * x01 + a22 * x02
+            m21 = a20 * x10 + a21 * x11 + a22 * x12
+            m22 = a20 * x20 + a21 * x21 + a22 * x22
+            gx, gy, gz = m21 - m12, m02 - m20, m10 - m01
+            tr = m00 + m11 + m22
+            h00, h11, h22 = tr - m00, tr - m11, tr - m22
+            h01, h02, h12 = -0.5 * (m01 + m10), -0.5 * (m02 + m20), -0.5 * (m12 + m21)
+            # Cramer's rule via the adjugate of the symmetric H
+            c00 = h11 * h22 - h12 * h12
+            c01 = h02 * h12 - h01 * h22
+            c02 = h01 * h12 - h02 * h11
+            det = h00 * c00 + h01 * c01 + h02 * c02
+            scale = abs(tr) + 1e-300
+            if h00 > 0 and h00 * h11 - h01 * h01 > 0 and det > 1e-12 * scale * scale * scale:
+                c11 = h00 * h22 - h02 * h02
+                c12 = h01 * h02 - h00 * h12
+                c22 = h00 * h11 - h01 * h01
+                ox = (c00 * gx + c01 * gy + c02 * gz) / det
+                oy = (c01 * gx + c11 * gy + c12 * gz) / det
+                oz = (c02 * gx + c12 * gy + c22 * gz) / det
+            else:
+                ox, oy, oz = gx / scale, gy / scale, gz / scale
+            wn = np.sqrt(ox * ox + oy * oy + oz * oz)
+            if wn > 1.0:  # trust region: at most one radian per step
+                ox, oy, oz, wn = ox / wn, oy / wn, oz / wn, 1.0
+            if wn < ROT_TOL:
+                break
+            h = 0.5 * wn
+            sh = np.sin(h) / wn
+            p0, p1, p2, p3 = np.cos(h), ox * sh, oy * sh, oz * sh
+            n0 = p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3
+            n1 = p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2
+            n2 = p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1
+            n3 = p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0
+            nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
+            q0, q1, q2, q3 = n0 / nn, n1 / nn, n2 / nn, n3 / nn
+        Q[t, 0], Q[t, 1], Q[t, 2], Q[t, 3] = q0, q1, q2, q3
+        _quat_to_rot(q0, q1, q2, q3, R, t)
+        constrained[t] = False
+        if use_d:
+            nx = R[t, 0, 0] * N[t, 0] + R[t, 0, 1] * N[t, 1] + R[t, 0, 2] * N[t, 2]
+            ny = R[t, 1, 0] * N[t, 0] + R[t, 1, 1] * N[t, 1] + R[t, 1, 2] * N[t, 2]
+            nz = R[t, 2, 0] * N[t, 0] + R[t, 2, 1] * N[t, 1] + R[t, 2, 2] * N[t, 2]
+            s = nx * d[0] + ny * d[1] + nz * d[2]
+            if s < 0:
+                constrained[t] = True
+                # axis k = n' x d (unit); n' = -d exactly: any axis orthogonal to d
+                kx, ky, kz = ny * d[2] - nz * d[1], nz * d[0] - nx * d[2], nx * d[1] - ny * d[0]
+                kn = np.sqrt(kx * kx + ky * ky + kz * kz)
+                if kn <= 1e-12:
+                    if abs(d[0]) < 0.9:
+                        kx, ky, kz = 0.0, d[2], -d[1]
+                    else:
+                        kx, ky, kz = -d[2], 0.0, d[0]
+                    kn = np.sqrt(kx * kx + ky * ky + kz * kz)
+                kx, ky, kz = kx / kn, ky / kn, kz / kn
+                th = np.arcsin(min(1.0, -s)) + margin
+                # R* as a quaternion (cos th/2, sin th/2 k); R <- R* R, i.e. q <- r q
+                hs = np.sin(0.5 * th)
+                r0, r1, r2, r3 = np.cos(0.5 * th), kx * hs, ky * hs, kz * hs
+                c0 = r0 * q0 - r1 * q1 - r2 * q2 - r3 * q3
+                c1 = r0 * q1 + r1 * q0 + r2 * q3 - r3 * q2
+                c2 = r0 * q2 - r1 * q3 + r2 * q0 + r3 * q1
+                c3 = r0 * q3 + r1 * q2 - r2 * q1 + r3 * q0
+                _quat_to_rot(c0, c1, c2, c3, R, t)
+
+
+@nb.njit(parallel=True, cache=True)
+def _energy_kernel(Vd, J, K, W, Erest, R):
+    m = J.shape[0]
+    out = np.zeros(m)
+    for t in nb.prange(m):
+        acc = 0.0
+        for i in range(3):
+            j, k = J[t, i], K[t, i]
+            for a in range(3):
+                r = Vd[j, a] - Vd[k, a]
+                for b in range(3):
+                    r -= R[t, a, b] * Erest[t, i, b]
+                acc += W[t, i] * r * r
+        out[t] = acc
+    return out.sum()
+
+
+@nb.njit(cache=True)
+def _rhs_kernel(R, W, Erest, J, K, n):
+    """b_v = sum over edges (v = j: +, v = k: -) of w R e; sequential scatter."""
+    b = np.zeros((n, 3))
+    m = J.shape[0]
+    for t in range(m):
+        for i in range(3):
+            w = W[t, i]
+            j, k = J[t, i], K[t, i]
+            for a in range(3):
+                v = w * (R[t, a, 0] * Erest[t, i, 0] + R[t, a, 1] * Erest[t, i, 1] + R[t, a, 2] * Erest[t, i, 2])
+                b[j, a] += v
+                b[k, a] -= v
+    return b
+
+
 class ArapSolver:
     """Precompute of the per-face ARAP system for one mesh and fixed set.
 
@@ -196,7 +422,13 @@ class ArapSolver:
         self.fixed_idx = np.flatnonzero(fixed)
         # tiny diagonal shift guards against free components that touch no fixed vertex
         reg = 1e-12 * (abs(self.L_ff.diagonal()).mean() if len(fi) else 1.0)
-        self._lu = splu((self.L_ff + reg * sp.eye(len(fi), format="csc")).tocsc()) if len(fi) else None
+        # symmetric matrix: a symmetric fill-reducing ordering (MMD on A^T + A)
+        # gives sparser factors, hence faster solves, than the default COLAMD
+        self._lu = (
+            splu((self.L_ff + reg * sp.eye(len(fi), format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                 options={"SymmetricMode": True})
+            if len(fi) else None
+        )
 
     def energy(self, Vd: np.ndarray, R: np.ndarray) -> float:
         """Eq. 13 for deformed vertices Vd (n, 3) and rotations R (m, 3, 3)."""
@@ -222,6 +454,16 @@ class ArapSolver:
         if self._lu is not None:
             rhs = b[self.free] - self.L_fc @ targets[self.fixed_idx]
             Vd[self.free] = self._lu.solve(rhs)
+        return Vd
+
+    def global_step_fast(self, R: np.ndarray, targets: np.ndarray, fixed_term: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`global_step` with the right-hand side assembled by a numba scatter."""
+        b = _rhs_kernel(R, self.W, self.Erest, self.J, self.K, len(self.V))
+        Vd = targets.copy()
+        if self._lu is not None:
+            if fixed_term is None:
+                fixed_term = self.L_fc @ targets[self.fixed_idx]
+            Vd[self.free] = self._lu.solve(b[self.free] - fixed_term)
         return Vd
 
     def solve(
@@ -250,15 +492,20 @@ class ArapSolver:
         Vd[self.fixed] = targets[self.fixed]
         d = None if direction is None else np.asarray(direction, dtype=np.float64) / np.linalg.norm(direction)
         hist: list[float] = []
-        constrained = np.zeros(len(self.F), dtype=bool)
+        m = len(self.F)
+        constrained = np.zeros(m, dtype=bool)
+        Q = np.zeros((m, 4))
+        Q[:, 0] = 1.0  # warm start of the rotation extraction: identity, then the previous iterate
+        R = np.empty((m, 3, 3))
+        dd = np.zeros(3) if d is None else d
+        fixed_term = self.L_fc @ targets[self.fixed_idx] if self._lu is not None else None
         it = 0
         for it in range(1, options.max_iter + 1):
-            R = self.local_step(Vd)
-            if d is not None:
-                R, constrained = constrain_rotations(R, self.N, d, options.margin)
-            Vd = self.global_step(R, targets)
+            _local_kernel(Vd, self.J, self.K, self.W, self.Erest, self.N, dd, d is not None, options.margin,
+                          options.rotation_iterations, Q, R, constrained)
+            Vd = self.global_step_fast(R, targets, fixed_term)
             # energy at the new vertices with the rotations that produced them
-            e = self.energy(Vd, R)
+            e = float(_energy_kernel(Vd, self.J, self.K, self.W, self.Erest, R))
             hist.append(e)
             if len(hist) > 1 and abs(hist[-2] - e) <= options.tol * max(hist[-2], 1e-30):
                 break

@@ -106,3 +106,31 @@ def test_closest_rotation_and_constraint():
     assert np.all(out > 0)  # every rotated normal now faces d
     np.testing.assert_allclose(R2[~c], R[~c])  # unconstrained faces untouched
     assert c.any()
+
+
+def test_fused_local_step_matches_svd_reference():
+    """The numba local step (Newton on quaternions, warm start) equals SVD + constraint."""
+    from deform.arap import _local_kernel
+
+    rng = np.random.default_rng(1)
+    V, F = height_grid(12)
+    fixed = np.zeros(len(V), bool)
+    solver = ArapSolver(V, F, fixed)
+    # a strongly deformed state: the grid bent about y by up to ~170 degrees, plus noise
+    th = 3.0 * (V[:, 0] - V[:, 0].min()) / np.ptp(V[:, 0])
+    Vd = np.stack([np.sin(th) * 0.3 + V[:, 2] * np.sin(th), V[:, 1], np.cos(th) * 0.3 + V[:, 2] * np.cos(th)], 1)
+    Vd += 0.005 * rng.normal(size=V.shape)
+    Ed = Vd[solver.J] - Vd[solver.K]
+    S = (solver.W[..., None] * solver.Erest).transpose(0, 2, 1) @ Ed
+    R_ref = closest_rotations(S)
+    R_ref_c, c_ref = constrain_rotations(R_ref, solver.N, D, 0.02)
+    m = len(F)
+    for warm in (False, True):
+        Q = np.tile([1.0, 0, 0, 0], (m, 1))
+        R = np.empty((m, 3, 3))
+        c = np.zeros(m, bool)
+        for _ in range(2 if warm else 1):  # warm: second call starts from the first's quaternions
+            _local_kernel(Vd, solver.J, solver.K, solver.W, solver.Erest, solver.N, D, True, 0.02, 40, Q, R, c)
+        np.testing.assert_allclose(R, R_ref_c, atol=1e-7)
+        np.testing.assert_array_equal(c, c_ref)
+    assert c_ref.any() and (~c_ref).any()
