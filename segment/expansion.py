@@ -27,7 +27,7 @@ raise it is rejected, so the energy never rises between accepted moves.
 
 A start with violated hard terms (a greedy cover rarely is feasible) is
 first improved in warm-up phases where the hard terms cost a finite amount
-that grows tenfold per phase (notes: "run the first sweep with the hard
+that grows tenfold per phase, up to ten label costs (notes: "run the first sweep with the hard
 terms softened and raise them afterwards"); the exact, monotone phase
 follows. The history records the exact energy after each warm-up phase and
 after every accepted exact move.
@@ -39,7 +39,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 import multiprocessing as mp
-from typing import Callable
+from typing import Callable, Literal
 
 import maxflow
 import numpy as np
@@ -63,12 +63,35 @@ class ExpansionOptions:
         Processes for restarts (default 2).
     seed : int
         Base seed; restart r uses ``default_rng([seed, r])``.
+    strategy : {"auto", "multilevel", "flat"}
+        multilevel: alternate restarts start from the fine greedy cover or
+        from expansion on clusters of about ``cluster_size`` faces
+        (:mod:`segment.coarse`), then refinement sweeps restricted to faces
+        within ``band_rings`` rings of a seam; flat: plain full-resolution
+        expansion; auto (default): flat while faces x labels is at most
+        ``auto_threshold``, else multilevel. Flat reaches fewer hard
+        violations on small problems; multilevel is about ten times faster
+        (bench/bench_expansion.py).
+    cluster_size : int
+        Faces per cluster at most (default 48).
+    band_rings : int
+        Width of the refinement band around seams, in face rings (default 4).
     """
 
     restarts: int = 4
     max_sweeps: int = 8
     workers: int = 2
     seed: int = 0
+    strategy: Literal["auto", "multilevel", "flat"] = "auto"
+    cluster_size: int = 48
+    band_rings: int = 4
+    auto_threshold: float = 3e7
+
+    def resolve(self, problem) -> str:
+        """The strategy used on ``problem`` ("flat" or "multilevel")."""
+        if self.strategy != "auto":
+            return self.strategy
+        return "flat" if problem.m * problem.L <= self.auto_threshold else "multilevel"
 
 
 @dataclass
@@ -182,11 +205,13 @@ class _State:
         return int(hard.sum()), float(self.p.length[e[s]][~hard].sum())
 
 
-def expansion_move(state: _State, alpha: int, soft: float | None = None) -> bool:
+def expansion_move(state: _State, alpha: int, soft: float | None = None, candidates: np.ndarray | None = None) -> bool:
     """Try one alpha-expansion; apply it if it lowers the exact energy.
 
     With ``soft`` set, hard terms cost ``soft`` each instead of infinity
     (the warm-up phases) and acceptance compares that softened energy.
+    ``candidates`` (faces of alpha's set) restricts the move to those faces
+    (refinement near seams); default all of alpha's face set.
 
     Returns
     -------
@@ -195,7 +220,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None) -> bool
     """
     p = state.p
     labels = state.labels
-    fa = p.facesets.faces_of(alpha)
+    fa = p.facesets.faces_of(alpha) if candidates is None else candidates
     movers = fa[labels[fa] != alpha]
     if len(movers) == 0:
         return False
@@ -288,6 +313,45 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None) -> bool
     return False
 
 
+def _grow_band(problem, band: np.ndarray, rings: int) -> np.ndarray:
+    for _ in range(rings):
+        grow = band.copy()
+        grow[problem.ej[band[problem.ei]]] = True
+        grow[problem.ei[band[problem.ej]]] = True
+        band = grow
+    return band
+
+
+def seam_band(problem: SegmentationProblem, labels: np.ndarray, rings: int) -> np.ndarray:
+    """(m,) bool: faces within ``rings`` dual-graph rings of a seam edge, and
+    within ``16 * rings`` rings of a seam edge that violates a hard term (fixing
+    those may need the seam to move further)."""
+    seam = np.flatnonzero(labels[problem.ei] != labels[problem.ej])
+    band = np.zeros(problem.m, dtype=bool)
+    band[problem.ei[seam]] = True
+    band[problem.ej[seam]] = True
+    band = _grow_band(problem, band, rings)
+    hard = seam[problem.pairwise_hard(seam, labels[problem.ei[seam]], labels[problem.ej[seam]])]
+    if len(hard):
+        hb = np.zeros(problem.m, dtype=bool)
+        hb[problem.ei[hard]] = True
+        hb[problem.ej[hard]] = True
+        band |= _grow_band(problem, hb, 16 * rings)
+    return band
+
+
+def _band_candidates(problem: SegmentationProblem, band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CSR (label -> band faces that may take it) from the per-face label lists."""
+    faces = np.flatnonzero(band)
+    lens = problem.face_indptr[faces + 1] - problem.face_indptr[faces]
+    labs = _gather(problem.face_indptr, problem.face_labels, faces)
+    owner = np.repeat(faces, lens)
+    o = np.argsort(labs, kind="stable")
+    indptr = np.zeros(problem.L + 1, dtype=np.int64)
+    np.cumsum(np.bincount(labs, minlength=problem.L), out=indptr[1:])
+    return indptr, owner[o]
+
+
 def run_expansion(
     problem: SegmentationProblem,
     labels0: np.ndarray,
@@ -295,8 +359,13 @@ def run_expansion(
     max_sweeps: int,
     progress: Callable[[float, str], None] | None = None,
     restart: int = 0,
+    band_rings: int | None = None,
 ) -> RunResult:
-    """One alpha-expansion run from ``labels0`` with random label orders per sweep."""
+    """One alpha-expansion run from ``labels0`` with random label orders per sweep.
+
+    With ``band_rings`` set, every sweep only moves faces within that many
+    rings of a seam of the labeling at the sweep's start (refinement).
+    """
     state = _State(problem, labels0)
     history = [state.key()]
     accepted = 0
@@ -304,7 +373,16 @@ def run_expansion(
     # Warm-up: while hard terms are violated, sweep with them softened to a
     # finite cost that grows tenfold per phase; then the exact energy.
     base = max(0.01 * problem.options.label_cost, 10.0 * float(np.median(problem.length)))
-    phases: list[float | None] = [base, 10 * base, 100 * base] if state.hard else []
+    # the last soft phase makes a violation dearer than a label, so the exact
+    # phase does not start from a labeling that saved labels by breaking seams
+    top = max(1000 * base, 10 * problem.options.label_cost)
+    phases: list[float | None] = []
+    if state.hard:
+        c = base
+        while c < top:
+            phases.append(c)
+            c *= 10
+        phases.append(top)
     phases.append(None)
     n_total = max_sweeps + len(phases) - 1
     for soft in phases:
@@ -314,8 +392,18 @@ def run_expansion(
             sweeps += 1
             changed = False
             order = rng.permutation(problem.L)
+            cand = None
+            if band_rings is not None:
+                cand = _band_candidates(problem, seam_band(problem, state.labels, band_rings))
             for t, alpha in enumerate(order):
-                if expansion_move(state, int(alpha), soft):
+                if cand is not None:
+                    faces = cand[1][cand[0][alpha] : cand[0][alpha + 1]]
+                    if len(faces) == 0:
+                        continue
+                    moved = expansion_move(state, int(alpha), soft, faces)
+                else:
+                    moved = expansion_move(state, int(alpha), soft)
+                if moved:
                     accepted += 1
                     changed = True
                     if soft is None:
@@ -337,16 +425,62 @@ def _init_worker(shared) -> None:
     _SHARED_PROGRESS = shared
 
 
+def multilevel_run(
+    problem: SegmentationProblem,
+    options: "ExpansionOptions",
+    rng: np.random.Generator,
+    restart: int,
+    progress: Callable[[float, str], None] | None = None,
+    labels0: np.ndarray | None = None,
+) -> RunResult:
+    """One restart: a start labeling, then refinement near its seams.
+
+    Even restarts start from the fine greedy cover (jittered after restart
+    0), odd ones from expansion on the coarse cluster graph: the greedy cover
+    finds the ideal decompositions of simple shapes (two hemispheres of a
+    sphere) that clusters straddling their boundary cannot express, the
+    coarse level explores globally at a fraction of the cost. The coarse
+    energies are exact fine energies (see :mod:`segment.coarse`), so the
+    concatenated history is monotone like a flat run's. With ``labels0`` (a
+    previous labeling) refinement starts from it.
+    """
+    from segment.coarse import CoarseProblem, cluster_faces
+
+    jitter = 0.3 if restart > 0 else 0.0
+    hist: list = []
+    sweeps = accepted = 0
+
+    def sub(lo, hi):
+        return None if progress is None else (lambda f, msg: progress(lo + (hi - lo) * f, msg))
+
+    if labels0 is None and restart % 2 == 0:
+        labels0 = greedy_labels(problem, rng if restart > 0 else None, jitter)
+    elif labels0 is None:
+        coarse = CoarseProblem(problem, cluster_faces(problem, options.cluster_size))
+        init_c = greedy_labels(coarse, rng if restart > 0 else None, jitter)
+        rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart)
+        labels0 = coarse.expand(rc.labels)
+        hist, sweeps, accepted = list(rc.history), rc.sweeps, rc.accepted
+    rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 1.0), restart, band_rings=options.band_rings)
+    return RunResult(rf.labels, rf.energy, hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted, restart)
+
+
+def _one_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
+    rng = np.random.default_rng([options.seed, r])
+    if options.resolve(problem) == "multilevel":
+        return multilevel_run(problem, options, rng, r, progress, labels0)
+    init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
+    return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r)
+
+
 def _restart_job(args):
-    problem, seed, r, max_sweeps = args
-    rng = np.random.default_rng([seed, r])
-    init = greedy_labels(problem, rng if r > 0 else None, jitter=0.3 if r > 0 else 0.0)
+    problem, options, r = args
 
     def prog(f, msg):
         if _SHARED_PROGRESS is not None:
             _SHARED_PROGRESS[r] = f
 
-    res = run_expansion(problem, init, rng, max_sweeps, prog, restart=r)
+    res = _one_restart(problem, options, r, prog)
     if _SHARED_PROGRESS is not None:
         _SHARED_PROGRESS[r] = 1.0
     return res
@@ -373,20 +507,18 @@ def minimize(
     runs: list[RunResult] = []
     if labels0 is not None or options.workers <= 1 or options.restarts == 1:
         for r in range(options.restarts):
-            rng = np.random.default_rng([options.seed, r])
-            init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
 
             def prog(f, msg, r=r):
                 if progress is not None:
                     progress("segment", (r + f) / options.restarts, f"restart {r + 1}/{options.restarts}: {msg}")
 
-            runs.append(run_expansion(problem, init, rng, options.max_sweeps, prog, restart=r))
+            runs.append(_one_restart(problem, options, r, prog, labels0))
     else:
         ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
         shared = ctx.Array("d", options.restarts, lock=False)
         with ProcessPoolExecutor(max_workers=options.workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(shared,)) as ex:
-            futs = [ex.submit(_restart_job, (problem, options.seed, r, options.max_sweeps)) for r in range(options.restarts)]
+            futs = [ex.submit(_restart_job, (problem, options, r)) for r in range(options.restarts)]
             pending = set(futs)
             while pending:
                 _done, pending = wait(pending, timeout=0.5)

@@ -141,3 +141,36 @@ def test_energy_never_rises(sphere):
         assert k1 < k0  # lexicographic (violations, energy): strictly down per accepted move
     assert r.energy.key()[0] == p.energy(r.labels).key()[0]
     assert r.energy.key()[1] == pytest.approx(p.energy(r.labels).key()[1])
+
+
+def test_multilevel_sphere_two_pieces_and_monotone(sphere):
+    """Multilevel: restart 0 (greedy start) finds the two hemispheres, restart 1
+    (coarse clusters) is valid; every run's energy history never rises."""
+    V, F = sphere
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=60)), rng=np.random.default_rng(0))
+    seg = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=2, workers=1, strategy="multilevel"))
+    assert seg.n_segments == 2 and seg.violations.count == 0
+    _assert_valid(F, fs, seg)
+
+
+def test_coarse_energy_is_fine_energy_and_clusters_valid():
+    from app.meshio import load_mesh
+    from segment.coarse import CoarseProblem, cluster_faces
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)))
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    cl = cluster_faces(p, size=32)
+    assert 0 < cl.n < p.m and np.bincount(cl.of_face).max() <= 32
+    cp = CoarseProblem(p, cl)
+    # every cluster may take every label of its set, and only labels all its faces may take
+    for lab in range(0, p.L, max(1, p.L // 25)):
+        clusters = cp.facesets.faces_of(lab)
+        faces = np.flatnonzero(np.isin(cl.of_face, clusters))
+        assert np.isin(faces, fs.faces_of(lab)).all()
+    rng = np.random.default_rng(2)
+    init = greedy_labels(cp, rng, 0.3)
+    r = run_expansion(cp, init, rng, max_sweeps=3)
+    fine = cp.expand(r.labels)
+    assert p.energy(fine) == r.energy  # coarse energies are exact fine energies

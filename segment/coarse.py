@@ -1,0 +1,186 @@
+"""Coarse graph of face clusters for multilevel alpha-expansion (Sec. 5.2, made fast).
+
+Full-resolution expansion on a 400k-face mesh with hundreds of labels costs a
+minute per sweep. The optimizer therefore first runs expansion on clusters of
+about ``size`` adjacent faces and then refines on the faces near the seams
+(:mod:`segment.expansion`).
+
+A cluster may take label l only if every one of its faces may (its label set
+is the intersection of its faces' label sets), so every coarse labeling is a
+valid fine labeling. Clusters grow by breadth-first search from seeds and
+accept a neighbour only while the intersection keeps at least ``keep`` of its
+labels (and never becomes empty). The coarse problem's edges are the fine dual
+edges between different clusters, with the fine pairwise terms, so the
+energy of a coarse labeling is exactly the fine energy of its expansion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from segment.energy import Energy, SegmentationProblem
+from segment.facesets import FaceSets
+
+
+@nb.njit(cache=True)
+def _grow(m, L, fe_indptr, fe, ei, ej, face_indptr, face_labels, order, size, keep):
+    cluster = np.full(m, -1, dtype=np.int64)
+    stamp = np.full(L, -1, dtype=np.int64)
+    tmp = np.full(L, -1, dtype=np.int64)
+    inter = np.empty(L, dtype=np.int64)
+    queue = np.empty(m, dtype=np.int64)
+    ncl = 0
+    for seed in order:
+        if cluster[seed] >= 0:
+            continue
+        cid = ncl
+        ncl += 1
+        cnt = 0
+        for p in range(face_indptr[seed], face_indptr[seed + 1]):
+            lab = face_labels[p]
+            stamp[lab] = cid
+            inter[cnt] = lab
+            cnt += 1
+        cluster[seed] = cid
+        head, tail, n_in = 0, 1, 1
+        queue[0] = seed
+        while head < tail and n_in < size:
+            f = queue[head]
+            head += 1
+            for q in range(fe_indptr[f], fe_indptr[f + 1]):
+                e = fe[q]
+                g = ej[e] if ei[e] == f else ei[e]
+                if cluster[g] >= 0:
+                    continue
+                common = 0
+                for p in range(face_indptr[g], face_indptr[g + 1]):
+                    if stamp[face_labels[p]] == cid:
+                        common += 1
+                if common == 0 or common < keep * cnt:
+                    continue
+                for p in range(face_indptr[g], face_indptr[g + 1]):
+                    tmp[face_labels[p]] = cid
+                k = 0
+                for r in range(cnt):
+                    lab = inter[r]
+                    if tmp[lab] == cid:
+                        inter[k] = lab
+                        k += 1
+                    else:
+                        stamp[lab] = -1
+                cnt = k
+                for p in range(face_indptr[g], face_indptr[g + 1]):
+                    tmp[face_labels[p]] = -1
+                cluster[g] = cid
+                queue[tail] = g
+                tail += 1
+                n_in += 1
+                if n_in >= size:
+                    break
+        for r in range(cnt):
+            stamp[inter[r]] = -1
+    return cluster, ncl
+
+
+@dataclass(frozen=True)
+class Clusters:
+    """Face clusters.
+
+    Attributes
+    ----------
+    of_face : (m,) int64
+        Cluster id per face, in [0, n).
+    n : int
+    """
+
+    of_face: np.ndarray
+    n: int
+
+
+def cluster_faces(problem: SegmentationProblem, size: int = 48, keep: float = 0.5) -> Clusters:
+    """Grow clusters of about ``size`` faces whose label sets stay large.
+
+    Parameters
+    ----------
+    problem : SegmentationProblem
+    size : int
+        Faces per cluster at most.
+    keep : float
+        A neighbour joins only if the intersection keeps at least this
+        fraction of its labels.
+    """
+    order = np.arange(problem.m, dtype=np.int64)
+    of_face, n = _grow(problem.m, problem.L, problem.fe_indptr, problem.fe, problem.ei, problem.ej,
+                       problem.face_indptr, problem.face_labels, order, int(size), float(keep))
+    return Clusters(of_face, int(n))
+
+
+class CoarseProblem:
+    """The segmentation problem on clusters (same interface as the fine one for expansion).
+
+    Parameters
+    ----------
+    fine : SegmentationProblem
+    clusters : Clusters
+    """
+
+    def __init__(self, fine: SegmentationProblem, clusters: Clusters):
+        c = clusters.of_face
+        self.fine, self.clusters = fine, clusters
+        self.options, self.L, self.D, self.big = fine.options, fine.L, fine.D, fine.big
+        self.m = clusters.n
+        cross = c[fine.ei] != c[fine.ej]
+        self.fine_e = np.flatnonzero(cross)
+        self.ei, self.ej = c[fine.ei[self.fine_e]], c[fine.ej[self.fine_e]]
+        self.length = fine.length[self.fine_e]
+        self.face_area = np.bincount(c, weights=fine.face_area, minlength=self.m)
+        both = np.concatenate([self.ei, self.ej])
+        eid = np.concatenate([np.arange(len(self.ei)), np.arange(len(self.ei))])
+        o = np.argsort(both, kind="stable")
+        self.fe_indptr = np.zeros(self.m + 1, dtype=np.int64)
+        np.cumsum(np.bincount(both, minlength=self.m), out=self.fe_indptr[1:])
+        self.fe = eid[o]
+        # label sets of clusters: (cluster, label) pairs present in all its faces
+        owner = np.repeat(np.arange(fine.m), np.diff(fine.face_indptr))
+        key = c[owner] * self.L + fine.face_labels
+        uk, cnt = np.unique(key, return_counts=True)
+        size = np.bincount(c, minlength=self.m)
+        full = cnt == size[uk // self.L]
+        ck, lab = uk[full] // self.L, uk[full] % self.L
+        # a cluster counts as marked for l if any of its faces is (greedy scoring only)
+        mk = np.zeros(len(uk), dtype=bool)
+        np.logical_or.at(mk, np.searchsorted(uk, key), fine.face_label_marked)
+        mk = mk[full]
+        order = np.lexsort((ck, lab))
+        indptr = np.zeros(self.L + 1, dtype=np.int64)
+        np.cumsum(np.bincount(lab, minlength=self.L), out=indptr[1:])
+        fs = fine.facesets
+        self.facesets = FaceSets(
+            directions=fs.directions, direction_index=fs.direction_index, sampled=fs.sampled,
+            members_indptr=indptr, members=ck[order], marked=mk[order],
+            **{k: getattr(fs, k) for k in _extra_fields(fs)},
+        )
+
+    def pairwise_hard(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return self.fine.pairwise_hard(self.fine_e[e], a, b)
+
+    def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray, hard_cost: float | None = None) -> np.ndarray:
+        return self.fine.pairwise(self.fine_e[e], a, b, hard_cost)
+
+    def energy(self, labels: np.ndarray) -> Energy:
+        """Exact fine energy of the expanded labeling."""
+        return self.fine.energy(labels[self.clusters.of_face])
+
+    def expand(self, labels: np.ndarray) -> np.ndarray:
+        """(m_fine,) int64 labels of the faces."""
+        return labels[self.clusters.of_face]
+
+
+def _extra_fields(fs: FaceSets) -> list[str]:
+    import dataclasses
+
+    base = {"directions", "direction_index", "sampled", "members_indptr", "members", "marked"}
+    return [f.name for f in dataclasses.fields(fs) if f.name not in base]
