@@ -40,6 +40,7 @@ def main():
         dfm = deform_segments(V, F, seg.segment_of_face, seg.seg_direction, ArapOptions())
         rows.append({
             "gamma": gamma,
+            "face_sets": fs.n_labels,
             "segmentation_residual": seg.energy.seam,
             "hard_violations": seg.energy.hard_violations,
             "pieces": seg.n_segments,
@@ -63,7 +64,10 @@ def main():
         ax[1].set_xlabel("gamma")
         ax[1].set_ylabel("ARAP residual")
         fig.tight_layout()
-        fig.savefig(os.path.join(os.path.dirname(__file__), "out", "gamma.png"), dpi=100)
+        name = os.path.splitext(os.path.basename(a.mesh))[0]
+        fig.suptitle(f"{name}, {a.directions} directions")
+        fig.tight_layout()
+        fig.savefig(os.path.join(os.path.dirname(__file__), "out", f"gamma-{name}.png"), dpi=100)
     except ImportError:
         pass
     print(json.dumps({"mesh": os.path.basename(a.mesh), "rows": rows}, indent=1))

@@ -29,7 +29,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components as _cc
 
 from segment.directions import DirectionOptions, sample_directions
-from segment.geometry import TOL, FaceGraph, face_graph, face_normals_areas
+from segment.geometry import TOL, FaceGraph, face_graph, face_normals_areas, projection_frame
 from segment.occlusion import occlusion_marks
 
 Progress = Callable[[str, float, str], None]
@@ -160,6 +160,7 @@ def direction_face_sets(
     m = len(F)
     s = N @ d
     front = s >= -TOL.front_dot
+    uv = V @ projection_frame(d).T if marks else None  # once per direction, shared by its sets
     same = front[g.dual_i] == front[g.dual_j]
     mm = sp.csr_matrix(
         (np.ones(int(same.sum()), dtype=np.int8), (g.dual_i[same], g.dual_j[same])), shape=(m, m)
@@ -220,7 +221,7 @@ def direction_face_sets(
             if kept_marks[o] is not None and not kept_marks[o][pos].any():
                 continue  # dominated by set o: same direction, superset, no marks here
         flipped = ~front[fs]
-        mk = occlusion_marks(V, F[fs], N[fs], d) if (marks and areas[k] >= min_area) else None
+        mk = occlusion_marks(V, F[fs], N[fs], d, uv) if (marks and areas[k] >= min_area) else None
         kept_marks[int(k)] = mk
         free = best[fs] < 0
         best[fs[free]] = k

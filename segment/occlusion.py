@@ -144,7 +144,7 @@ def _overlap_grid(T, valid, eps, out):
                         out[j] = True
 
 
-def project_triangles(V: np.ndarray, F: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project_triangles(V: np.ndarray, F: np.ndarray, d: np.ndarray, uv: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Project triangles along d into the plane's (u, v) frame, counter-clockwise.
 
     Parameters
@@ -153,6 +153,9 @@ def project_triangles(V: np.ndarray, F: np.ndarray, d: np.ndarray) -> tuple[np.n
     F : (k, 3) int64
     d : (3,) float64
         Unit direction.
+    uv : (n, 2) float64, optional
+        ``V @ projection_frame(d).T`` when the caller already has it (one
+        projection per direction serves all its face sets).
 
     Returns
     -------
@@ -162,7 +165,8 @@ def project_triangles(V: np.ndarray, F: np.ndarray, d: np.ndarray) -> tuple[np.n
     area2 : (k,) float64
         Twice the signed projected area before reordering (> 0 front-facing).
     """
-    uv = V @ projection_frame(d).T  # project each vertex once: shared corners stay bit-identical
+    if uv is None:
+        uv = V @ projection_frame(d).T  # project each vertex once: shared corners stay bit-identical
     T = uv[F]
     a, b, c = T[:, 0], T[:, 1], T[:, 2]
     area2 = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
@@ -171,7 +175,8 @@ def project_triangles(V: np.ndarray, F: np.ndarray, d: np.ndarray) -> tuple[np.n
     return T, area2
 
 
-def overlapped_faces(V: np.ndarray, F: np.ndarray, d: np.ndarray, eps: float | None = None) -> np.ndarray:
+def overlapped_faces(V: np.ndarray, F: np.ndarray, d: np.ndarray, eps: float | None = None,
+                     uv: np.ndarray | None = None) -> np.ndarray:
     """Faces whose projection along d overlaps another face's projection.
 
     Parameters
@@ -183,6 +188,8 @@ def overlapped_faces(V: np.ndarray, F: np.ndarray, d: np.ndarray, eps: float | N
         Unit direction.
     eps : float, optional
         Orientation tolerance (default ``TOL.overlap_area``).
+    uv : (n, 2) float64, optional
+        Projected vertices (see :func:`project_triangles`).
 
     Returns
     -------
@@ -191,14 +198,14 @@ def overlapped_faces(V: np.ndarray, F: np.ndarray, d: np.ndarray, eps: float | N
         area. Faces with zero projected area never overlap.
     """
     eps = TOL.overlap_area if eps is None else eps
-    T, area2 = project_triangles(V, F, d)
+    T, area2 = project_triangles(V, F, d, uv)
     valid = np.abs(area2) > 2 * eps
     out = np.zeros(len(F), dtype=np.bool_)
     _overlap_grid(np.ascontiguousarray(T), valid, eps, out)
     return out
 
 
-def occlusion_marks(V: np.ndarray, F: np.ndarray, N: np.ndarray, d: np.ndarray) -> np.ndarray:
+def occlusion_marks(V: np.ndarray, F: np.ndarray, N: np.ndarray, d: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
     """Marks of one face set: flipped (d . n < 0) or overlapped in projection.
 
     Parameters
@@ -209,13 +216,15 @@ def occlusion_marks(V: np.ndarray, F: np.ndarray, N: np.ndarray, d: np.ndarray) 
     N : (k, 3) float64
         Their unit normals.
     d : (3,) float64
+    uv : (n, 2) float64, optional
+        Projected vertices (see :func:`project_triangles`).
 
     Returns
     -------
     (k,) bool
     """
     flipped = N @ d < -TOL.front_dot
-    return flipped | overlapped_faces(V, F, d)
+    return flipped | overlapped_faces(V, F, d, uv=uv)
 
 
 def overlapped_faces_bruteforce(V: np.ndarray, F: np.ndarray, d: np.ndarray, rel_area: float = 1e-9) -> np.ndarray:
