@@ -804,6 +804,11 @@ components:
           - type: string
           - type: 'null'
           title: Callback Status
+        from_job:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: From Job
         links:
           additionalProperties:
             type: string
@@ -934,6 +939,20 @@ components:
           title: Max Triangles
           description: Refuse larger meshes.
           default: 2000000
+        no_seam:
+          items:
+            $ref: '#/components/schemas/Region'
+          type: array
+          maxItems: 1000
+          title: No Seam
+          description: Regions no seam may touch (Sec. 5.3); checked for feasibility before segmentation.
+        no_deform:
+          items:
+            $ref: '#/components/schemas/Region'
+          type: array
+          maxItems: 1000
+          title: No Deform
+          description: 'Regions kept exactly as they are: only labels they satisfy without deformation, vertices fixed.'
       additionalProperties: false
       type: object
       title: JobParams
@@ -1054,3 +1073,66 @@ components:
       - message
       - updated_at
       title: ProgressOut
+    Region:
+      properties:
+        name:
+          anyOf:
+          - type: string
+            maxLength: 200
+          - type: 'null'
+          title: Name
+          description: Named in error messages.
+        faces:
+          items:
+            type: integer
+          type: array
+          maxItems: 20000000
+          title: Faces
+          description: Face indices into mesh.ply (the cleaned mesh).
+        strokes:
+          items:
+            $ref: '#/components/schemas/Stroke'
+          type: array
+          maxItems: 10000
+          title: Strokes
+      additionalProperties: false
+      type: object
+      title: Region
+      description: 'Faces of a constraint region: explicit indices of mesh.ply and/or brush strokes.'
+    Stroke:
+      properties:
+        points:
+          items:
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+            maxItems: 3
+            minItems: 3
+          type: array
+          maxItems: 100000
+          minItems: 1
+          title: Points
+          description: Stroke samples (x, y, z), input units.
+        radius:
+          type: number
+          maximum: 1000000000000.0
+          exclusiveMinimum: 0.0
+          title: Radius
+          description: Brush radius, input units.
+        metric:
+          type: string
+          enum:
+          - euclidean
+          - geodesic
+          title: Metric
+          description: Face centroids within radius of the stroke in space, or along the surface.
+          default: euclidean
+      additionalProperties: false
+      type: object
+      required:
+      - points
+      - radius
+      title: Stroke
+      description: A brush stroke selecting faces (Sec. 5.3).

@@ -97,6 +97,7 @@ class JobOut(BaseModel):
     artifacts: list[ArtifactOut] = []
     callback_url: str | None = None
     callback_status: str | None = None
+    from_job: str | None = None
     links: dict[str, str]
 
 
@@ -114,6 +115,10 @@ class JobCreate(BaseModel):
     callback_url: str | None = Field(
         None, max_length=2000, pattern=r"^https?://",
         description="Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256).",
+    )
+    from_job: str | None = Field(
+        None, max_length=64,
+        description="A succeeded job on the same mesh: segmentation starts from its labeling (re-run with new constraints).",
     )
 
 
@@ -187,6 +192,7 @@ def job_view(job: dict) -> dict:
         "artifacts": arts,
         "callback_url": job.get("callback_url"),
         "callback_status": job.get("callback_status"),
+        "from_job": job.get("from_job"),
         "links": links,
     }
 
@@ -411,14 +417,34 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
         return mesh_view(row)
 
     # -------------------------------------------------------------- jobs
-    def _create_job(who: str, mesh_id: str, params: JobParams, callback_url: str | None) -> dict:
-        if store.get_mesh(who, mesh_id) is None:
+    def _create_job(who: str, mesh_id: str, params: JobParams, callback_url: str | None,
+                    from_job: str | None = None) -> dict:
+        mesh = store.get_mesh(who, mesh_id)
+        if mesh is None:
             raise ApiError(404, "not-found", "Not found", f"no mesh {mesh_id}")
+        triangles = json.loads(mesh["summary"])["triangles"]
+        for kind in ("no_seam", "no_deform"):
+            for i, r in enumerate(getattr(params, kind)):
+                bad = [f for f in r.faces if f >= triangles]
+                if bad:
+                    errs = [{"loc": ["params", kind, str(i), "faces"], "msg": f"face index {bad[0]} >= {triangles} triangles",
+                             "type": "value_error"}]
+                    raise ApiError(422, "validation", "Invalid request",
+                                   f"params.{kind}[{i}].faces: face index {bad[0]} is out of range [0, {triangles - 1}]",
+                                   errors=errs)
+        if from_job is not None:
+            prev = store.get_job(who, from_job)
+            if prev is None:
+                raise ApiError(404, "not-found", "Not found", f"no job {from_job} (from_job)")
+            if prev["status"] != "succeeded" or prev["mesh_id"] != mesh_id:
+                raise ApiError(422, "bad-from-job", "Unusable from_job",
+                               f"from_job must be a succeeded job on mesh {mesh_id}; {from_job} is {prev['status']} "
+                               f"on mesh {prev['mesh_id']}")
         if store.count_active(who) >= settings.max_active_jobs:
             raise ApiError(429, "too-many-jobs", "Too many jobs",
                            f"this key already has {settings.max_active_jobs} queued or running jobs (the limit)",
                            {"Retry-After": "10"})
-        job = store.create_job(who, mesh_id, params.model_dump(), callback_url)
+        job = store.create_job(who, mesh_id, params.model_dump(), callback_url, from_job)
         rt.enqueue(job["id"])
         return job_view(job)
 
@@ -491,15 +517,15 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
                 errs = _errors(exc) if isinstance(exc, ValidationError) else [{"loc": ["params"], "msg": str(exc), "type": "json"}]
                 raise ApiError(422, "validation", "Invalid request", _first_error(errs), errors=errs) from None
             mesh = await _store_mesh(up, who)
-            mesh_id = mesh["id"]
+            mesh_id, fj = mesh["id"], None
         else:
             try:
                 jc = JobCreate.model_validate_json(raw or b"{}")
             except ValidationError as exc:
                 errs = _errors(exc)
                 raise ApiError(422, "validation", "Invalid request", _first_error(errs), errors=errs) from None
-            mesh_id, params, cb = jc.mesh_id, jc.params, jc.callback_url
-        view = await asyncio.to_thread(_create_job, who, mesh_id, params, cb)
+            mesh_id, params, cb, fj = jc.mesh_id, jc.params, jc.callback_url, jc.from_job
+        view = await asyncio.to_thread(_create_job, who, mesh_id, params, cb, fj)
         if idempotency_key:
             if not await asyncio.to_thread(store.idempotent_put, who, idempotency_key, body_hash, 202, view):
                 prev = await asyncio.to_thread(store.idempotent_get, who, idempotency_key)

@@ -34,7 +34,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, help="CPU workers (default 2)")
     p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
     p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
-    p.add_argument("--params", help="JSON file with job parameters (flags override it)")
+    p.add_argument("--params", help="JSON file with job parameters, incl. no_seam / no_deform regions (flags override it)")
+    p.add_argument("--from", dest="from_dir", help="start segmentation from the labeling in this earlier output directory")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -125,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     until = {"facesets": "facesets", "segment": "segment", "run": "mold"}[ns.cmd]
     prog = ConsoleProgress(quiet=ns.quiet)
     try:
-        res = run_pipeline(mesh, params, ns.out, until=until, progress=prog)
+        res = run_pipeline(mesh, params, ns.out, until=until, progress=prog, previous_dir=ns.from_dir)
     except ValueError as exc:
         prog.close()
         return _fail(str(exc).splitlines()[0])

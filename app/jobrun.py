@@ -83,8 +83,13 @@ def main(argv: list[str] | None = None) -> int:
             return fail(EXIT_INPUT, problem("invalid-mesh", "Invalid mesh", 422, str(exc)))
         progress("load", 1.0, f"{len(mesh.F)} triangles")
         try:
-            run_pipeline(mesh, params, ns.work, until="mold", progress=progress)
+            prev = os.path.join(settings.jobs_dir, job["from_job"], "out") if job.get("from_job") else None
+            run_pipeline(mesh, params, ns.work, until="mold", progress=progress, previous_dir=prev)
         except ValueError as exc:
+            from segment.constraints import InfeasibleConstraints
+
+            if isinstance(exc, InfeasibleConstraints):
+                return fail(EXIT_INPUT, problem("infeasible-constraints", "Infeasible constraints", 422, str(exc)))
             return fail(EXIT_INPUT, problem("invalid-input", "Invalid input", 422, str(exc).splitlines()[0]))
         return 0
     except Exception as exc:

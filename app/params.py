@@ -12,6 +12,27 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 
+class Stroke(BaseModel):
+    """A brush stroke selecting faces (Sec. 5.3)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    points: list[tuple[float, float, float]] = Field(
+        min_length=1, max_length=100_000, description="Stroke samples (x, y, z), input units.")
+    radius: float = Field(gt=0.0, le=1e12, description="Brush radius, input units.")
+    metric: Literal["euclidean", "geodesic"] = Field(
+        "euclidean", description="Face centroids within radius of the stroke in space, or along the surface.")
+
+
+class Region(BaseModel):
+    """Faces of a constraint region: explicit indices of mesh.ply and/or brush strokes."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    name: str | None = Field(None, max_length=200, description="Named in error messages.")
+    faces: list[int] = Field(default_factory=list, max_length=20_000_000,
+                             description="Face indices into mesh.ply (the cleaned mesh).")
+    strokes: list[Stroke] = Field(default_factory=list, max_length=10_000)
+
+
 class JobParams(BaseModel):
     """Parameters of a heightcut run."""
 
@@ -38,3 +59,9 @@ class JobParams(BaseModel):
     unit: Literal["mm", "cm", "m", "in"] = Field("mm", description="Unit of the input file's coordinates.")
     workers: int = Field(2, ge=1, le=64, description="CPU workers for parallel stages.")
     max_triangles: int = Field(2_000_000, ge=4, le=20_000_000, description="Refuse larger meshes.")
+    no_seam: list[Region] = Field(
+        default_factory=list, max_length=1000,
+        description="Regions no seam may touch (Sec. 5.3); checked for feasibility before segmentation.")
+    no_deform: list[Region] = Field(
+        default_factory=list, max_length=1000,
+        description="Regions kept exactly as they are: only labels they satisfy without deformation, vertices fixed.")

@@ -43,6 +43,7 @@ class PipelineResult:
     deformation: object | None = None
     mold: object | None = None
     report: dict = field(default_factory=dict)
+    no_deform: np.ndarray | None = None  # (m,) bool user region kept undeformed
 
 
 def facesets_summary(fs: FaceSets, n_faces: int) -> dict:
@@ -94,12 +95,69 @@ def sha256_file(path: str) -> str:
     return h.hexdigest()
 
 
+def region_masks(mesh: CleanMesh, regions, kind: str) -> tuple[np.ndarray | None, list[tuple[str, np.ndarray]]]:
+    """Resolve constraint regions (face indices, brush strokes) to one (m,) bool mask.
+
+    Raises
+    ------
+    ValueError
+        A face index out of range, or a region that selects no face.
+    """
+    from segment.constraints import Stroke, stroke_faces
+
+    m = len(mesh.F)
+    if not regions:
+        return None, []
+    total = np.zeros(m, dtype=bool)
+    named = []
+    for i, r in enumerate(regions):
+        name = r.name or f"{kind}[{i}]"
+        mask = np.zeros(m, dtype=bool)
+        if r.faces:
+            idx = np.asarray(r.faces, dtype=np.int64)
+            bad = idx[(idx < 0) | (idx >= m)]
+            if len(bad):
+                raise ValueError(f"{kind} region {name}: face index {int(bad[0])} is out of range [0, {m - 1}]")
+            mask[idx] = True
+        for st in r.strokes:
+            mask |= stroke_faces(mesh.V, mesh.F, Stroke(np.asarray(st.points, dtype=np.float64), st.radius, st.metric))
+        if not mask.any():
+            raise ValueError(f"{kind} region {name} selects no face (check its indices, stroke points and radius)")
+        named.append((name, mask))
+        total |= mask
+    return total, named
+
+
+def load_previous(prev_dir: str, n_faces: int) -> tuple[np.ndarray, np.ndarray]:
+    """(segment_of_face, segment directions) from a previous run's labels.json.
+
+    Raises
+    ------
+    ValueError
+        Missing file or a labeling of a different mesh.
+    """
+    import json
+
+    path = os.path.join(prev_dir, "labels.json")
+    try:
+        with open(path) as fh:
+            lab = json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read the previous labeling {path}: {exc}") from None
+    seg = np.asarray(lab["segment_of_face"], dtype=np.int64)
+    if len(seg) != n_faces:
+        raise ValueError(f"the previous labeling has {len(seg)} faces, this mesh {n_faces}: not the same mesh")
+    D = np.asarray([s["direction"] for s in lab["segments"]], dtype=np.float64)
+    return seg, D
+
+
 def run_pipeline(
     mesh: CleanMesh,
     params: JobParams,
     out_dir: str,
     until: Stage = "mold",
     progress: Progress = _noop,
+    previous_dir: str | None = None,
 ) -> PipelineResult:
     """Run the pipeline up to stage ``until`` and write its artifacts.
 
@@ -113,14 +171,30 @@ def run_pipeline(
     until : {"facesets", "segment", "deform", "mold"}
     progress : callable
         ``progress(stage, fraction, message)``.
+    previous_dir : str, optional
+        Output directory of an earlier run on the same mesh: segmentation
+        starts from its labeling (more expansion moves under the new
+        constraints, as the paper's interface does).
 
     Returns
     -------
     PipelineResult
+
+    Raises
+    ------
+    ValueError
+        Bad constraint regions or previous labeling (before any long work),
+        and :class:`segment.constraints.InfeasibleConstraints` right after
+        the face sets, before segmentation.
     """
-    os.makedirs(out_dir, exist_ok=True)
+    from segment.constraints import check_feasible, restrict_facesets
+
     timings: dict[str, float] = {}
     V, F = mesh.V_unit, mesh.F
+    no_seam, seam_regions = region_masks(mesh, params.no_seam, "no_seam")
+    no_deform, deform_regions = region_masks(mesh, params.no_deform, "no_deform")
+    previous = load_previous(previous_dir, len(F)) if previous_dir else None
+    os.makedirs(out_dir, exist_ok=True)
     write_ply(os.path.join(out_dir, "mesh.ply"), mesh.V, F)
 
     t = time.perf_counter()
@@ -137,11 +211,21 @@ def run_pipeline(
         progress=progress,
     )
     timings["facesets"] = time.perf_counter() - t
-    result = PipelineResult(mesh=mesh, facesets=fs)
+    if no_deform is not None:
+        fs = restrict_facesets(fs, no_deform)
+    if no_seam is not None or no_deform is not None:
+        check_feasible(fs, face_graph(F), len(F), no_seam, no_deform,
+                       {"no_seam": seam_regions, "no_deform": deform_regions})
+    result = PipelineResult(mesh=mesh, facesets=fs, no_deform=no_deform)
     report: dict = {
         "params": params.model_dump(),
         "input": mesh.summary(),
         "facesets": facesets_summary(fs, len(F)),
+        "constraints": {
+            "no_seam_faces": int(no_seam.sum()) if no_seam is not None else 0,
+            "no_deform_faces": int(no_deform.sum()) if no_deform is not None else 0,
+            "started_from_previous": previous_dir is not None,
+        },
     }
     result.report = report
     if until == "facesets":
@@ -165,6 +249,8 @@ def run_pipeline(
         EnergyOptions(label_cost=params.label_cost, shell=shell),
         ExpansionOptions(restarts=params.restarts, max_sweeps=params.max_sweeps, workers=params.workers, seed=params.seed),
         progress=progress,
+        no_seam=no_seam,
+        previous=previous,
     )
     timings["segment"] = time.perf_counter() - t
     result.segmentation = seg

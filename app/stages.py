@@ -36,6 +36,7 @@ def run_later_stages(result, params: JobParams, out_dir: str, until: str, progre
         seg.seg_direction,
         ArapOptions(max_iter=params.arap_iterations, tol=params.arap_tol),
         progress=progress,
+        fixed_faces=result.no_deform,
     )
     timings["deform"] = time.perf_counter() - t
     result.deformation = dfm

@@ -163,6 +163,9 @@ class SegmentationProblem:
     g : FaceGraph
     facesets : FaceSets
     options : EnergyOptions
+    no_seam : (m,) bool, optional
+        Faces that no seam may touch (user constraint, Sec. 5.3): an edge of
+        such a face between different labels is a hard term.
 
     Attributes
     ----------
@@ -179,8 +182,11 @@ class SegmentationProblem:
         finite energy this problem can have.
     """
 
-    def __init__(self, V: np.ndarray, F: np.ndarray, g: FaceGraph, facesets: FaceSets, options: EnergyOptions):
+    def __init__(self, V: np.ndarray, F: np.ndarray, g: FaceGraph, facesets: FaceSets, options: EnergyOptions,
+                 no_seam: np.ndarray | None = None):
         self.options = options
+        # (m,) bool or None: faces no seam may touch (Sec. 5.3)
+        self.no_seam = None if no_seam is None or not np.any(no_seam) else np.asarray(no_seam, dtype=bool)
         self.m = len(F)
         self.L = facesets.n_labels
         self.D = facesets.directions
@@ -252,6 +258,9 @@ class SegmentationProblem:
             self.face_indptr, self.face_labels, self.face_label_marked,
             _SHELL_CODE[self.options.shell], TOL.front_dot, out,
         )
+        if self.no_seam is not None:
+            e = np.asarray(e, dtype=np.int64)
+            out |= (np.asarray(a) != np.asarray(b)) & (self.no_seam[self.ei[e]] | self.no_seam[self.ej[e]])
         return out
 
     def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray, hard_cost: float | None = None) -> np.ndarray:

@@ -94,6 +94,8 @@ def segment_mesh(
     expansion: ExpansionOptions = ExpansionOptions(),
     progress: Callable[[str, float, str], None] | None = None,
     labels0: np.ndarray | None = None,
+    no_seam: np.ndarray | None = None,
+    previous: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Segmentation:
     """Label faces by alpha-expansion and split labels into segments.
 
@@ -107,6 +109,12 @@ def segment_mesh(
     progress : callable, optional
     labels0 : (m,) int64, optional
         Start from this labeling.
+    no_seam : (m,) bool, optional
+        Faces no seam may touch (Sec. 5.3). No-deformation faces are handled
+        by restricting ``facesets`` first (:func:`segment.constraints.restrict_facesets`).
+    previous : (seg_of_face (m,) int64, seg_direction (S, 3) float64), optional
+        A previous run's segments: the start labeling maps each face to its
+        label closest to the previous direction (face sets may differ).
 
     Returns
     -------
@@ -114,7 +122,11 @@ def segment_mesh(
     """
     t0 = time.perf_counter()
     g = face_graph(F)
-    problem = SegmentationProblem(V, F, g, facesets, energy)
+    problem = SegmentationProblem(V, F, g, facesets, energy, no_seam=no_seam)
+    if previous is not None and labels0 is None:
+        from segment.constraints import labels_from_previous
+
+        labels0 = labels_from_previous(problem, *previous)
     t1 = time.perf_counter()
     res = minimize(problem, expansion, progress, labels0)
     t2 = time.perf_counter()

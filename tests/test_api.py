@@ -237,3 +237,16 @@ def test_webhook_signature_matches_standard_vector():
     assert h["webhook-signature"] == "v1,g0hM9SsE+OTPJTGt/tmIKtSyZlE3uFJELVlNIOLJ1OE="
     assert h["webhook-id"] == "msg_p5jXN8AQM9LWM0D4loKWxJek" and h["webhook-timestamp"] == "1614265330"
     assert len(base64.b64decode(h["webhook-signature"][3:])) == 32
+
+
+def test_constraint_params_and_from_job_validated_at_creation(svc):
+    c, rt, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    b = _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "params": {"no_seam": [{"faces": [0, 12]}]}}), 422)
+    assert "out of range [0, 11]" in b["detail"] and b["errors"][0]["loc"][:2] == ["params", "no_seam"]
+    _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "params": {"no_deform": [{"strokes": [{"points": [], "radius": 1}]}]}}), 422)
+    ok = c.post("/v1/jobs", json={"mesh_id": mid, "params": {"no_seam": [{"name": "top", "faces": [0, 1]}]}})
+    assert ok.status_code == 202 and ok.json()["params"]["no_seam"][0]["name"] == "top"
+    _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "from_job": "job_nope"}), 404)
+    b = _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "from_job": ok.json()["id"]}), 422)
+    assert "succeeded" in b["detail"]
