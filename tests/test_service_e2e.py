@@ -230,3 +230,18 @@ def test_readme_walkthrough_runs_verbatim(server, tmp_path):
     assert json.load(open(tmp_path / "report.json"))["pieces"] >= 2
     assert zipfile.ZipFile(tmp_path / "bundle.zip").testzip() is None
     assert (tmp_path / "piece_00.stl").stat().st_size > 84
+
+
+def test_rerun_from_job_with_constraint(server):
+    srv, client = server
+    mesh = _upload(client, "spot.obj")
+    first = wait_for(client, _job(client, mesh["id"], SMALL)["id"], timeout=180)
+    assert first["status"] == "succeeded"
+    region = {"name": "patch", "strokes": [{"points": [[-0.47, 0.0, 0.0]], "radius": 0.4}]}
+    r = client.post("/v1/jobs", json={"mesh_id": mesh["id"], "from_job": first["id"],
+                                      "params": {**SMALL, "no_seam": [region]}})
+    assert r.status_code == 202, r.text
+    second = wait_for(client, r.json()["id"], timeout=180)
+    assert second["status"] == "succeeded" and second["from_job"] == first["id"], second["error"]
+    rep = client.get(f"/v1/jobs/{second['id']}/report").json()
+    assert rep["constraints"]["started_from_previous"] and rep["constraints"]["no_seam_faces"] > 0
