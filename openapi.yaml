@@ -834,10 +834,18 @@ components:
           enum:
           - mold
           - mill
+          - print
           title: Mode
           description: 'mold: C1, C2 and the shell constraint, mold pieces; mill: C1 and C2 only, height-field parts with
-            flat backs.'
+            flat backs; print: limited overhang (Sec. 8.5, Eq. 17-18), printable parts with planar bases.'
           default: mold
+        overhang_angle:
+          type: number
+          maximum: 89.0
+          minimum: 1.0
+          title: Overhang Angle
+          description: 'print mode: largest overhang printed without support, degrees from the horizontal.'
+          default: 45.0
         directions:
           type: integer
           maximum: 5000.0

@@ -30,7 +30,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--label-cost", type=float, dest="label_cost", help="lambda per label, unit cube (default 1000)")
     p.add_argument("--restarts", type=int, help="alpha-expansion restarts (default 4)")
-    p.add_argument("--mode", choices=["mold", "mill"], help="mold (shell constraint) or mill (default mold)")
+    p.add_argument("--mode", choices=["mold", "mill", "print"], help="mold (shell constraint), mill or print (default mold)")
+    p.add_argument("--overhang-angle", type=float, dest="overhang_angle", help="print mode: degrees (default 45)")
     p.add_argument("--workers", type=int, help="CPU workers (default 2)")
     p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
     p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
@@ -44,7 +45,8 @@ def _params(ns: argparse.Namespace) -> JobParams:
     if ns.params:
         with open(ns.params) as fh:
             base = json.load(fh)
-    for k in ("directions", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "unit"):
+    for k in ("directions", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "unit",
+              "overhang_angle"):
         v = getattr(ns, k, None)
         if v is not None:
             base[k] = v

@@ -38,11 +38,15 @@ class JobParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    mode: Literal["mold", "mill"] = Field(
+    mode: Literal["mold", "mill", "print"] = Field(
         "mold",
         description="mold: C1, C2 and the shell constraint, mold pieces; "
-        "mill: C1 and C2 only, height-field parts with flat backs.",
+        "mill: C1 and C2 only, height-field parts with flat backs; "
+        "print: limited overhang (Sec. 8.5, Eq. 17-18), printable parts with planar bases.",
     )
+    overhang_angle: float = Field(
+        45.0, ge=1.0, le=89.0,
+        description="print mode: largest overhang printed without support, degrees from the horizontal.")
     directions: int = Field(600, ge=6, le=5000, description="Direction budget on the Gauss sphere (Sec. 4.3).")
     adaptive_fraction: float = Field(0.3, ge=0.0, le=0.9, description="Share of the budget spent near area maxima.")
     gamma: float = Field(0.05, ge=0.0, le=1.0, description="Relaxation threshold, projected area, unit cube (Sec. 4.1).")

@@ -206,6 +206,8 @@ def run_pipeline(
             min_set_area=params.min_set_area,
             directions=DirectionOptions(budget=params.directions, adaptive_fraction=params.adaptive_fraction),
             workers=params.workers,
+            kind="overhang" if params.mode == "print" else "height_field",
+            overhang_angle=params.overhang_angle,
         ),
         rng=np.random.default_rng(params.seed),
         progress=progress,
@@ -241,7 +243,7 @@ def run_pipeline(
         return result
 
     t = time.perf_counter()
-    shell = "mold" if params.mode == "mold" else "mill"
+    shell = {"mold": "mold", "mill": "mill", "print": "print"}[params.mode]
     seg = segment_mesh(
         V,
         F,
@@ -293,6 +295,7 @@ def run_pipeline(
             for r in seg.expansion.runs
         ],
         "best_restart": seg.expansion.best.restart,
+        "merged_fragments": seg.merged_fragments,
     }
     report["segments"] = labels_json(seg.segment_of_face, seg.seg_direction, seg_area, seg.seg_flipped, occluded)["segments"]
     if until != "segment":

@@ -170,6 +170,9 @@ class CoarseProblem:
     def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray, hard_cost: float | None = None) -> np.ndarray:
         return self.fine.pairwise(self.fine_e[e], a, b, hard_cost)
 
+    def seam_cost(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return self.fine.seam_cost(self.fine_e[e], a, b)
+
     def energy(self, labels: np.ndarray) -> Energy:
         """Exact fine energy of the expanded labeling."""
         return self.fine.energy(labels[self.clusters.of_face])

@@ -51,8 +51,8 @@ import numpy as np
 from segment.facesets import FaceSets
 from segment.geometry import TOL, FaceGraph, edge_lengths, face_normals_areas
 
-ShellMode = Literal["mold", "mill", "c3"]
-_SHELL_CODE = {"mill": 0, "mold": 1, "c3": 2}
+ShellMode = Literal["mold", "mill", "c3", "print"]
+_SHELL_CODE = {"mill": 0, "mold": 1, "c3": 2, "print": 0}
 
 
 @nb.njit(cache=True, inline="always")
@@ -112,11 +112,13 @@ class EnergyOptions:
     ----------
     label_cost : float
         lambda, cost per label used, unit-cube units (default 1000, Sec. 8.1).
-    shell : {"mold", "mill", "c3"}
+    shell : {"mold", "mill", "c3", "print"}
         "mold" enforces Eq. 4 (mold pieces pulled along +d); "mill" drops
         the shell constraint (milling needs C1/C2 only); "c3" uses the
         own-tangent pairing d_a . t_i >= 0 (for comparison only: it
-        interlocks molds).
+        interlocks molds); "print" (Sec. 8.5) has no hard pairwise terms at
+        all and seam cost Eq. 18, (d_a . e)^2 + (d_b . e)^2, favouring planar
+        bases orthogonal to the print directions.
     """
 
     label_cost: float = 1000.0
@@ -194,6 +196,7 @@ class SegmentationProblem:
         self.ei, self.ej = g.dual_i, g.dual_j
         E = g.edges[g.dual_edge]
         self.length = edge_lengths(V, E)
+        self.edge_vec = V[E[:, 1]] - V[E[:, 0]]
         N, self.face_area = face_normals_areas(V, F)
         self.ti = _outward_tangent(V, F, N, self.ei, E)
         self.tj = _outward_tangent(V, F, N, self.ej, E)
@@ -252,6 +255,12 @@ class SegmentationProblem:
         (k,) bool
         """
         out = np.empty(len(e), dtype=np.bool_)
+        if self.options.shell == "print":
+            out[:] = False
+            if self.no_seam is not None:
+                e = np.asarray(e, dtype=np.int64)
+                out |= (np.asarray(a) != np.asarray(b)) & (self.no_seam[self.ei[e]] | self.no_seam[self.ej[e]])
+            return out
         _pairwise_hard(
             np.ascontiguousarray(e, dtype=np.int64), np.ascontiguousarray(a, dtype=np.int64),
             np.ascontiguousarray(b, dtype=np.int64), self.ei, self.ej, self.ti, self.tj, self.D,
@@ -263,6 +272,16 @@ class SegmentationProblem:
             out |= (np.asarray(a) != np.asarray(b)) & (self.no_seam[self.ei[e]] | self.no_seam[self.ej[e]])
         return out
 
+    def seam_cost(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Finite cost of dual edges ``e`` as seams between labels a and b: (k,) float64.
+
+        The shared edge length (Eq. 6), or Eq. 18 in print mode.
+        """
+        if self.options.shell == "print":
+            ev = self.edge_vec[e]
+            return np.einsum("ij,ij->i", ev, self.D[a]) ** 2 + np.einsum("ij,ij->i", ev, self.D[b]) ** 2
+        return self.length[e]
+
     def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray, hard_cost: float | None = None) -> np.ndarray:
         """E_ij(a, b) for dual edges e, with ``big`` (or ``hard_cost`` when
         softening) standing in for infinity.
@@ -271,7 +290,7 @@ class SegmentationProblem:
         -------
         (k,) float64
         """
-        cost = np.where(a != b, self.length[e], 0.0)
+        cost = np.where(a != b, self.seam_cost(e, a, b), 0.0)
         hard = self.pairwise_hard(e, a, b)
         return np.where(hard, self.big if hard_cost is None else hard_cost, cost)
 
@@ -290,7 +309,7 @@ class SegmentationProblem:
         member, _ = self.lookup(np.arange(self.m), labels)
         n_used = len(np.unique(labels))
         return Energy(
-            seam=float(self.length[e[seam]][~hard].sum()),
+            seam=float(self.seam_cost(e[seam], a[seam], b[seam])[~hard].sum()),
             label_cost=self.options.label_cost * n_used,
             hard_violations=int(hard.sum() + (~member).sum()),
         )

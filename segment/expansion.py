@@ -202,7 +202,7 @@ class _State:
         a, b = labels[self.p.ei[e]], labels[self.p.ej[e]]
         s = a != b
         hard = self.p.pairwise_hard(e[s], a[s], b[s])
-        return int(hard.sum()), float(self.p.length[e[s]][~hard].sum())
+        return int(hard.sum()), float(self.p.seam_cost(e[s], a[s], b[s])[~hard].sum())
 
 
 def expansion_move(state: _State, alpha: int, soft: float | None = None, candidates: np.ndarray | None = None) -> bool:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -57,12 +57,22 @@ class FaceSetOptions:
         Default 1e-3 (about 0.05% of a unit sphere's area); 0 keeps all.
     workers : int
         Threads over directions (the kernels release the GIL); default 2.
+    kind : {"height_field", "overhang"}
+        height_field (default): front faces d . n >= 0, relaxed by gamma,
+        with occlusion marks (Sec. 4, 5). overhang: 3D printing (Sec. 8.5,
+        Eq. 17): faces with d . n >= -cos(overhang_angle), no relaxation and
+        no marks (printing is layer by layer: no C2/C3).
+    overhang_angle : float
+        Degrees; the largest overhang printed without support, measured from
+        the horizontal (default 45: d . n >= -cos 45 deg).
     """
 
     gamma: float = 0.05
     min_set_area: float = 1e-3
     directions: DirectionOptions = field(default_factory=DirectionOptions)
     workers: int = 2
+    kind: Literal["height_field", "overhang"] = "height_field"
+    overhang_angle: float = 45.0
 
 
 @dataclass(frozen=True)
@@ -135,6 +145,7 @@ def direction_face_sets(
     gamma: float,
     marks: bool = True,
     min_area: float = 0.0,
+    front_dot: float | None = None,
 ) -> _DirResult:
     """Relaxed face sets and their marks for one direction.
 
@@ -156,10 +167,13 @@ def direction_face_sets(
     min_area : float
         Sets smaller than this get ``marked = None`` (computed later only if
         the set is kept for coverage).
+    front_dot : float, optional
+        Faces with d . n >= -front_dot are "front" (default ``TOL.front_dot``;
+        ``cos(overhang)`` for printing).
     """
     m = len(F)
     s = N @ d
-    front = s >= -TOL.front_dot
+    front = s >= -(TOL.front_dot if front_dot is None else front_dot)
     uv = V @ projection_frame(d).T if marks else None  # once per direction, shared by its sets
     same = front[g.dual_i] == front[g.dual_j]
     mm = sp.csr_matrix(
@@ -221,7 +235,10 @@ def direction_face_sets(
             if kept_marks[o] is not None and not kept_marks[o][pos].any():
                 continue  # dominated by set o: same direction, superset, no marks here
         flipped = ~front[fs]
-        mk = occlusion_marks(V, F[fs], N[fs], d, uv) if (marks and areas[k] >= min_area) else None
+        if front_dot is not None:  # overhang sets: no marks (no C2/C3)
+            mk = np.zeros(len(fs), dtype=bool)
+        else:
+            mk = occlusion_marks(V, F[fs], N[fs], d, uv) if (marks and areas[k] >= min_area) else None
         kept_marks[int(k)] = mk
         free = best[fs] < 0
         best[fs[free]] = k
@@ -271,7 +288,11 @@ def compute_face_sets(
     def run(D: np.ndarray) -> np.ndarray:
         done0 = len(dirs)
         with ThreadPoolExecutor(max_workers=max(1, options.workers)) as ex:
-            futs = [ex.submit(direction_face_sets, V, F, N, A, g, d, options.gamma, True, options.min_set_area) for d in D]
+            if options.kind == "overhang":
+                args = (0.0, False, options.min_set_area, float(np.cos(np.radians(options.overhang_angle))))
+            else:
+                args = (options.gamma, True, options.min_set_area, None)
+            futs = [ex.submit(direction_face_sets, V, F, N, A, g, d, *args) for d in D]
             res = []
             for k, f in enumerate(futs):
                 res.append(f.result())

@@ -40,6 +40,9 @@ class Segmentation:
     violations : Violations
         Every hard-constraint violation left, by location.
     expansion : ExpansionResult
+    merged_fragments : int
+        Small pieces given to a neighbouring label after the optimizer
+        (:func:`merge_fragments`).
     """
 
     labels: np.ndarray
@@ -52,6 +55,7 @@ class Segmentation:
     violations: Violations
     expansion: ExpansionResult
     timings_s: dict
+    merged_fragments: int = 0
 
     @property
     def n_segments(self) -> int:
@@ -86,6 +90,82 @@ def segments_from_labels(F: np.ndarray, g: FaceGraph, labels: np.ndarray, A: np.
     return seg, seg_label
 
 
+def merge_fragments(problem: SegmentationProblem, g: FaceGraph, labels: np.ndarray, A: np.ndarray,
+                    max_merges: int = 10_000, tolerate_area: float = 0.0) -> tuple[np.ndarray, int]:
+    """Give small pieces to a neighbouring piece's label where that is allowed.
+
+    A label may fall apart into several connected pieces, each of which is a
+    separate part to make, while the energy charges the label once. Smallest
+    pieces first, each piece is relabeled to the label of an adjacent piece
+    (the one sharing the longest boundary first) when every one of its faces
+    may take that label, hard violations do not increase and the finite
+    energy rises by less than half a label cost (the price of a piece).
+
+    With ``tolerate_area > 0`` (print mode, where a face outside its label's
+    set only needs support, Eq. 17) a piece of at most that area may also
+    take a label that does not hold all its faces; its seam hard terms must
+    still not increase. Such faces are then counted as violations (support
+    needed), never hidden.
+
+    Returns
+    -------
+    labels : (m,) int64
+    merges : int
+    """
+    labels = labels.copy()
+    lam = problem.options.label_cost
+    en = problem.energy(labels)
+    merges = 0
+    F_dummy = np.zeros((problem.m, 3), dtype=np.int64)
+    while merges < max_merges:
+        seg, seg_label = segments_from_labels(F_dummy, g, labels, A)
+        S = len(seg_label)
+        if S <= 1:
+            break
+        area = np.bincount(seg, weights=A, minlength=S)
+        diff = seg[g.dual_i] != seg[g.dual_j]
+        si, sj = seg[g.dual_i[diff]], seg[g.dual_j[diff]]
+        ln = problem.length[np.flatnonzero(diff)]
+        done = False
+        for c in np.argsort(area, kind="stable"):
+            faces = np.flatnonzero(seg == c)
+            nb = np.r_[sj[si == c], si[sj == c]]
+            w = np.r_[ln[si == c], ln[sj == c]]
+            if len(nb) == 0:
+                continue
+            shared = np.bincount(nb, weights=w, minlength=S)
+            for o in np.argsort(-shared):
+                if shared[o] <= 0:
+                    break
+                lab = int(seg_label[o])
+                member, _ = problem.lookup(faces, np.full(len(faces), lab))
+                tolerated = area[c] <= tolerate_area
+                if not member.all() and not tolerated:
+                    continue
+                trial = labels.copy()
+                trial[faces] = lab
+                e2 = problem.energy(trial)
+                h_new, h_old = e2.hard_violations, en.hard_violations
+                if tolerated:  # compare seam terms only
+                    h_new -= _non_members(problem, trial)
+                    h_old -= _non_members(problem, labels)
+                if h_new <= h_old and (e2.seam + e2.label_cost) < (en.seam + en.label_cost) + 0.5 * lam:
+                    labels, en = trial, e2
+                    merges += 1
+                    done = True
+                    break
+            if done:
+                break
+        if not done:
+            break
+    return labels, merges
+
+
+def _non_members(problem: SegmentationProblem, labels: np.ndarray) -> int:
+    member, _ = problem.lookup(np.arange(problem.m), labels)
+    return int((~member).sum())
+
+
 def segment_mesh(
     V: np.ndarray,
     F: np.ndarray,
@@ -96,6 +176,7 @@ def segment_mesh(
     labels0: np.ndarray | None = None,
     no_seam: np.ndarray | None = None,
     previous: tuple[np.ndarray, np.ndarray] | None = None,
+    merge_area: float = 0.01,
 ) -> Segmentation:
     """Label faces by alpha-expansion and split labels into segments.
 
@@ -112,6 +193,9 @@ def segment_mesh(
     no_seam : (m,) bool, optional
         Faces no seam may touch (Sec. 5.3). No-deformation faces are handled
         by restricting ``facesets`` first (:func:`segment.constraints.restrict_facesets`).
+    merge_area : float
+        Print mode: pieces up to this fraction of the total area may join a
+        neighbouring label that does not hold all their faces (default 0.01).
     previous : (seg_of_face (m,) int64, seg_direction (S, 3) float64), optional
         A previous run's segments: the start labeling maps each face to its
         label closest to the previous direction (face sets may differ).
@@ -130,8 +214,9 @@ def segment_mesh(
     t1 = time.perf_counter()
     res = minimize(problem, expansion, progress, labels0)
     t2 = time.perf_counter()
-    labels = res.best.labels
     N, A = face_normals_areas(V, F)
+    tol = merge_area if energy.shell == "print" else 0.0
+    labels, merges = merge_fragments(problem, g, res.best.labels, A, tolerate_area=tol * float(A.sum()))
     seg, seg_label = segments_from_labels(F, g, labels, A)
     S = len(seg_label)
     D = facesets.directions[seg_label]
@@ -147,5 +232,6 @@ def segment_mesh(
         energy=problem.energy(labels),
         violations=check_labeling(problem, labels),
         expansion=res,
-        timings_s={"problem": t1 - t0, "expansion": t2 - t1},
+        timings_s={"problem": t1 - t0, "expansion": t2 - t1, "merge": time.perf_counter() - t2},
+        merged_fragments=merges,
     )
