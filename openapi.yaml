@@ -923,6 +923,19 @@ components:
           - type: 'null'
           title: Wall Thickness
           description: Mold wall beyond the cast, input units (default 10% of the bbox diagonal).
+        build_volume:
+          anyOf:
+          - prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+            maxItems: 3
+            minItems: 3
+          - type: 'null'
+          title: Build Volume
+          description: 'Largest piece (dx, dy, dz), input units: dz along the piece''s direction, dx and dy across it in either
+            order (C4, Sec. 4.2). Face sets are trimmed so that every piece, wall or base included, fits.'
         unit:
           type: string
           enum:

@@ -32,6 +32,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--restarts", type=int, help="alpha-expansion restarts (default 4)")
     p.add_argument("--mode", choices=["mold", "mill", "print"], help="mold (shell constraint), mill or print (default mold)")
     p.add_argument("--overhang-angle", type=float, dest="overhang_angle", help="print mode: degrees (default 45)")
+    p.add_argument("--build-volume", type=float, nargs=3, metavar=("DX", "DY", "DZ"), dest="build_volume",
+                   help="largest piece, input units (DZ along the piece's direction)")
     p.add_argument("--workers", type=int, help="CPU workers (default 2)")
     p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
     p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
@@ -46,7 +48,7 @@ def _params(ns: argparse.Namespace) -> JobParams:
         with open(ns.params) as fh:
             base = json.load(fh)
     for k in ("directions", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "unit",
-              "overhang_angle"):
+              "overhang_angle", "build_volume"):
         v = getattr(ns, k, None)
         if v is not None:
             base[k] = v

@@ -60,6 +60,9 @@ class JobParams(BaseModel):
     wall_thickness: float | None = Field(
         None, gt=0.0, description="Mold wall beyond the cast, input units (default 10% of the bbox diagonal)."
     )
+    build_volume: tuple[float, float, float] | None = Field(
+        None, description="Largest piece (dx, dy, dz), input units: dz along the piece's direction, dx and dy across "
+        "it in either order (C4, Sec. 4.2). Face sets are trimmed so that every piece, wall or base included, fits.")
     unit: Literal["mm", "cm", "m", "in"] = Field("mm", description="Unit of the input file's coordinates.")
     workers: int = Field(2, ge=1, le=64, description="CPU workers for parallel stages.")
     max_triangles: int = Field(2_000_000, ge=4, le=20_000_000, description="Refuse larger meshes.")

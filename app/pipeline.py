@@ -128,6 +128,35 @@ def region_masks(mesh: CleanMesh, regions, kind: str) -> tuple[np.ndarray | None
     return total, named
 
 
+def build_box(mesh: CleanMesh, params: JobParams):
+    """The build box for face-set trimming, unit-cube units, or None.
+
+    The piece's extra extent along its direction (mold wall, milled base) is
+    taken off dz, and 2% off every side leaves room for the deformation.
+
+    Raises
+    ------
+    ValueError
+        A box too small for the wall or base alone.
+    """
+    if params.build_volume is None:
+        return None
+    from segment.buildvolume import BuildBox
+
+    dx, dy, dz = params.build_volume
+    if min(dx, dy, dz) <= 0:
+        raise ValueError(f"build_volume sides must be positive, got {params.build_volume}")
+    diag = float(np.linalg.norm(mesh.V.max(0) - mesh.V.min(0)))
+    extra = {"mold": params.wall_thickness or 0.1 * diag, "mill": 0.05 * diag, "print": 0.0}[params.mode]
+    if dz - extra <= 0.02 * dz:
+        raise ValueError(
+            f"build_volume dz = {dz:g} leaves no room for the piece: its {'wall' if params.mode == 'mold' else 'base'} "
+            f"alone is {extra:g} ({params.unit}); give a larger dz or a thinner wall_thickness"
+        )
+    k = 0.98 / mesh.scale
+    return BuildBox(dx * k, dy * k, (dz - extra) * k)
+
+
 def load_previous(prev_dir: str, n_faces: int) -> tuple[np.ndarray, np.ndarray]:
     """(segment_of_face, segment directions) from a previous run's labels.json.
 
@@ -194,6 +223,7 @@ def run_pipeline(
     no_seam, seam_regions = region_masks(mesh, params.no_seam, "no_seam")
     no_deform, deform_regions = region_masks(mesh, params.no_deform, "no_deform")
     previous = load_previous(previous_dir, len(F)) if previous_dir else None
+    box = build_box(mesh, params)
     os.makedirs(out_dir, exist_ok=True)
     write_ply(os.path.join(out_dir, "mesh.ply"), mesh.V, F)
 
@@ -212,6 +242,12 @@ def run_pipeline(
         rng=np.random.default_rng(params.seed),
         progress=progress,
     )
+    if box is not None:
+        from segment.buildvolume import trim_face_sets
+
+        t2 = time.perf_counter()
+        fs = trim_face_sets(V, F, fs, box)
+        timings["build_volume"] = time.perf_counter() - t2
     timings["facesets"] = time.perf_counter() - t
     if no_deform is not None:
         fs = restrict_facesets(fs, no_deform)

@@ -183,11 +183,18 @@ def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | 
     ]
 
 
-def machine_transform(tool_axis: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """4x4 transform that takes ``tool_axis`` to +Z and the stock's min corner to 0."""
+def machine_transform(tool_axis: np.ndarray, V: np.ndarray, x_axis: np.ndarray | None = None) -> np.ndarray:
+    """4x4 transform that takes ``tool_axis`` to +Z and the stock's min corner to 0.
+
+    ``x_axis`` (orthogonal to the tool axis, e.g. a build frame's first
+    principal direction) fixes the machine X; default any orthogonal axis.
+    """
     z = tool_axis / np.linalg.norm(tool_axis)
-    a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(a, z)
+    if x_axis is not None and np.linalg.norm(np.cross(x_axis, z)) > 1e-6:
+        x = x_axis - (x_axis @ z) * z
+    else:
+        a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        x = np.cross(a, z)
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     R = np.stack([x, y, z])  # rows: new axes
@@ -261,7 +268,8 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
         name = f"piece_{s:02d}.stl"
         tm.export(os.path.join(pieces_dir, name))
         tool = -D[s] if mode == "mold" else D[s]
-        T = machine_transform(tool, p.V)
+        fr = result.facesets.frames
+        T = machine_transform(tool, p.V, None if fr is None else fr[seg.seg_label[s]][0])
         tm_m = tm.copy()
         tm_m.apply_transform(T)
         tm_m.export(os.path.join(mill_dir, name))

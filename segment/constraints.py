@@ -99,7 +99,7 @@ def restrict_facesets(fs: FaceSets, no_deform: np.ndarray) -> FaceSets:
     return FaceSets(
         directions=fs.directions, direction_index=fs.direction_index, sampled=fs.sampled,
         members_indptr=indptr, members=fs.members[keep], marked=fs.marked[keep], flipped=fs.flipped[keep],
-        area=fs.area, timings_s=fs.timings_s,
+        area=fs.area, timings_s=fs.timings_s, frames=fs.frames,
     )
 
 

@@ -100,6 +100,9 @@ class FaceSets:
         Surface area of each face set.
     timings_s : dict
         Seconds per step.
+    frames : (L, 3, 3) float64 or None
+        Build frames (rows u, v, d) of sets trimmed to a build volume
+        (:mod:`segment.buildvolume`); None when no build volume applies.
     """
 
     directions: np.ndarray
@@ -111,6 +114,7 @@ class FaceSets:
     flipped: np.ndarray
     area: np.ndarray
     timings_s: dict
+    frames: np.ndarray | None = None
 
     @property
     def n_labels(self) -> int:
