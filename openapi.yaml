@@ -923,6 +923,29 @@ components:
           - type: 'null'
           title: Wall Thickness
           description: Mold wall beyond the cast, input units (default 10% of the bbox diagonal).
+        seam_cost:
+          type: string
+          enum:
+          - length
+          - hidden
+          title: Seam Cost
+          description: 'Seam cost per edge: its length (Eq. 6), or length times accessibility ** hidden_power so seams hide
+            in folds and cavities (ambient occlusion, after Filoscia et al.).'
+          default: length
+        hidden_power:
+          type: number
+          maximum: 8.0
+          minimum: 0.0
+          title: Hidden Power
+          description: Exponent of the accessibility weight (hidden seams).
+          default: 2.0
+        ao_rays:
+          type: integer
+          maximum: 1024.0
+          minimum: 4.0
+          title: Ao Rays
+          description: Ambient-occlusion rays per face (hidden seams).
+          default: 32
         build_volume:
           anyOf:
           - prefixItems:

@@ -60,6 +60,11 @@ class JobParams(BaseModel):
     wall_thickness: float | None = Field(
         None, gt=0.0, description="Mold wall beyond the cast, input units (default 10% of the bbox diagonal)."
     )
+    seam_cost: Literal["length", "hidden"] = Field(
+        "length", description="Seam cost per edge: its length (Eq. 6), or length times accessibility ** hidden_power "
+        "so seams hide in folds and cavities (ambient occlusion, after Filoscia et al.).")
+    hidden_power: float = Field(2.0, ge=0.0, le=8.0, description="Exponent of the accessibility weight (hidden seams).")
+    ao_rays: int = Field(32, ge=4, le=1024, description="Ambient-occlusion rays per face (hidden seams).")
     build_volume: tuple[float, float, float] | None = Field(
         None, description="Largest piece (dx, dy, dz), input units: dz along the piece's direction, dx and dy across "
         "it in either order (C4, Sec. 4.2). Face sets are trimmed so that every piece, wall or base included, fits.")

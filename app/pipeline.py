@@ -279,6 +279,16 @@ def run_pipeline(
         return result
 
     t = time.perf_counter()
+    g = face_graph(F)
+    edge_weight = None
+    acc = None
+    if params.seam_cost == "hidden":
+        from segment.ambient import accessibility
+
+        progress("segment", 0.0, "ambient occlusion")
+        acc = accessibility(V, F, params.ao_rays, np.random.default_rng(params.seed))
+        edge_weight = (0.5 * (acc[g.dual_i] + acc[g.dual_j])) ** params.hidden_power
+        timings["ambient_occlusion"] = time.perf_counter() - t
     shell = {"mold": "mold", "mill": "mill", "print": "print"}[params.mode]
     seg = segment_mesh(
         V,
@@ -289,6 +299,7 @@ def run_pipeline(
         progress=progress,
         no_seam=no_seam,
         previous=previous,
+        edge_weight=edge_weight,
     )
     timings["segment"] = time.perf_counter() - t
     result.segmentation = seg
@@ -301,10 +312,10 @@ def run_pipeline(
         labels_json(seg.segment_of_face, seg.seg_direction, seg_area, seg.seg_flipped, occluded),
     )
     write_ply(os.path.join(out_dir, "segments.ply"), mesh.V, F, segment_colors(S)[seg.segment_of_face])
-    g = face_graph(F)
     seam = seg.segment_of_face[g.dual_i] != seg.segment_of_face[g.dual_j]
     E = g.edges[g.dual_edge[seam]]
-    seam_len = float(np.linalg.norm(mesh.V[E[:, 1]] - mesh.V[E[:, 0]], axis=1).sum())
+    seam_lengths = np.linalg.norm(mesh.V[E[:, 1]] - mesh.V[E[:, 0]], axis=1)
+    seam_len = float(seam_lengths.sum())
     v = seg.violations
     report["energy"] = {
         "total": seg.energy.total if seg.energy.hard_violations == 0 else None,
@@ -323,6 +334,12 @@ def run_pipeline(
         "unary_faces": v.unary_faces[:1000].tolist(),
     }
     report["seam_length"] = seam_len
+    if acc is not None:
+        ea = 0.5 * (acc[g.dual_i[seam]] + acc[g.dual_j[seam]])
+        report["seam_accessibility"] = {
+            "mean_along_seams": float((ea * seam_lengths).sum() / max(seam_len, 1e-300)),
+            "mean_surface": float((acc * A).sum() / A.sum()),
+        }
     report["pieces"] = S
     report["expansion"] = {
         "restarts": [

@@ -168,6 +168,9 @@ class SegmentationProblem:
     no_seam : (m,) bool, optional
         Faces that no seam may touch (user constraint, Sec. 5.3): an edge of
         such a face between different labels is a hard term.
+    edge_weight : (e,) float64, optional
+        Factor on each dual edge's seam cost, aligned with ``g.dual_i``
+        (hidden seams: accessibility ** power).
 
     Attributes
     ----------
@@ -185,8 +188,10 @@ class SegmentationProblem:
     """
 
     def __init__(self, V: np.ndarray, F: np.ndarray, g: FaceGraph, facesets: FaceSets, options: EnergyOptions,
-                 no_seam: np.ndarray | None = None):
+                 no_seam: np.ndarray | None = None, edge_weight: np.ndarray | None = None):
         self.options = options
+        # (e,) float64 or None: factor on each dual edge's seam cost (hidden seams)
+        self.edge_weight = None if edge_weight is None else np.asarray(edge_weight, dtype=np.float64)
         # (m,) bool or None: faces no seam may touch (Sec. 5.3)
         self.no_seam = None if no_seam is None or not np.any(no_seam) else np.asarray(no_seam, dtype=bool)
         self.m = len(F)
@@ -279,8 +284,10 @@ class SegmentationProblem:
         """
         if self.options.shell == "print":
             ev = self.edge_vec[e]
-            return np.einsum("ij,ij->i", ev, self.D[a]) ** 2 + np.einsum("ij,ij->i", ev, self.D[b]) ** 2
-        return self.length[e]
+            c = np.einsum("ij,ij->i", ev, self.D[a]) ** 2 + np.einsum("ij,ij->i", ev, self.D[b]) ** 2
+        else:
+            c = self.length[e]
+        return c if self.edge_weight is None else c * self.edge_weight[e]
 
     def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray, hard_cost: float | None = None) -> np.ndarray:
         """E_ij(a, b) for dual edges e, with ``big`` (or ``hard_cost`` when

@@ -177,6 +177,7 @@ def segment_mesh(
     no_seam: np.ndarray | None = None,
     previous: tuple[np.ndarray, np.ndarray] | None = None,
     merge_area: float = 0.01,
+    edge_weight: np.ndarray | None = None,
 ) -> Segmentation:
     """Label faces by alpha-expansion and split labels into segments.
 
@@ -193,6 +194,8 @@ def segment_mesh(
     no_seam : (m,) bool, optional
         Faces no seam may touch (Sec. 5.3). No-deformation faces are handled
         by restricting ``facesets`` first (:func:`segment.constraints.restrict_facesets`).
+    edge_weight : (e,) float64, optional
+        Factor on each dual edge's seam cost (hidden seams, :mod:`segment.ambient`).
     merge_area : float
         Print mode: pieces up to this fraction of the total area may join a
         neighbouring label that does not hold all their faces (default 0.01).
@@ -206,7 +209,7 @@ def segment_mesh(
     """
     t0 = time.perf_counter()
     g = face_graph(F)
-    problem = SegmentationProblem(V, F, g, facesets, energy, no_seam=no_seam)
+    problem = SegmentationProblem(V, F, g, facesets, energy, no_seam=no_seam, edge_weight=edge_weight)
     if previous is not None and labels0 is None:
         from segment.constraints import labels_from_previous
 
