@@ -109,19 +109,14 @@ def ray_hits(origins: np.ndarray, d: np.ndarray, V: np.ndarray, F: np.ndarray, m
     that *enter* the obstacle (d . n < -0.01 for its outward face normal)
     count, so rays grazing along a wall do not.
     """
-    import trimesh
+    from segment.ambient import RayCaster
 
     out = np.zeros(len(origins), dtype=bool)
     if len(origins) == 0 or len(F) == 0:
         return out
-    mesh = trimesh.Trimesh(V, F, process=False)
-    locs, idx, tri = mesh.ray.intersects_location(origins, np.broadcast_to(d, origins.shape).copy(), multiple_hits=True)
-    if len(idx):
-        t = np.einsum("ij,j->i", locs - origins[idx], d)
-        N, _ = face_normals_areas(np.asarray(V, dtype=np.float64), np.asarray(F))
-        entering = N[tri] @ d < -0.01
-        out[idx[(t > min_t) & entering]] = True
-    return out
+    D = np.broadcast_to(np.asarray(d, dtype=np.float64) / np.linalg.norm(d), origins.shape)
+    return RayCaster(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)).any_hit(
+        origins, D, tmin=min_t, enter_only=True)
 
 
 def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | None, eps: float, max_points: int = 4000, rng=None) -> list[dict]:

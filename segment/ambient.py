@@ -77,7 +77,7 @@ def _build_bvh(lo, hi, cent):
 
 
 @nb.njit(parallel=True, cache=True)
-def _any_hit(O, D, tmax, V0, E1, E2, nlo, nhi, left, start, count, order):
+def _any_hit(O, D, tmin, tmax, enter_only, V0, E1, E2, nlo, nhi, left, start, count, order):
     k = O.shape[0]
     out = np.zeros(k, dtype=np.bool_)
     for r in nb.prange(k):
@@ -95,14 +95,14 @@ def _any_hit(O, D, tmax, V0, E1, E2, nlo, nhi, left, start, count, order):
             n = stack[sp]
             t0 = (nlo[n, 0] - ox) * ix
             t1 = (nhi[n, 0] - ox) * ix
-            tmin, tmx = min(t0, t1), max(t0, t1)
+            bmin, bmax = min(t0, t1), max(t0, t1)
             t0 = (nlo[n, 1] - oy) * iy
             t1 = (nhi[n, 1] - oy) * iy
-            tmin, tmx = max(tmin, min(t0, t1)), min(tmx, max(t0, t1))
+            bmin, bmax = max(bmin, min(t0, t1)), min(bmax, max(t0, t1))
             t0 = (nlo[n, 2] - oz) * iz
             t1 = (nhi[n, 2] - oz) * iz
-            tmin, tmx = max(tmin, min(t0, t1)), min(tmx, max(t0, t1))
-            if tmx < max(tmin, 0.0) or tmin > tmax:
+            bmin, bmax = max(bmin, min(t0, t1)), min(bmax, max(t0, t1))
+            if bmax < max(bmin, 0.0) or bmin > tmax:
                 continue
             if left[n] < 0:
                 for i in range(start[n], start[n] + count[n]):
@@ -126,7 +126,15 @@ def _any_hit(O, D, tmax, V0, E1, E2, nlo, nhi, left, start, count, order):
                     if v < 0.0 or u + v > 1.0:
                         continue
                     tt = (E2[t, 0] * qx + E2[t, 1] * qy + E2[t, 2] * qz) * inv
-                    if 0.0 < tt <= tmax:
+                    if tmin < tt <= tmax:
+                        if enter_only:
+                            # outward normal E1 x E2 against the ray: entering (d . n < -0.01 |n|)
+                            nx = E1[t, 1] * E2[t, 2] - E1[t, 2] * E2[t, 1]
+                            ny = E1[t, 2] * E2[t, 0] - E1[t, 0] * E2[t, 2]
+                            nz = E1[t, 0] * E2[t, 1] - E1[t, 1] * E2[t, 0]
+                            nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+                            if dx * nx + dy * ny + dz * nz >= -0.01 * nn:
+                                continue
                         hit = True
                         break
             else:
@@ -154,10 +162,15 @@ class RayCaster:
         self.E2 = np.ascontiguousarray(T[:, 2] - T[:, 0])
         self.bvh = _build_bvh(T.min(1), T.max(1), T.mean(1))
 
-    def any_hit(self, origins: np.ndarray, directions: np.ndarray, tmax: float = np.inf) -> np.ndarray:
-        """(k,) bool: whether each ray origin + t direction hits a triangle at 0 < t <= tmax."""
+    def any_hit(self, origins: np.ndarray, directions: np.ndarray, tmax: float = np.inf, tmin: float = 0.0,
+                enter_only: bool = False) -> np.ndarray:
+        """(k,) bool: whether each ray origin + t direction hits a triangle at tmin < t <= tmax.
+
+        With ``enter_only`` only hits of triangles facing against the ray
+        (d . n < -0.01 for the unit outward normal) count.
+        """
         return _any_hit(np.ascontiguousarray(origins, dtype=np.float64), np.ascontiguousarray(directions, dtype=np.float64),
-                        float(tmax), self.V0, self.E1, self.E2, *self.bvh)
+                        float(tmin), float(tmax), bool(enter_only), self.V0, self.E1, self.E2, *self.bvh)
 
 
 def accessibility(V: np.ndarray, F: np.ndarray, rays: int = 32, rng: np.random.Generator | None = None,

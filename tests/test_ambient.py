@@ -48,3 +48,14 @@ def test_accessibility_is_low_in_a_slot():
     top = (np.abs(C[:, 2] - 2.0) < 1e-6)
     assert floor.any() and top.any()
     assert acc[floor].mean() < 0.35 and acc[top].mean() > 0.99
+
+
+def test_enter_only_and_tmin():
+    s = trimesh.creation.icosphere(3)
+    rc = RayCaster(np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64))
+    d = np.array([[0.0, 0, 1]])
+    inside, outside = np.zeros((1, 3)), np.array([[0.0, 0, -3]])
+    assert rc.any_hit(inside, d)[0] and not rc.any_hit(inside, d, enter_only=True)[0]  # leaves, never enters
+    assert rc.any_hit(outside, d, enter_only=True)[0]  # enters the sphere at z = -1
+    assert not rc.any_hit(outside, d, tmin=4.5)[0]  # both crossings (t = 2, 4) are before tmin
+    assert rc.any_hit(outside, d, tmin=3.0)[0] and not rc.any_hit(outside, d, tmin=3.0, enter_only=True)[0]
