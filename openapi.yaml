@@ -1129,6 +1129,7 @@ components:
         faces:
           items:
             type: integer
+            minimum: 0.0
           type: array
           maxItems: 20000000
           title: Faces

@@ -34,6 +34,12 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overhang-angle", type=float, dest="overhang_angle", help="print mode: degrees (default 45)")
     p.add_argument("--build-volume", type=float, nargs=3, metavar=("DX", "DY", "DZ"), dest="build_volume",
                    help="largest piece, input units (DZ along the piece's direction)")
+    p.add_argument("--no-seam", dest="no_seam", metavar="JSON",
+                   help="JSON file: a region {name, faces, strokes: [{points, radius, metric}]} or a list of them")
+    p.add_argument("--no-deform", dest="no_deform", metavar="JSON", help="JSON file: no-deformation region(s), as --no-seam")
+    p.add_argument("--seam-cost", choices=["length", "hidden"], dest="seam_cost",
+                   help="seam cost: length, or hidden in folds by ambient occlusion (default length)")
+    p.add_argument("--hidden-power", type=float, dest="hidden_power", help="exponent of the accessibility weight (default 2)")
     p.add_argument("--workers", type=int, help="CPU workers (default 2)")
     p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
     p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
@@ -48,10 +54,16 @@ def _params(ns: argparse.Namespace) -> JobParams:
         with open(ns.params) as fh:
             base = json.load(fh)
     for k in ("directions", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "unit",
-              "overhang_angle", "build_volume"):
+              "overhang_angle", "build_volume", "seam_cost", "hidden_power"):
         v = getattr(ns, k, None)
         if v is not None:
             base[k] = v
+    for k in ("no_seam", "no_deform"):
+        path = getattr(ns, k, None)
+        if path:
+            with open(path) as fh:
+                regions = json.load(fh)
+            base[k] = regions if isinstance(regions, list) else [regions]
     return JobParams(**base)
 
 

@@ -7,7 +7,7 @@ units of the uploaded file.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -28,7 +28,7 @@ class Region(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     name: str | None = Field(None, max_length=200, description="Named in error messages.")
-    faces: list[int] = Field(default_factory=list, max_length=20_000_000,
+    faces: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list, max_length=20_000_000,
                              description="Face indices into mesh.ply (the cleaned mesh).")
     strokes: list[Stroke] = Field(default_factory=list, max_length=10_000)
 

@@ -81,3 +81,17 @@ def test_keys_create_list_revoke(tmp_path, capsys):
     assert main(["keys", "revoke", kid, "--data-dir", str(tmp_path)]) == 0
     assert store.key_owner(key) is None
     assert main(["keys", "revoke", kid, "--data-dir", str(tmp_path)]) == 2  # already revoked
+
+
+def test_constraint_flags(tmp_path, capsys):
+    region = tmp_path / "r.json"
+    region.write_text(json.dumps({"name": "everything", "faces": list(range(5856))}))
+    rc = main(["segment", data_path("spot.obj"), "--out", str(tmp_path / "o"), "--directions", "30",
+               "--no-seam", str(region), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "no-seam region everything" in err[0]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps([{"faces": [-3]}]))
+    rc = main(["segment", data_path("spot.obj"), "--out", str(tmp_path / "p"), "--no-deform", str(bad), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "out of range" in err[0]
