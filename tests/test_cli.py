@@ -94,4 +94,4 @@ def test_constraint_flags(tmp_path, capsys):
     bad.write_text(json.dumps([{"faces": [-3]}]))
     rc = main(["segment", data_path("spot.obj"), "--out", str(tmp_path / "p"), "--no-deform", str(bad), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and len(err) == 1 and "out of range" in err[0]
+    assert rc == 2 and len(err) == 1 and "no_deform" in err[0] and "greater than or equal to 0" in err[0]
