@@ -1,0 +1,74 @@
+"""Alpha-expansion strategies: flat (full resolution) vs multilevel (coarse clusters
++ refinement near seams), same face sets and restarts, in one process.
+
+Prints per mesh: time, energy (hard violations, finite part), pieces, and the
+multilevel/flat ratio of the finite energy. ``--big N`` adds a multilevel-only
+run on the bunny subdivided to about N faces (flat does not fit in minutes).
+
+Usage: python bench/bench_expansion.py [--directions 100] [--restarts 2] [--big 400000 --big-directions 600]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, ".."))
+
+from app.meshio import load_mesh  # noqa: E402
+from segment.directions import DirectionOptions  # noqa: E402
+from segment.energy import EnergyOptions, SegmentationProblem  # noqa: E402
+from segment.expansion import ExpansionOptions, minimize  # noqa: E402
+from segment.facesets import FaceSetOptions, compute_face_sets  # noqa: E402
+from segment.geometry import face_graph  # noqa: E402
+
+
+def run(V, F, directions, restarts, strategies):
+    t = time.perf_counter()
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=directions)))
+    t_fs = time.perf_counter() - t
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    out = {"faces": int(len(F)), "labels": int(p.L), "facesets_s": t_fs}
+    for s in strategies:
+        t = time.perf_counter()
+        r = minimize(p, ExpansionOptions(restarts=restarts, workers=2, strategy=s))
+        e = r.best.energy
+        out[s] = {"seconds": time.perf_counter() - t, "hard_violations": e.hard_violations,
+                  "finite_energy": e.seam + e.label_cost, "seam": e.seam, "labels_used": int(e.label_cost / 1000),
+                  "per_restart": [(x.energy.hard_violations, round(x.energy.seam + x.energy.label_cost, 3)) for x in r.runs]}
+    if "flat" in out and "multilevel" in out:
+        out["finite_energy_ratio_multilevel_over_flat"] = out["multilevel"]["finite_energy"] / out["flat"]["finite_energy"]
+        out["speedup"] = out["flat"]["seconds"] / out["multilevel"]["seconds"]
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--directions", type=int, default=100)
+    ap.add_argument("--restarts", type=int, default=2)
+    ap.add_argument("--meshes", nargs="*", default=["spot.obj", "stanford-bunny.obj"])
+    ap.add_argument("--big", type=int, default=0)
+    ap.add_argument("--big-directions", type=int, default=600)
+    a = ap.parse_args()
+    res = {}
+    for name in a.meshes:
+        m = load_mesh(os.path.join(HERE, "..", "tests", "data", name))
+        res[name] = run(m.V_unit, m.F, a.directions, a.restarts, ["multilevel", "flat"])
+        print(json.dumps({name: res[name]}), flush=True)
+    if a.big:
+        from bench_facesets import subdivided_bunny
+
+        V, F = subdivided_bunny(a.big)
+        res["bunny_big"] = run(V, F, a.big_directions, a.restarts, ["multilevel"])
+        print(json.dumps({"bunny_big": res["bunny_big"]}), flush=True)
+    print(json.dumps({"directions": a.directions, "restarts": a.restarts, "results": res}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
