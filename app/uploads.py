@@ -74,6 +74,17 @@ class _Sink:
         self.fh.close()
 
 
+async def _counted(stream: AsyncIterator[bytes], limit: int, body_h) -> AsyncIterator[bytes]:
+    """Chunks of ``stream``, hashed into ``body_h``; UploadTooLarge past ``limit`` bytes."""
+    total = 0
+    async for chunk in stream:
+        total += len(chunk)
+        if total > limit:
+            raise UploadTooLarge(limit)
+        body_h.update(chunk)
+        yield chunk
+
+
 async def receive(stream: AsyncIterator[bytes], content_type: str, limit: int, tmp_dir: str) -> Upload:
     """Receive a request body into ``tmp_dir``.
 
@@ -95,16 +106,11 @@ async def receive(stream: AsyncIterator[bytes], content_type: str, limit: int, t
     """
     os.makedirs(tmp_dir, exist_ok=True)
     body_h = hashlib.sha256()
-    total = 0
     ctype, opts = parse_options_header(content_type or "")
     if ctype != b"multipart/form-data":
         sink = _Sink(tmp_dir)
         try:
-            async for chunk in stream:
-                total += len(chunk)
-                if total > limit:
-                    raise UploadTooLarge(limit)
-                body_h.update(chunk)
+            async for chunk in _counted(stream, limit, body_h):
                 sink.write(chunk)
         except BaseException:
             sink.close()
@@ -168,11 +174,7 @@ async def receive(stream: AsyncIterator[bytes], content_type: str, limit: int, t
         },
     )
     try:
-        async for chunk in stream:
-            total += len(chunk)
-            if total > limit:
-                raise UploadTooLarge(limit)
-            body_h.update(chunk)
+        async for chunk in _counted(stream, limit, body_h):
             try:
                 parser.write(chunk)
             except BadUpload:

@@ -23,6 +23,7 @@ import numpy as np
 
 from segment.energy import Energy, SegmentationProblem
 from segment.facesets import FaceSets
+from segment.geometry import incidence_csr
 
 
 @nb.njit(cache=True)
@@ -137,12 +138,7 @@ class CoarseProblem:
         self.ei, self.ej = c[fine.ei[self.fine_e]], c[fine.ej[self.fine_e]]
         self.length = fine.length[self.fine_e]
         self.face_area = np.bincount(c, weights=fine.face_area, minlength=self.m)
-        both = np.concatenate([self.ei, self.ej])
-        eid = np.concatenate([np.arange(len(self.ei)), np.arange(len(self.ei))])
-        o = np.argsort(both, kind="stable")
-        self.fe_indptr = np.zeros(self.m + 1, dtype=np.int64)
-        np.cumsum(np.bincount(both, minlength=self.m), out=self.fe_indptr[1:])
-        self.fe = eid[o]
+        self.fe_indptr, self.fe = incidence_csr(self.ei, self.ej, self.m)
         # label sets of clusters: (cluster, label) pairs present in all its faces
         owner = np.repeat(np.arange(fine.m), np.diff(fine.face_indptr))
         key = c[owner] * self.L + fine.face_labels

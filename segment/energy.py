@@ -49,7 +49,7 @@ import numba as nb
 import numpy as np
 
 from segment.facesets import FaceSets
-from segment.geometry import TOL, FaceGraph, edge_lengths, face_normals_areas
+from segment.geometry import TOL, FaceGraph, edge_lengths, face_normals_areas, incidence_csr
 
 ShellMode = Literal["mold", "mill", "c3", "print"]
 _SHELL_CODE = {"mill": 0, "mold": 1, "c3": 2, "print": 0}
@@ -217,12 +217,7 @@ class SegmentationProblem:
         self.face_label_marked = np.ascontiguousarray(facesets.marked[order])
         self.D = np.ascontiguousarray(self.D)
         # incident dual edges per face (CSR)
-        both = np.concatenate([self.ei, self.ej])
-        eid = np.concatenate([np.arange(len(self.ei)), np.arange(len(self.ei))])
-        o = np.argsort(both, kind="stable")
-        self.fe_indptr = np.zeros(self.m + 1, dtype=np.int64)
-        np.cumsum(np.bincount(both, minlength=self.m), out=self.fe_indptr[1:])
-        self.fe = eid[o]
+        self.fe_indptr, self.fe = incidence_csr(self.ei, self.ej, self.m)
         self.big = 10.0 * (float(self.length.sum()) + options.label_cost * max(1, min(self.L, self.m))) + 1.0
 
     # -- lookups ---------------------------------------------------------

@@ -223,3 +223,26 @@ def connected_components(m: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.
     g = sp.csr_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(m, m))
     n, lab = cc(g, directed=False)
     return int(n), lab.astype(np.int64)
+
+
+def incidence_csr(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Edges incident to each node, as CSR.
+
+    Parameters
+    ----------
+    i, j : (e,) int64
+        Endpoints of each edge.
+    n : int
+        Nodes.
+
+    Returns
+    -------
+    indptr : (n + 1,) int64
+    edges : (2 e,) int64
+        Edge ids; those of node v are ``edges[indptr[v]:indptr[v + 1]]``.
+    """
+    both = np.concatenate([i, j])
+    eid = np.concatenate([np.arange(len(i)), np.arange(len(i))])
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(both, minlength=n), out=indptr[1:])
+    return indptr, eid[np.argsort(both, kind="stable")]
