@@ -12,8 +12,8 @@ Support: a face needs support when it overhangs more than alpha_hang
 (d . n < -cos alpha_hang) and does not lie on the build plate (all corners
 within ``plate_tol`` of the part's lowest point along d). The same measure
 on the whole model, minimised over many print directions, is the reference
-"best single orientation" the parts are compared with (as the printing
-papers in ../shared/papers report support).
+"best single orientation" the parts are compared with (as the
+support-minimising segmentation papers report support).
 """
 
 from __future__ import annotations
