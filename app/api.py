@@ -587,8 +587,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
         job = store.delete_job(who, job_id)
         if job is None:
             raise ApiError(404, "not-found", "Not found", f"no job {job_id}")
-        if job["status"] not in TERMINAL:  # its worker notices the missing record and stops
-            pass
+        # a running job's worker finds its record gone at the next heartbeat and stops
         shutil.rmtree(os.path.join(settings.jobs_dir, job_id), ignore_errors=True)
         return Response(status_code=204)
 
