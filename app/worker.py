@@ -252,7 +252,7 @@ def _kill_group(proc: subprocess.Popen) -> None:
         pass
 
 
-def list_artifacts(out_dir: str, job_id: str) -> list[dict]:
+def list_artifacts(out_dir: str) -> list[dict]:
     """Every file under ``out_dir`` with media type, size and sha256 (sorted by name)."""
     from app.pipeline import sha256_file
 
@@ -333,7 +333,7 @@ def supervise(rt: Runtime, job_id: str) -> str:
     if rc == 0:
         shutil.rmtree(out, ignore_errors=True)
         os.replace(work, out)  # atomic: all artifacts appear at once
-        arts = list_artifacts(out, job_id)
+        arts = list_artifacts(out)
         if _retrying(store.finish, job_id, claim.lease, "succeeded", artifacts=arts, message="done"):
             outcome = "succeeded"
         else:  # lost the lease at the last moment; the new owner redoes it

@@ -29,18 +29,11 @@ from service_helpers import LiveServer  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def vm_hwm_kb(pid: int) -> int:
+def proc_status_kb(pid: int, key: str) -> int:
+    """A ``/proc/<pid>/status`` field in kB (``VmHWM`` peak, ``VmRSS`` current)."""
     with open(f"/proc/{pid}/status") as fh:
         for line in fh:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1])
-    return -1
-
-
-def vm_rss_kb(pid: int) -> int:
-    with open(f"/proc/{pid}/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
+            if line.startswith(key + ":"):
                 return int(line.split()[1])
     return -1
 
@@ -155,15 +148,15 @@ def main() -> None:
                     path = os.path.join(d, f"u{mb}.stl")
                     n = (mb * 1_000_000 - 84) // 50
                     write_stl(path, n, rng)
-                    before_hwm, before_rss = vm_hwm_kb(pid), vm_rss_kb(pid)
+                    before_hwm, before_rss = proc_status_kb(pid, "VmHWM"), proc_status_kb(pid, "VmRSS")
                     t = time.perf_counter()
                     with open(path, "rb") as fh:
                         r = c.post("/v1/meshes", content=fh, headers={"Content-Type": "model/stl"})
                     wall = time.perf_counter() - t
                     uploads.append({
                         "mb": mb, "triangles": n, "status": r.status_code, "seconds": wall,
-                        "server_hwm_mb_before": before_hwm / 1024, "server_hwm_mb_after": vm_hwm_kb(pid) / 1024,
-                        "server_rss_mb_before": before_rss / 1024, "server_rss_mb_after": vm_rss_kb(pid) / 1024,
+                        "server_hwm_mb_before": before_hwm / 1024, "server_hwm_mb_after": proc_status_kb(pid, "VmHWM") / 1024,
+                        "server_rss_mb_before": before_rss / 1024, "server_rss_mb_after": proc_status_kb(pid, "VmRSS") / 1024,
                         "detail": r.json().get("detail") if r.status_code >= 400 else None,
                     })
                     os.unlink(path)

@@ -101,24 +101,6 @@ def solid_checks(s: Solid) -> dict:
     return {"watertight": watertight, "volume": signed_volume(s.V, s.F)}
 
 
-def ray_hits(origins: np.ndarray, d: np.ndarray, V: np.ndarray, F: np.ndarray, min_t: float = 0.0) -> np.ndarray:
-    """Which rays origin + t d hit the triangle mesh (V, F) at some t > min_t: (k,) bool.
-
-    ``min_t`` ignores contacts at the ray's start (points lying on a shared
-    contact surface touch the obstacle without entering it), and only hits
-    that *enter* the obstacle (d . n < -0.01 for its outward face normal)
-    count, so rays grazing along a wall do not.
-    """
-    from segment.ambient import RayCaster
-
-    out = np.zeros(len(origins), dtype=bool)
-    if len(origins) == 0 or len(F) == 0:
-        return out
-    D = np.broadcast_to(np.asarray(d, dtype=np.float64) / np.linalg.norm(d), origins.shape)
-    return RayCaster(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)).any_hit(
-        origins, D, tmin=min_t, enter_only=True)
-
-
 def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | None, eps: float, max_points: int = 4000, rng=None) -> list[dict]:
     """Blockers of every piece and a removal order.
 
@@ -139,21 +121,29 @@ def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | 
             P = P[rng.choice(len(P), max_points, replace=False)]
         return P
 
+    from segment.ambient import RayCaster
+
     samples = [pts(p) for p in pieces]
+    casters = [RayCaster(p.V, p.F) for p in pieces]  # one BVH per solid, reused by every query
+    cast_samples = pts(cast) if cast is not None else None
+    cast_caster = RayCaster(cast.V, cast.F) if cast is not None else None
+
+    def hits(caster, origins, d) -> bool:
+        if len(origins) == 0:
+            return False
+        D = np.broadcast_to(d / np.linalg.norm(d), origins.shape)
+        return bool(caster.any_hit(origins, D, tmin=eps, enter_only=True).any())
+
     k = len(pieces)
     blocked = [set() for _ in range(k)]
     by_cast = [False] * k
     for i in range(k):
-        d = directions[i]
-        Oi = samples[i]
+        d = np.asarray(directions[i], dtype=np.float64)
         for j in range(k):
-            if i == j:
-                continue
-            if ray_hits(Oi, d, pieces[j].V, pieces[j].F, eps).any() or ray_hits(samples[j], -d, pieces[i].V, pieces[i].F, eps).any():
+            if i != j and (hits(casters[j], samples[i], d) or hits(casters[i], samples[j], -d)):
                 blocked[i].add(j)
         if cast is not None:
-            cs = pts(cast)
-            by_cast[i] = bool(ray_hits(Oi, d, cast.V, cast.F, eps).any() or ray_hits(cs, -d, pieces[i].V, pieces[i].F, eps).any())
+            by_cast[i] = hits(cast_caster, samples[i], d) or hits(casters[i], cast_samples, -d)
     order: list[int] = []
     removed: set[int] = set()
     progress = True

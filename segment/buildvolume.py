@@ -104,14 +104,14 @@ def trim_face_set(V: np.ndarray, F: np.ndarray, faces: np.ndarray, d: np.ndarray
     corners = V[F[faces]] @ R.T  # (k, 3, 3) in (u, v, w)
     cmin, cmax = corners.min(1), corners.max(1)
     ext = cmax.max(0) - cmin.min(0)
+    cc = C @ R.T
+    must = None if must_face is None else cc[np.searchsorted(faces, must_face)]
     best_keep, best_area, best_R = None, -1.0, R
     for k, (sx, sy) in enumerate(((box.dx, box.dy), (box.dy, box.dx))):
         size = np.array([sx, sy, box.dz])
         if np.all(ext <= size):
             return faces, (R if k == 0 else np.stack([R[1], -R[0], R[2]]))
         h = min(size) / box.voxels
-        cc = C @ R.T
-        must = None if must_face is None else cc[np.searchsorted(faces, must_face)]
         lo, _ = _best_window(cc, A[faces], size, h, must)
         # centre the box on the window (the window has whole voxels, at most the box)
         n = np.minimum(np.maximum(np.floor(size / h), 1) * h, size)

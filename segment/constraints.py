@@ -75,7 +75,9 @@ def stroke_faces(V: np.ndarray, F: np.ndarray, stroke: Stroke) -> np.ndarray:
     w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     G = sp.coo_matrix((w, (E[:, 0], E[:, 1])), shape=(len(V), len(V))).tocsr()
     G = G.maximum(G.T)
-    src = np.unique(np.argmin(((V[None, :, :] - P[:, None, :]) ** 2).sum(-1), axis=1))
+    from scipy.spatial import cKDTree
+
+    src = np.unique(cKDTree(V).query(P)[1])
     dv = dijkstra(G, directed=False, indices=src, limit=stroke.radius * 1.5, min_only=True)
     return dv[F].mean(axis=1) <= stroke.radius  # face distance: mean of its corners' (inf beyond the limit)
 

@@ -254,19 +254,14 @@ class SegmentationProblem:
         -------
         (k,) bool
         """
-        out = np.empty(len(e), dtype=np.bool_)
-        if self.options.shell == "print":
-            out[:] = False
-            if self.no_seam is not None:
-                e = np.asarray(e, dtype=np.int64)
-                out |= (np.asarray(a) != np.asarray(b)) & (self.no_seam[self.ei[e]] | self.no_seam[self.ej[e]])
-            return out
-        _pairwise_hard(
-            np.ascontiguousarray(e, dtype=np.int64), np.ascontiguousarray(a, dtype=np.int64),
-            np.ascontiguousarray(b, dtype=np.int64), self.ei, self.ej, self.ti, self.tj, self.D,
-            self.face_indptr, self.face_labels, self.face_label_marked,
-            _SHELL_CODE[self.options.shell], TOL.front_dot, out,
-        )
+        out = np.zeros(len(e), dtype=np.bool_)
+        if self.options.shell != "print":  # print mode has no C2/C3 terms (Sec. 8.5)
+            _pairwise_hard(
+                np.ascontiguousarray(e, dtype=np.int64), np.ascontiguousarray(a, dtype=np.int64),
+                np.ascontiguousarray(b, dtype=np.int64), self.ei, self.ej, self.ti, self.tj, self.D,
+                self.face_indptr, self.face_labels, self.face_label_marked,
+                _SHELL_CODE[self.options.shell], TOL.front_dot, out,
+            )
         if self.no_seam is not None:
             e = np.asarray(e, dtype=np.int64)
             out |= (np.asarray(a) != np.asarray(b)) & (self.no_seam[self.ei[e]] | self.no_seam[self.ej[e]])

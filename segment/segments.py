@@ -62,12 +62,13 @@ class Segmentation:
         return int(len(self.seg_label))
 
 
-def segments_from_labels(F: np.ndarray, g: FaceGraph, labels: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def segments_from_labels(F: np.ndarray | None, g: FaceGraph, labels: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Connected components of equal labels, numbered by decreasing area.
 
     Parameters
     ----------
-    F : (m, 3) int64
+    F : (m, 3) int64 or None
+        Only its length is used (None: ``len(labels)``).
     g : FaceGraph
     labels : (m,) int64
     A : (m,) float64
@@ -79,7 +80,7 @@ def segments_from_labels(F: np.ndarray, g: FaceGraph, labels: np.ndarray, A: np.
     seg_label : (S,) int64
     """
     same = labels[g.dual_i] == labels[g.dual_j]
-    n, comp = connected_components(len(F), g.dual_i[same], g.dual_j[same])
+    n, comp = connected_components(len(labels), g.dual_i[same], g.dual_j[same])
     area = np.bincount(comp, weights=A, minlength=n)
     order = np.argsort(-area, kind="stable")
     rank = np.empty(n, dtype=np.int64)
@@ -116,9 +117,9 @@ def merge_fragments(problem: SegmentationProblem, g: FaceGraph, labels: np.ndarr
     lam = problem.options.label_cost
     en = problem.energy(labels)
     merges = 0
-    F_dummy = np.zeros((problem.m, 3), dtype=np.int64)
+    outside = _non_members(problem, labels) if tolerate_area > 0 else 0
     while merges < max_merges:
-        seg, seg_label = segments_from_labels(F_dummy, g, labels, A)
+        seg, seg_label = segments_from_labels(None, g, labels, A)
         S = len(seg_label)
         if S <= 1:
             break
@@ -146,11 +147,12 @@ def merge_fragments(problem: SegmentationProblem, g: FaceGraph, labels: np.ndarr
                 trial[faces] = lab
                 e2 = problem.energy(trial)
                 h_new, h_old = e2.hard_violations, en.hard_violations
+                trial_outside = _non_members(problem, trial) if tolerated else outside
                 if tolerated:  # compare seam terms only
-                    h_new -= _non_members(problem, trial)
-                    h_old -= _non_members(problem, labels)
+                    h_new -= trial_outside
+                    h_old -= outside
                 if h_new <= h_old and (e2.seam + e2.label_cost) < (en.seam + en.label_cost) + 0.5 * lam:
-                    labels, en = trial, e2
+                    labels, en, outside = trial, e2, trial_outside
                     merges += 1
                     done = True
                     break
