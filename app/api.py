@@ -25,6 +25,7 @@ from typing import Any, Literal
 from fastapi import Depends, FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -224,6 +225,22 @@ def parse_mesh_file(path: str, max_triangles: int) -> dict:
 
 
 # ------------------------------------------------------------------- app
+def _viewer_page(viewer_dir: str) -> dict:
+    """index.html and its headers: a Content-Security-Policy that allows only this
+    origin's scripts plus the inline import map, by its hash."""
+    import re
+
+    with open(os.path.join(viewer_dir, "index.html"), "rb") as fh:
+        html = fh.read()
+    maps = re.findall(rb'<script type="importmap">(.*?)</script>', html, re.S)
+    hashes = " ".join("'sha256-%s'" % base64.b64encode(hashlib.sha256(m).digest()).decode() for m in maps)
+    csp = (f"default-src 'self'; script-src 'self' {hashes}; style-src 'self' 'unsafe-inline'; "
+           "img-src 'self' data: blob:; connect-src 'self' blob: data:; object-src 'none'; base-uri 'none'; "
+           "frame-ancestors 'none'")
+    return {"html": html, "headers": {"Content-Security-Policy": csp, "X-Content-Type-Options": "nosniff",
+                                      "Referrer-Policy": "no-referrer", "Cache-Control": "no-cache"}}
+
+
 def create_app(settings: Settings | None = None, runtime: Runtime | None = None) -> FastAPI:
     """The FastAPI application (no workers: those run in ``heightcut worker``)."""
     settings = settings or Settings.from_env()
@@ -311,6 +328,22 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
         if kid is None:
             raise ApiError(401, "unauthorized", "Unauthorized", "the API key is unknown or revoked", hdr)
         return kid
+
+    # ------------------------------------------------------------ viewer
+    viewer_dir = os.path.join(os.path.dirname(__file__), "viewer")
+    page = _viewer_page(viewer_dir)
+
+    @app.get("/viewer/", include_in_schema=False)
+    @app.get("/viewer/jobs/{job_id}", include_in_schema=False)
+    def viewer_page(job_id: str | None = None):
+        # The page holds no data: it asks for a key and then talks to /v1 like any client.
+        return Response(page["html"], media_type="text/html; charset=utf-8", headers=page["headers"])
+
+    @app.get("/viewer/config.json", include_in_schema=False)
+    def viewer_config():
+        return {"auth": settings.auth, "max_upload_bytes": settings.max_upload_bytes}
+
+    app.mount("/viewer/static", StaticFiles(directory=viewer_dir), name="viewer-static")
 
     # ------------------------------------------------------------ health
     @app.get("/healthz", response_model=Health, tags=["health"], summary="Liveness")

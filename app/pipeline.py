@@ -180,6 +180,21 @@ def load_previous(prev_dir: str, n_faces: int) -> tuple[np.ndarray, np.ndarray]:
     return seg, D
 
 
+def write_viewer(result: PipelineResult, params: JobParams, out_dir: str,
+                 no_seam: np.ndarray | None, no_deform: np.ndarray | None) -> None:
+    """The browser viewer's arrays (``viewer.bin`` / ``viewer.json``, see :mod:`app.viewerdata`)."""
+    from app.viewerdata import write_viewer_data
+    from mold.pieces import UNIT_TO_M
+
+    mesh, seg, dfm = result.mesh, result.segmentation, result.deformation
+    kw = {}
+    if dfm is not None:
+        kw = dict(V_deformed=mesh.to_input(dfm.V), F_deformed=dfm.F, segment_deformed=dfm.segment_of_face)
+    write_viewer_data(out_dir, mesh.V, mesh.F, seg.segment_of_face, seg.seg_direction,
+                      segment_colors(seg.n_segments), params.unit, UNIT_TO_M[params.unit],
+                      no_seam=no_seam, no_deform=no_deform, **kw)
+
+
 def run_pipeline(
     mesh: CleanMesh,
     params: JobParams,
@@ -355,6 +370,7 @@ def run_pipeline(
         from app import stages
 
         stages.run_later_stages(result, params, out_dir, until, progress, timings)
+    write_viewer(result, params, out_dir, no_seam, no_deform)
     report["timings_s"] = timings
     write_json(os.path.join(out_dir, "report.json"), report)
     return result

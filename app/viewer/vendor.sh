@@ -1,0 +1,16 @@
+#!/bin/sh
+# Re-vendor three.js from the npm registry (run from anywhere; needs node/npm).
+set -eu
+VERSION="${1:-0.187.0}"
+HERE="$(cd "$(dirname "$0")" && pwd)"
+TMP="$(mktemp -d)"
+trap 'rm -rf "$TMP"' EXIT
+(cd "$TMP" && npm install --silent --no-audit --no-fund "three@$VERSION")
+T="$TMP/node_modules/three"
+D="$HERE/vendor/three"
+mkdir -p "$D/addons/controls" "$D/addons/loaders" "$D/addons/utils"
+cp "$T/build/three.module.js" "$T/build/three.core.js" "$T/LICENSE" "$D/"
+cp "$T/examples/jsm/controls/OrbitControls.js" "$D/addons/controls/"
+cp "$T/examples/jsm/loaders/GLTFLoader.js" "$D/addons/loaders/"
+cp "$T/examples/jsm/utils/BufferGeometryUtils.js" "$T/examples/jsm/utils/SkeletonUtils.js" "$D/addons/utils/"
+sed -i "1s/.*/three $VERSION from the npm registry (MIT, see LICENSE), unmodified:/" "$D/VERSION"
