@@ -169,6 +169,12 @@ class CoarseProblem:
     def seam_cost(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return self.fine.seam_cost(self.fine_e[e], a, b)
 
+    def hard_weight(self, e: np.ndarray) -> np.ndarray:
+        return self.fine.hard_weight(self.fine_e[e])
+
+    def hard_score(self, labels: np.ndarray) -> int:
+        return self.fine.hard_score(self.expand(labels))
+
     def energy(self, labels: np.ndarray) -> Energy:
         """Exact fine energy of the expanded labeling."""
         return self.fine.energy(labels[self.clusters.of_face])

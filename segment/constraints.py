@@ -193,3 +193,68 @@ def labels_from_previous(problem, seg_of_face: np.ndarray, seg_direction: np.nda
     pos = np.flatnonzero(hit)
     first = pos[np.r_[True, owner[pos][1:] != owner[pos][:-1]]]
     return problem.face_labels[first].astype(np.int64)
+
+
+def seed_no_seam(problem, labels: np.ndarray) -> np.ndarray:
+    """Start labeling with every no-seam region inside one label (Sec. 5.3).
+
+    A seam touches a region when it runs along an edge of one of the
+    region's faces, so a region is free of seams exactly when it and its
+    edge-neighbours share a label. Each connected component of the region
+    grown by that one ring takes the label that holds all of it and already
+    labels most of it; where no label holds the grown component, the
+    component itself is seeded the same way (its rim then stays a reported
+    violation unless expansion moves fix it). Expansion moves starting here
+    only put a seam back on the region at the price of a hard violation.
+
+    Parameters
+    ----------
+    problem : SegmentationProblem
+        With ``problem.no_seam`` (m,) bool or None.
+    labels : (m,) int64
+        A labeling (each face's label holds it).
+
+    Returns
+    -------
+    (m,) int64
+        ``labels`` with the regions relabeled (a copy; ``labels`` itself
+        when there is no region).
+    """
+    ns = problem.no_seam
+    if ns is None:
+        return labels
+    m, L, ei, ej = problem.m, problem.L, problem.ei, problem.ej
+    touch = ns[ei] | ns[ej]
+    grown = ns.copy()
+    grown[ei[touch]] = True
+    grown[ej[touch]] = True
+    owner = np.repeat(np.arange(m), np.diff(problem.face_indptr))
+    out = labels.copy()
+    done = np.zeros(m, dtype=bool)
+    for mask in (grown, ns):
+        mask = mask & ~done
+        if not mask.any():
+            continue
+        keep = mask[ei] & mask[ej]
+        _, comp = connected_components(m, ei[keep], ej[keep])
+        faces = np.flatnonzero(mask)
+        size = np.bincount(comp[faces], minlength=m)
+        sel = mask[owner]
+        key = comp[owner[sel]] * L + problem.face_labels[sel]
+        uk, cnt = np.unique(key, return_counts=True)
+        full = uk[cnt == size[uk // L]]  # (component, label) pairs where the label holds the whole component
+        if not len(full):
+            continue
+        # score: faces of the component the label already has
+        cur = comp[faces] * L + labels[faces]
+        pos = np.searchsorted(full, cur).clip(0, len(full) - 1)
+        have = np.bincount(pos[full[pos] == cur], minlength=len(full))
+        c_of = full // L
+        order = np.lexsort((-have, c_of))  # per component, the best-scored label first
+        first = order[np.r_[True, c_of[order][1:] != c_of[order][:-1]]]
+        pick = np.full(m, -1, dtype=np.int64)
+        pick[c_of[first]] = full[first] % L
+        ok = pick[comp[faces]] >= 0
+        out[faces[ok]] = pick[comp[faces[ok]]]
+        done[faces[ok]] = True
+    return out

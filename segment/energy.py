@@ -154,6 +154,11 @@ class Energy:
         return (self.hard_violations, self.seam + self.label_cost)
 
 
+#: Search weight of a violated no-seam edge, in automatic hard violations (see
+#: :meth:`SegmentationProblem.hard_weight`).
+USER_PRIORITY = 64
+
+
 class SegmentationProblem:
     """Precomputed data of Eq. 5 for one mesh and its face sets.
 
@@ -279,9 +284,29 @@ class SegmentationProblem:
             c = self.length[e]
         return c if self.edge_weight is None else c * self.edge_weight[e]
 
+    def hard_weight(self, e: np.ndarray) -> np.ndarray:
+        """(k,) int64 weight of a hard violation on dual edges ``e`` in the search:
+        :data:`USER_PRIORITY` where the edge touches a no-seam region, else 1.
+
+        Every hard term is infinite in the energy; the weights only rank
+        unavoidable violations, so that the optimizer gives up an automatic
+        constraint (occlusion, shell) before the user's explicit one. Reports
+        count violations unweighted.
+        """
+        if self.no_seam is None:
+            return np.ones(len(e), dtype=np.int64)
+        return np.where(self.no_seam[self.ei[e]] | self.no_seam[self.ej[e]], USER_PRIORITY, 1).astype(np.int64)
+
+    def hard_score(self, labels: np.ndarray) -> int:
+        """Weighted count of the hard violations of ``labels`` (see :meth:`hard_weight`)."""
+        e = np.flatnonzero(labels[self.ei] != labels[self.ej])
+        hard = self.pairwise_hard(e, labels[self.ei[e]], labels[self.ej[e]])
+        member, _ = self.lookup(np.arange(self.m), labels)
+        return int(self.hard_weight(e[hard]).sum() + (~member).sum())
+
     def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray, hard_cost: float | None = None) -> np.ndarray:
         """E_ij(a, b) for dual edges e, with ``big`` (or ``hard_cost`` when
-        softening) standing in for infinity.
+        softening) times :meth:`hard_weight` standing in for infinity.
 
         Returns
         -------
@@ -289,7 +314,10 @@ class SegmentationProblem:
         """
         cost = np.where(a != b, self.seam_cost(e, a, b), 0.0)
         hard = self.pairwise_hard(e, a, b)
-        return np.where(hard, self.big if hard_cost is None else hard_cost, cost)
+        if not hard.any():
+            return cost
+        inf = (self.big if hard_cost is None else hard_cost) * self.hard_weight(e)
+        return np.where(hard, inf, cost)
 
     def energy(self, labels: np.ndarray) -> Energy:
         """Energy of a full labeling, recomputed from scratch.

@@ -44,6 +44,7 @@ from typing import Callable, Literal
 import maxflow
 import numpy as np
 
+from segment.constraints import seed_no_seam
 from segment.energy import Energy, SegmentationProblem
 
 
@@ -189,20 +190,21 @@ class _State:
         self.labels = labels.copy()
         self.count = np.bincount(labels, minlength=problem.L)
         en = problem.energy(self.labels)
-        self.hard = en.hard_violations
+        self.hard = problem.hard_score(self.labels)  # weighted: user constraints rank first
         self.seam = en.seam
 
     def key(self) -> tuple[int, float]:
         return (self.hard, self.seam + self.p.options.label_cost * int((self.count > 0).sum()))
 
     def energy(self) -> Energy:
-        return Energy(self.seam, self.p.options.label_cost * int((self.count > 0).sum()), self.hard)
+        """The exact energy, hard violations counted unweighted."""
+        return self.p.energy(self.labels)
 
     def edge_cost(self, e: np.ndarray, labels: np.ndarray) -> tuple[int, float]:
         a, b = labels[self.p.ei[e]], labels[self.p.ej[e]]
         s = a != b
         hard = self.p.pairwise_hard(e[s], a[s], b[s])
-        return int(hard.sum()), float(self.p.seam_cost(e[s], a[s], b[s])[~hard].sum())
+        return int(self.p.hard_weight(e[s][hard]).sum()), float(self.p.seam_cost(e[s], a[s], b[s])[~hard].sum())
 
 
 def expansion_move(state: _State, alpha: int, soft: float | None = None, candidates: np.ndarray | None = None) -> bool:
@@ -461,6 +463,7 @@ def multilevel_run(
         rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart)
         labels0 = coarse.expand(rc.labels)
         hist, sweeps, accepted = list(rc.history), rc.sweeps, rc.accepted
+    labels0 = seed_no_seam(problem, labels0)
     rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 1.0), restart, band_rings=options.band_rings)
     return RunResult(rf.labels, rf.energy, hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted, restart)
 
@@ -470,6 +473,7 @@ def _one_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
     if options.resolve(problem) == "multilevel":
         return multilevel_run(problem, options, rng, r, progress, labels0)
     init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
+    init = seed_no_seam(problem, init)
     return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r)
 
 

@@ -138,3 +138,40 @@ def test_rerun_from_previous_labeling_with_new_constraint(tmp_path):
     assert second.report["constraints"]["started_from_previous"]
     assert _touching_seams(mesh.F, seg0, mask) > 0
     assert _touching_seams(mesh.F, second.segmentation.segment_of_face, mask) == 0
+
+
+def test_seed_no_seam_moves_the_seam_off_the_region():
+    """On a sphere split by a seam, a patch painted across the seam ends up inside one
+    label with its one-ring, every face still in a face set of its label."""
+    import trimesh
+
+    from segment.constraints import seed_no_seam
+    from segment.directions import DirectionOptions
+    from segment.energy import EnergyOptions, SegmentationProblem
+    from segment.facesets import FaceSetOptions, compute_face_sets
+
+    s = trimesh.creation.icosphere(3)
+    V, F = (np.asarray(s.vertices) + 1) / 2, np.asarray(s.faces, dtype=np.int64)
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=30), workers=1),
+                           rng=np.random.default_rng(0))
+    g = face_graph(F)
+    C = V[F].mean(1) - 0.5
+    # two labels: the ones whose directions are closest to +z and -z, split at the equator
+    up, down = int(np.argmax(fs.directions[:, 2])), int(np.argmin(fs.directions[:, 2]))
+    region = np.linalg.norm(C - np.array([0.5, 0, 0]), axis=1) < 0.15  # across the equator
+    prob = SegmentationProblem(V, F, g, fs, EnergyOptions(), no_seam=region)
+    labels = np.where(C[:, 2] >= 0, up, down)
+    member, _ = prob.lookup(np.arange(len(F)), labels)
+    labels[~member] = prob.face_labels[prob.face_indptr[:-1][~member]]  # any valid label where the split is not
+    assert _touching_seams(F, labels, region) > 0
+    seeded = seed_no_seam(prob, labels)
+    assert _touching_seams(F, seeded, region) == 0
+    member, _ = prob.lookup(np.arange(len(F)), seeded)
+    assert member.all()
+    # only the region and its one-ring changed
+    ring = region.copy()
+    t = region[g.dual_i] | region[g.dual_j]
+    ring[g.dual_i[t]] = ring[g.dual_j[t]] = True
+    assert not (seeded != labels)[~ring].any()
+    # no region: the labeling is returned as it is
+    assert seed_no_seam(SegmentationProblem(V, F, g, fs, EnergyOptions()), labels) is labels

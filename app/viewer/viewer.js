@@ -596,7 +596,8 @@ async function openJob(id) {
     $('explode').oninput = () => setExplode(+$('explode').value / 100);
     $('explode').onchange = () => frame(true);
   }
-  if (params.get('shading') === 'flat') setShaded(false);
+  $('shaded').onchange = () => setShaded($('shaded').checked);
+  if (params.get('shading') === 'flat') { $('shaded').checked = false; setShaded(false); }
   setSurface('original');
   document.body.dataset.segments = String(index.segments.length);
   document.body.dataset.state = 'ready';
@@ -632,6 +633,8 @@ window.heightcut = {
     const rect = renderer.domElement.getBoundingClientRect();
     return { x: rect.left + (p.x + 1) / 2 * rect.width, y: rect.top + (1 - p.y) / 2 * rect.height, depth: p.z };
   },
+  hit(clientX, clientY) { const p = hitAt(clientX, clientY); return p && [p.x, p.y, p.z]; },
+  paintedFaces: (kind) => facesOf(state.painted[kind]),
   lookAt([x, y, z], [nx, ny, nz], distance) {
     const p = new THREE.Vector3(x, y, z).applyMatrix4(world.matrixWorld);
     const n = toView([nx, ny, nz]);
