@@ -923,6 +923,14 @@ components:
           - type: 'null'
           title: Wall Thickness
           description: Mold wall beyond the cast, input units (default 10% of the bbox diagonal).
+        contact_width:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Contact Width
+          description: Width of the contact walls between neighbouring mold pieces, along the surface normal at the seam,
+            input units (default a fifth of the wall thickness; narrower where a seam bends).
         seam_cost:
           type: string
           enum:

@@ -42,6 +42,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hidden-power", type=float, dest="hidden_power", help="exponent of the accessibility weight (default 2)")
     p.add_argument("--workers", type=int, help="CPU workers (default 2)")
     p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
+    p.add_argument("--contact-width", type=float, dest="contact_width",
+                   help="width of the contact walls between mold pieces, input units (default a fifth of the wall)")
     p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
     p.add_argument("--params", help="JSON file with job parameters, incl. no_seam / no_deform regions (flags override it)")
     p.add_argument("--from", dest="from_dir", help="start segmentation from the labeling in this earlier output directory")
@@ -53,7 +55,7 @@ def _params(ns: argparse.Namespace) -> JobParams:
     if ns.params:
         with open(ns.params) as fh:
             base = json.load(fh)
-    for k in ("directions", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "unit",
+    for k in ("directions", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "contact_width", "unit",
               "overhang_angle", "build_volume", "seam_cost", "hidden_power"):
         v = getattr(ns, k, None)
         if v is not None:

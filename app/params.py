@@ -60,6 +60,9 @@ class JobParams(BaseModel):
     wall_thickness: float | None = Field(
         None, gt=0.0, description="Mold wall beyond the cast, input units (default 10% of the bbox diagonal)."
     )
+    contact_width: float | None = Field(
+        None, gt=0.0, description="Width of the contact walls between neighbouring mold pieces, along the surface "
+        "normal at the seam, input units (default a fifth of the wall thickness; narrower where a seam bends).")
     seam_cost: Literal["length", "hidden"] = Field(
         "length", description="Seam cost per edge: its length (Eq. 6), or length times accessibility ** hidden_power "
         "so seams hide in folds and cavities (ambient occlusion, after Filoscia et al.).")

@@ -1,11 +1,24 @@
 """Mold pieces and milled parts as watertight solids (Herholz et al. 2015, Sec. 8.1, 8.2).
 
-Mold piece of segment C with direction d: the region swept by C along +d up
-to a planar back orthogonal to d, at ``wall`` beyond C's highest point. Its
-boundary is C (reversed: the piece's outside there is the cast), the seam
-edges extruded along d (side walls), and C projected onto the back plane.
-Because C is a height field for d (C1 + C2 after deformation), the projected
-back triangles do not overlap and the solid is watertight by construction.
+Mold piece of segment C with direction d: first every seam edge is extruded
+into a contact wall along a direction w shared by the pieces on both sides
+(Sec. 3.1's shell pieces, Fig. 3), so that neighbouring pieces touch along
+whole wall quads and seal the cavity; w is chosen per seam edge so that both
+pieces slide off it (Eq. 4: d_a . m <= 0 <= d_b . m for the wall normal m
+from a into b) and as square to the surface as that allows, then averaged per
+seam vertex; the wall is narrowed where a seam bends so that its rim never
+folds. The piece is the region swept by C plus its walls along +d up to a
+planar back orthogonal to d, ``wall`` beyond the highest point (Sec. 8.1:
+extruded seams, planar back). Because C is a height field for d (C1 + C2
+after deformation) and the walls satisfy Eq. 4, the projected back triangles
+do not overlap and the solid is watertight by construction. The contact
+width starts at a fifth of the wall thickness and is halved (up to three
+times) while pieces overlap or lose their removability; the report lists the
+widths tried.
+
+Validation: overlaps between pieces and with the cast by manifold3d booleans;
+the cavity of the assembled mold (the void of the pieces' union) against the
+cast volume (:func:`cavity_check`, tolerance :data:`CAVITY_TOLERANCE`).
 
 Milled part (Sec. 8.2): the region swept by C along -d down to a flat base.
 
@@ -25,6 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from segment.geometry import face_normals_areas
+
+#: Largest relative difference between the assembled mold's cavity and the cast
+#: volume counted as a match (manifold3d works in float32).
+CAVITY_TOLERANCE = 1e-4
 
 UNIT_TO_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254}
 
@@ -81,6 +98,216 @@ def sweep_solid(V: np.ndarray, F: np.ndarray, u: np.ndarray, offset: float) -> S
     if signed_volume(Vs, Fs) < 0:
         Fs = Fs[:, ::-1]
     return Solid(Vs, Fs)
+
+
+@dataclass(frozen=True)
+class ContactWalls:
+    """Contact walls between neighbouring mold pieces (Sec. 3.1, Fig. 3; Sec. 8.1).
+
+    Every seam vertex v gets one rim point ``v + width * w_v``, w_v the
+    area-weighted vertex normal of the cast, shared by every piece meeting at
+    v; every seam edge (p, q) gets the quad (p, q, q', p') in both pieces on
+    its sides, wound oppositely. The pieces thus touch along whole quads
+    (no gap, no overlap between them near the cavity) and meet the cavity
+    surface at about a right angle instead of in a knife edge. A piece a
+    next to b comes off its quad when ``d_a . m <= 0`` for m the quad's
+    normal pointing from a into b (Eq. 4, see ``segment.energy``).
+
+    Attributes
+    ----------
+    V : (n + r, 3) float64
+        The cast's vertices followed by the ``r`` rim points.
+    patch_faces : list of (k_s, 3) int64
+        Per segment: its cast faces followed by its wall quads (two
+        triangles each), indexing ``V``; a height field for the segment's
+        direction wherever Eq. 4 holds.
+    blocking_edges : (S,) int64
+        Per segment: seam edges whose wall would keep the piece from
+        sliding off its neighbour (``d_a . m > tol``).
+    seam_edges : int
+        Seam edges of the cast (each gives one wall shared by two pieces).
+    widths : (r,) float64
+        Wall width at each rim point (input units).
+    """
+
+    V: np.ndarray
+    patch_faces: list
+    blocking_edges: np.ndarray
+    seam_edges: int
+    widths: np.ndarray
+
+
+def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
+                  width: float, tol: float = 1e-6) -> ContactWalls:
+    """Build the shared contact walls of a segmented closed (or open) surface.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Cast vertices (the deformed surface), input units.
+    F : (m, 3) int64
+        Outward-wound faces.
+    segment_of_face : (m,) int64
+    directions : (S, 3) float64
+        Unit direction of each segment (its piece is pulled along +d).
+    width : float
+        Wall width along the vertex normal, input units.
+    tol : float
+        Slack of the separation test ``d_a . m <= tol`` (a unit-vector dot).
+
+    Returns
+    -------
+    ContactWalls
+    """
+    n, m = len(V), len(F)
+    S = len(directions)
+    N, A = face_normals_areas(V, F)
+    vn = np.zeros((n, 3))
+    for k in range(3):
+        np.add.at(vn, F[:, k], N * A[:, None])
+    nrm = np.linalg.norm(vn, axis=1)
+    vn /= np.where(nrm > 0, nrm, 1.0)[:, None]
+    # half-edges (p -> q) of each face, and their twins
+    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    hf = np.tile(np.arange(m), 3)
+    key = he[:, 0] * n + he[:, 1]
+    rev = he[:, 1] * n + he[:, 0]
+    order = np.argsort(key)
+    pos = np.searchsorted(key[order], rev).clip(0, len(key) - 1)
+    twin = np.where(key[order][pos] == rev, order[pos], -1)
+    seam = (twin >= 0) & (segment_of_face[hf] != segment_of_face[hf[np.maximum(twin, 0)]])
+    sv = np.unique(he[seam])
+    # wall direction per seam vertex: the mean of its seam edges' best directions
+    one = np.flatnonzero(seam & (he[:, 0] < he[:, 1]))
+    we = _edge_wall_directions(V, F, N, hf[one], hf[twin[one]], he[one], directions[segment_of_face[hf[one]]],
+                               directions[segment_of_face[hf[twin[one]]]])
+    wv = vn.copy()
+    acc = np.zeros((n, 3))
+    np.add.at(acc, he[one, 0], we)
+    np.add.at(acc, he[one, 1], we)
+    nrm = np.linalg.norm(acc[sv], axis=1)
+    wv[sv] = np.where(nrm[:, None] > 1e-9, acc[sv] / np.maximum(nrm, 1e-300)[:, None], vn[sv])
+    # width per seam vertex: at most ``width``, and small enough that the rim of
+    # every wall keeps its edge's orientation (rim points of an edge whose ends
+    # have different wall directions approach each other by width * |w_p - w_q|)
+    wd = np.full(n, float(width))
+    el = np.linalg.norm(V[he[one, 1]] - V[he[one, 0]], axis=1)
+    lim = 0.5 * el / np.maximum(np.linalg.norm(wv[he[one, 0]] - wv[he[one, 1]], axis=1), 1e-12)
+    np.minimum.at(wd, he[one, 0], lim)
+    np.minimum.at(wd, he[one, 1], lim)
+    rim = np.full(n, -1, dtype=np.int64)
+    rim[sv] = n + np.arange(len(sv))
+    Vall = np.concatenate([V, V[sv] + wd[sv, None] * wv[sv]])
+    p, q = he[seam, 0], he[seam, 1]
+    pr, qr = rim[p], rim[q]
+    seg_of = segment_of_face[hf[seam]]
+    # two triangles continuing the face's winding across (p, q), split along the
+    # diagonal from the smaller vertex id to the other's rim point, so the
+    # pieces on both sides triangulate a (non-planar) quad the same way
+    lo = p < q
+    t1 = np.where(lo[:, None], np.stack([q, p, qr], 1), np.stack([q, p, pr], 1))
+    t2 = np.where(lo[:, None], np.stack([qr, p, pr], 1), np.stack([q, pr, qr], 1))
+    quads = np.concatenate([t1, t2])
+    quad_seg = np.concatenate([seg_of, seg_of])
+    # separation: m = unit(w x edge) oriented from this piece into the neighbour
+    w = 0.5 * (wv[p] + wv[q])
+    e = V[q] - V[p]
+    mm = np.cross(e, w)  # for outward winding this points out of the face's side
+    mm /= np.maximum(np.linalg.norm(mm, axis=1, keepdims=True), 1e-300)
+    inward = V[F[hf[seam]]].mean(1) - V[p]  # toward the face's own side
+    mm *= np.where(np.einsum("ij,ij->i", mm, inward) > 0, -1.0, 1.0)[:, None]
+    blocking = np.einsum("ij,ij->i", directions[seg_of], mm) > tol
+    patch = []
+    for s_ in range(S):
+        patch.append(np.concatenate([F[segment_of_face == s_], quads[quad_seg == s_]]))
+    return ContactWalls(
+        V=Vall, patch_faces=patch,
+        blocking_edges=np.bincount(seg_of[blocking], minlength=S).astype(np.int64),
+        seam_edges=int(seam.sum() // 2),
+        widths=wd[sv],
+    )
+
+
+def _edge_wall_directions(V, F, N, fa, fb, E, da, db, samples: int = 61) -> np.ndarray:
+    """Best wall direction w per seam edge between faces ``fa`` (piece a) and ``fb`` (piece b).
+
+    In the plane orthogonal to the edge, w sweeps +-80 degrees around the
+    mean normal. The wall lets both pieces slide off when its normal m
+    (from a into b) has ``d_a . m <= 0 <= d_b . m`` (Eq. 4); among such w
+    the one furthest from both faces' tangent planes wins (a wall square to
+    the surface); where none exists, the one with the least interference.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    N : (m, 3) float64
+        Unit face normals.
+    fa, fb : (k,) int64
+        The two faces of each seam edge.
+    E : (k, 2) int64
+        Edge vertices.
+    da, db : (k, 3) float64
+        Directions of the pieces of ``fa`` and ``fb``.
+
+    Returns
+    -------
+    (k, 3) float64
+        Unit wall directions.
+    """
+    e = V[E[:, 1]] - V[E[:, 0]]
+    e /= np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-300)
+    ne = N[fa] + N[fb]
+    u1 = ne - np.einsum("ij,ij->i", ne, e)[:, None] * e
+    u1 /= np.maximum(np.linalg.norm(u1, axis=1, keepdims=True), 1e-300)
+    u2 = np.cross(e, u1)
+    # outward tangent of a (from a into b): away from a's centroid, orthogonal to e
+    ta = V[E[:, 0]] - V[F[fa]].mean(1)
+    ta -= np.einsum("ij,ij->i", ta, e)[:, None] * e
+    th = np.deg2rad(np.linspace(-80.0, 80.0, samples))
+    W = np.cos(th)[None, :, None] * u1[:, None] + np.sin(th)[None, :, None] * u2[:, None]  # (k, s, 3)
+    M = np.cross(e[:, None], W)
+    M *= np.where(np.einsum("ksj,kj->ks", M, ta) < 0, -1.0, 1.0)[..., None]
+    g = np.minimum(-np.einsum("ksj,kj->ks", M, da), np.einsum("ksj,kj->ks", M, db))
+    out = np.minimum(np.einsum("ksj,kj->ks", W, N[fa]), np.einsum("ksj,kj->ks", W, N[fb]))
+    score = np.minimum(g, out)
+    best = np.argmax(score, axis=1)
+    return W[np.arange(len(E)), best]
+
+
+def cavity_check(pieces: list, cast_volume: float) -> dict:
+    """Voids the assembled pieces enclose, against the cast's volume.
+
+    The union of the pieces is split into its boundary shells; a shell of
+    negative volume bounds a void the pieces enclose. With sealed contact
+    walls the largest void is the cavity and equals the cast; a leak between
+    pieces leaves no enclosed cavity (``cavity_volume`` 0); other voids are
+    gaps trapped between pieces.
+
+    Parameters
+    ----------
+    pieces : list of manifold3d.Manifold
+    cast_volume : float
+        Volume of the (deformed) cast, input units cubed.
+
+    Returns
+    -------
+    dict
+        ``cavity_volume``, ``cast_volume``, ``relative_difference`` (None for
+        an empty cast), ``trapped_gaps`` (count) and ``trapped_gap_volume``.
+    """
+    import manifold3d as m3d
+
+    U = m3d.Manifold.batch_boolean(pieces, m3d.OpType.Add)
+    voids = sorted((-c.volume() for c in U.decompose() if c.volume() < 0), reverse=True)
+    cav = float(voids[0]) if voids else 0.0
+    return {
+        "cavity_volume": cav,
+        "cast_volume": float(cast_volume),
+        "relative_difference": abs(cav - cast_volume) / cast_volume if cast_volume > 0 else None,
+        "trapped_gaps": len(voids) - 1 if voids else 0,
+        "trapped_gap_volume": float(sum(voids[1:])),
+    }
 
 
 def _manifold(s: Solid):
@@ -206,34 +433,52 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
     diag = float(np.linalg.norm(Vc.max(0) - Vc.min(0)))
     wall = params.wall_thickness if params.wall_thickness is not None else 0.1 * diag
     mode = params.mode
-    solids: list[Solid] = []
-    for s in range(S):
-        Fs = Fseg[dfm.segment_of_face == s]
-        u = D[s] if mode == "mold" else -D[s]
-        solids.append(sweep_solid(Vc, Fs, u, wall if mode == "mold" else 0.05 * diag))
-        if progress is not None:
-            progress("mold", 0.3 * (s + 1) / S, f"piece {s + 1}/{S}")
-    checks = [solid_checks(p) for p in solids]
-    # overlaps between pieces (and with the cast) by robust booleans
-    man = [_manifold(p) for p in solids]
     cast_closed = bool(mesh.watertight)
-    cast_m = _manifold(Solid(Vc, Fc)) if cast_closed else None
-    overlaps = []
-    for i in range(S):
-        for j in range(i + 1, S):
-            v = (man[i] ^ man[j]).volume()
-            if v > 1e-9 * diag**3:
-                overlaps.append({"pieces": [i, j], "volume": float(v)})
-    cast_overlap = []
-    if cast_m is not None:
+    cast = Solid(Vc, Fc)
+
+    def build(width: float | None):
+        walls = None if width is None else contact_walls(Vc, Fseg, dfm.segment_of_face, D, width)
+        solids = []
+        for s in range(S):
+            if walls is not None:
+                solids.append(sweep_solid(walls.V, walls.patch_faces[s], D[s], wall))
+            else:
+                solids.append(sweep_solid(Vc, Fseg[dfm.segment_of_face == s], -D[s], 0.05 * diag))
+        man = [_manifold(p) for p in solids]
+        overlaps = []
         for i in range(S):
-            v = (man[i] ^ cast_m).volume()
-            cast_overlap.append(float(v))
+            for j in range(i + 1, S):
+                v = (man[i] ^ man[j]).volume()
+                if v > 1e-9 * diag**3:
+                    overlaps.append({"pieces": [i, j], "volume": float(v)})
+        rem = removal_analysis(solids, D if mode == "mold" else -D, cast if mode == "mold" else None, eps=1e-4 * diag)
+        return {"width": width, "walls": walls, "solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
+
+    tried = []
+    if mode == "mold":
+        # the widest contact walls (from the default down by halves) that neither
+        # make pieces overlap nor cost a piece its removability
+        widths = [params.contact_width] if params.contact_width is not None else [0.2 * wall * 0.5**k for k in range(4)]
+        best = None
+        for k, w in enumerate(widths):
+            b = build(w)
+            n_rem = sum(r["removable"] for r in b["rem"])
+            tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
+            if best is None or (len(b["overlaps"]), -n_rem) < (len(best["overlaps"]), -sum(r["removable"] for r in best["rem"])):
+                best = b
+            if progress is not None:
+                progress("mold", 0.5 * (k + 1) / len(widths), f"contact walls {w:.3g}")
+            if not b["overlaps"] and n_rem == S:
+                break
+    else:
+        best = build(None)
+    solids, man, overlaps, rem, walls, width = (best[k] for k in ("solids", "man", "overlaps", "rem", "walls", "width"))
+    checks = [solid_checks(p) for p in solids]
+    cast_m = _manifold(cast) if cast_closed else None
+    cast_overlap = [float((mi ^ cast_m).volume()) for mi in man] if cast_m is not None else []
+    cavity = cavity_check(man, signed_volume(Vc, Fc)) if (cast_closed and mode == "mold") else None
     if progress is not None:
-        progress("mold", 0.6, "removability")
-    rem = removal_analysis(
-        solids, D if mode == "mold" else -D, Solid(Vc, Fc) if mode == "mold" else None, eps=1e-4 * diag
-    )
+        progress("mold", 0.6, "exporting")
     # exports
     pieces_dir = os.path.join(out_dir, "pieces")
     mill_dir = os.path.join(out_dir, "mill")
@@ -298,6 +543,7 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
             "volume": checks[s]["volume"],
             "manifold_status": str(man[s].status()),
             "cast_overlap_volume": cast_overlap[s] if cast_overlap else None,
+            "blocking_contact_edges": int(walls.blocking_edges[s]) if walls is not None else None,
             **{k: v for k, v in rem[s].items() if k != "piece"},
         })
     valid = sum(1 for p in per if p["watertight"] and p["volume"] > 0)
@@ -311,5 +557,17 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
         "removal_order": [r["piece"] for r in sorted((r for r in rem if r["removable"]), key=lambda r: r["order"])],
         "all_removable": all(r["removable"] for r in rem),
         "overlap_tolerance_volume": 1e-9 * diag**3,
+        "contact_walls": None if walls is None else {
+            "width": width, "tried": tried, "seam_edges": walls.seam_edges,
+            "width_min": float(walls.widths.min()) if len(walls.widths) else None,
+            "width_median": float(np.median(walls.widths)) if len(walls.widths) else None,
+            "blocking_edges": int(walls.blocking_edges.sum()),
+        },
+        # the enclosed cavity against the deformed cast; tolerance: 1e-4 relative
+        # (manifold3d computes in float32 coordinates)
+        "cavity": cavity,
+        "cavity_tolerance": CAVITY_TOLERANCE,
+        "cavity_matches_cast": None if cavity is None else bool(
+            cavity["relative_difference"] is not None and cavity["relative_difference"] <= CAVITY_TOLERANCE),
         "artifacts": artifacts,
     }

@@ -81,3 +81,127 @@ def test_mill_frame_height_field_positive_octant():
     zmin = np.full(len(xy), np.inf)
     np.minimum.at(zmin, idx, locs[:, 2])
     np.testing.assert_allclose(zmin, 0.0, atol=1e-9)
+
+
+def _mold_pieces(V, F, seg, D, width, wall):
+    from mold.pieces import contact_walls
+
+    cw = contact_walls(V, F, seg, D, width)
+    return cw, [sweep_solid(cw.V, cw.patch_faces[s], D[s], wall) for s in range(len(D))]
+
+
+def test_sphere_contact_walls_seal_the_cavity():
+    """Two half-shells with shared contact walls: watertight, touching along the
+    walls (one connected mold, no overlap), enclosing exactly the sphere; the
+    bare sweeps only touch along the seam line, so their cavity leaks."""
+    from mold.pieces import cavity_check, signed_volume
+
+    V, F, top, bot = _sphere_halves()
+    n = np.asarray(trimesh.Trimesh(V, F, process=False).face_normals)
+    seg = (n[:, 2] < 0).astype(np.int64)
+    D = np.array([[0, 0, 1.0], [0, 0, -1.0]])
+    cw, (a, b) = _mold_pieces(V, F, seg, D, 0.2, 0.3)
+    assert cw.blocking_edges.tolist() == [0, 0]
+    for s in (a, b):
+        c = solid_checks(s)
+        assert c["watertight"] and c["volume"] > 0
+    ma, mb = _manifold(a), _manifold(b)
+    assert (ma ^ mb).volume() < 1e-9
+    sphere_volume = signed_volume(V, F)
+    cav = cavity_check([ma, mb], sphere_volume)
+    assert cav["relative_difference"] < 1e-6 and cav["trapped_gaps"] == 0
+    # each wall triangle of one piece is a wall triangle of the other, wound the other way
+    ka, kb = int((seg == 0).sum()), int((seg == 1).sum())
+    def canon(t):
+        return tuple(int(x) for x in np.roll(t, -np.argmin(t)))
+
+    wa = {canon(t) for t in cw.patch_faces[0][ka:]}
+    wb = {canon(t[::-1]) for t in cw.patch_faces[1][kb:]}
+    assert wa == wb and len(wa) == 2 * cw.seam_edges
+    # the two pieces form one connected solid with one void, the sphere
+    shells = (ma + mb).decompose()
+    assert len([s for s in shells if s.volume() > 0]) == 1 and len([s for s in shells if s.volume() < 0]) == 1
+    rem = removal_analysis([a, b], D, Solid(V, F), eps=1e-4)
+    assert all(r["removable"] for r in rem)
+    # without walls the same cut leaves no enclosed cavity
+    bare = [_manifold(sweep_solid(V, F[seg == s], D[s], 0.3)) for s in range(2)]
+    assert cavity_check(bare, sphere_volume)["cavity_volume"] == 0.0
+
+
+def test_contact_wall_sign_follows_eq4():
+    """A flat seam (plane z = 0 split at x = 0): pieces pulled apart along +-x
+    tilted up slide off the vertical wall; pulled toward each other they block."""
+    from mold.pieces import contact_walls
+
+    xs = np.linspace(-1, 1, 5)
+    V = np.array([[x, y, 0.0] for y in (0.0, 1.0) for x in xs])
+    F = []
+    for i in range(4):
+        F += [[i, i + 1, i + 6], [i, i + 6, i + 5]]
+    F = np.array(F, dtype=np.int64)
+    cx = V[F].mean(1)[:, 0]
+    seg = (cx > 0).astype(np.int64)
+    apart = np.array([[-0.5, 0, 1.0], [0.5, 0, 1.0]])
+    toward = np.array([[0.5, 0, 1.0], [-0.5, 0, 1.0]])
+    apart /= np.linalg.norm(apart, axis=1, keepdims=True)
+    toward /= np.linalg.norm(toward, axis=1, keepdims=True)
+    ok = contact_walls(V, F, seg, apart, 0.3)
+    bad = contact_walls(V, F, seg, toward, 0.3)
+    assert ok.blocking_edges.tolist() == [0, 0]
+    assert bad.blocking_edges.tolist() == [1, 1]  # the one seam edge, for both pieces
+    # the wall runs up from the seam, square to the surface where both can slide off
+    rim = ok.V[len(V):]
+    np.testing.assert_allclose(rim[:, 0], 0.0, atol=0.3 * np.sin(np.deg2rad(3)) + 1e-12)
+    assert np.all(rim[:, 2] > 0)
+
+
+def _run_mold(tmp_path, mesh_path, **params):
+    from app.meshio import load_mesh
+    from app.params import JobParams
+    from app.pipeline import run_pipeline
+
+    mesh = load_mesh(str(mesh_path))
+    run_pipeline(mesh, JobParams(**{"restarts": 1, "workers": 1, "arap_iterations": 10, **params}), str(tmp_path / "out"))
+    import json
+
+    return json.loads((tmp_path / "out" / "report.json").read_text())
+
+
+def test_cube_mold_pieces(tmp_path):
+    """A 20 mm cube: two corner pieces whose walls seal a cavity of exactly 8000 mm^3,
+    valid, not overlapping, both removable."""
+    m = trimesh.creation.box((20, 20, 20))
+    m = m.subdivide().subdivide()
+    p = tmp_path / "cube.stl"
+    m.export(p)
+    rep = _run_mold(tmp_path, p, directions=100)
+    mold = rep["mold"]
+    assert rep["pieces"] == 2 and rep["energy"]["hard_violations"] == 0
+    assert mold["valid_pieces"] == 2 and not mold["piece_overlaps"] and mold["all_removable"]
+    assert mold["cavity"]["cavity_volume"] == pytest.approx(8000.0, rel=1e-4)
+    assert mold["cavity_matches_cast"] and mold["cavity"]["trapped_gaps"] == 0
+    assert mold["contact_walls"]["blocking_edges"] == 0 and mold["contact_walls"]["seam_edges"] > 0
+    assert sorted(mold["removal_order"]) == [0, 1]
+
+
+@pytest.mark.slow
+def test_bunny_mold_pieces_or_honest_report(tmp_path):
+    """The open bunny (no cavity to check): every piece is reported valid or not,
+    every blocked piece names what blocks it, and overlaps are listed by pair."""
+    from conftest import data_path
+
+    rep = _run_mold(tmp_path, data_path("stanford-bunny.obj"), directions=60)
+    mold = rep["mold"]
+    assert mold["cavity"] is None  # the bunny has holes: no closed cavity
+    assert len(mold["pieces"]) == rep["pieces"]
+    assert mold["valid_pieces"] == sum(p["watertight"] and p["volume"] > 0 for p in mold["pieces"])
+    for p in mold["pieces"]:
+        if not p["removable"]:
+            assert p["blocked_by"] or p["blocked_by_cast"]
+            assert p["piece"] not in mold["removal_order"]
+    assert set(mold["removal_order"]) == {p["piece"] for p in mold["pieces"] if p["removable"]}
+    assert mold["all_removable"] == (len(mold["removal_order"]) == rep["pieces"])
+    print(f"bunny: {rep['pieces']} pieces, {mold['valid_pieces']} valid, removal order {mold['removal_order']}, "
+          f"overlaps {mold['piece_overlaps']}, contact walls {mold['contact_walls']['width']:.4g}")
+    # most of the pieces are usable
+    assert mold["valid_pieces"] >= rep["pieces"] - 1
