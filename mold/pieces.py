@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from segment.geometry import face_normals_areas
+from segment.geometry import connected_components, face_normals_areas
 
 #: Largest relative difference between the assembled mold's cavity and the cast
 #: volume counted as a match (manifold3d works in float32).
@@ -117,13 +117,21 @@ class ContactWalls:
     ----------
     V : (n + r, 3) float64
         The cast's vertices followed by the ``r`` rim points.
+    patch_V : list of (n_s, 3) float64
+        Per segment: the vertices of its patch (cast vertices, then rim
+        points; a vertex where the segment's faces meet in several fans
+        appears once per fan, so every piece is a manifold solid).
     patch_faces : list of (k_s, 3) int64
         Per segment: its cast faces followed by its wall quads (two
-        triangles each), indexing ``V``; a height field for the segment's
-        direction wherever Eq. 4 holds.
+        triangles each), indexing ``patch_V[s]``; a height field for the
+        segment's direction wherever Eq. 4 holds.
+    patch_global : list of (n_s,) int64
+        Per segment: index into ``V`` of each patch vertex.
     blocking_edges : (S,) int64
         Per segment: seam edges whose wall would keep the piece from
         sliding off its neighbour (``d_a . m > tol``).
+    blocking_pairs : (k, 2) int64
+        Unique (a, b): a wall between a and b keeps a from sliding off b.
     seam_edges : int
         Seam edges of the cast (each gives one wall shared by two pieces).
     widths : (r,) float64
@@ -131,8 +139,11 @@ class ContactWalls:
     """
 
     V: np.ndarray
+    patch_V: list
     patch_faces: list
+    patch_global: list
     blocking_edges: np.ndarray
+    blocking_pairs: np.ndarray
     seam_edges: int
     widths: np.ndarray
 
@@ -199,16 +210,7 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
     rim[sv] = n + np.arange(len(sv))
     Vall = np.concatenate([V, V[sv] + wd[sv, None] * wv[sv]])
     p, q = he[seam, 0], he[seam, 1]
-    pr, qr = rim[p], rim[q]
     seg_of = segment_of_face[hf[seam]]
-    # two triangles continuing the face's winding across (p, q), split along the
-    # diagonal from the smaller vertex id to the other's rim point, so the
-    # pieces on both sides triangulate a (non-planar) quad the same way
-    lo = p < q
-    t1 = np.where(lo[:, None], np.stack([q, p, qr], 1), np.stack([q, p, pr], 1))
-    t2 = np.where(lo[:, None], np.stack([qr, p, pr], 1), np.stack([q, pr, qr], 1))
-    quads = np.concatenate([t1, t2])
-    quad_seg = np.concatenate([seg_of, seg_of])
     # separation: m = unit(w x edge) oriented from this piece into the neighbour
     w = 0.5 * (wv[p] + wv[q])
     e = V[q] - V[p]
@@ -217,12 +219,50 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
     inward = V[F[hf[seam]]].mean(1) - V[p]  # toward the face's own side
     mm *= np.where(np.einsum("ij,ij->i", mm, inward) > 0, -1.0, 1.0)[:, None]
     blocking = np.einsum("ij,ij->i", directions[seg_of], mm) > tol
-    patch = []
+    nb_of = segment_of_face[hf[twin[seam]]]
+    pairs = np.unique(np.stack([seg_of[blocking], nb_of[blocking]], 1), axis=0).reshape(-1, 2)
+    # Wall quads: two triangles continuing the face's winding across (p, q),
+    # split along the diagonal from the smaller vertex id to the other's rim
+    # point, so that the pieces on both sides triangulate a (non-planar) quad
+    # the same way.
+    # Per piece, vertices where the piece's faces meet in several fans (its
+    # boundary passes twice) are split into one copy per fan, and so are their
+    # rim points: otherwise the walls of both passes would share one side edge
+    # and the piece would not be a manifold solid. Fans: face corners linked
+    # across the piece's interior edges.
+    hk = np.repeat(np.arange(3), m)
+    start = 3 * hf + hk
+    end = 3 * hf + (hk + 1) % 3
+    inner = (twin >= 0) & ~seam
+    tw = twin[inner]
+    _, fan = connected_components(3 * m, np.r_[start[inner], end[inner]], np.r_[end[tw], start[tw]])
+    corner_vertex = F.ravel()
+    patch_V, patch, patch_global = [], [], []
+    hs = np.flatnonzero(seam)
     for s_ in range(S):
-        patch.append(np.concatenate([F[segment_of_face == s_], quads[quad_seg == s_]]))
+        faces = np.flatnonzero(segment_of_face == s_)
+        corners = (3 * faces[:, None] + np.arange(3)).ravel()
+        fans, local = np.unique(fan[corners], return_inverse=True)
+        fan_vertex = np.zeros(len(fans), dtype=np.int64)
+        fan_vertex[local] = corner_vertex[corners]
+        mine = hs[seg_of == s_]
+        fp = np.searchsorted(fans, fan[start[mine]])
+        fq = np.searchsorted(fans, fan[end[mine]])
+        rim_fans = np.unique(np.r_[fp, fq])
+        rim_local = np.full(len(fans), -1, dtype=np.int64)
+        rim_local[rim_fans] = len(fans) + np.arange(len(rim_fans))
+        Vs = np.concatenate([V[fan_vertex], Vall[rim[fan_vertex[rim_fans]]]])
+        lo_ = he[mine, 0] < he[mine, 1]
+        a1 = np.where(lo_[:, None], np.stack([fq, fp, rim_local[fq]], 1), np.stack([fq, fp, rim_local[fp]], 1))
+        a2 = np.where(lo_[:, None], np.stack([rim_local[fq], fp, rim_local[fp]], 1),
+                      np.stack([fq, rim_local[fp], rim_local[fq]], 1))
+        patch_V.append(Vs)
+        patch.append(np.concatenate([local.reshape(-1, 3), a1, a2]))
+        patch_global.append(np.r_[fan_vertex, rim[fan_vertex[rim_fans]]])
     return ContactWalls(
-        V=Vall, patch_faces=patch,
+        V=Vall, patch_V=patch_V, patch_faces=patch, patch_global=patch_global,
         blocking_edges=np.bincount(seg_of[blocking], minlength=S).astype(np.int64),
+        blocking_pairs=pairs,
         seam_edges=int(seam.sum() // 2),
         widths=wd[sv],
     )
@@ -328,8 +368,13 @@ def solid_checks(s: Solid) -> dict:
     return {"watertight": watertight, "volume": signed_volume(s.V, s.F)}
 
 
-def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | None, eps: float, max_points: int = 4000, rng=None) -> list[dict]:
+def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | None, eps: float, max_points: int = 4000,
+                     rng=None, known_blockers: np.ndarray | None = None) -> list[dict]:
     """Blockers of every piece and a removal order.
+
+    ``known_blockers`` (k, 2) int64 rows (a, b) add "b blocks a" found
+    exactly elsewhere (contact walls against Eq. 4), which sampled rays can
+    miss on narrow walls.
 
     Returns
     -------
@@ -371,6 +416,9 @@ def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | 
                 blocked[i].add(j)
         if cast is not None:
             by_cast[i] = hits(cast_caster, samples[i], d) or hits(casters[i], cast_samples, -d)
+    if known_blockers is not None:
+        for a, b in np.asarray(known_blockers, dtype=np.int64).reshape(-1, 2):
+            blocked[int(a)].add(int(b))
     order: list[int] = []
     removed: set[int] = set()
     progress = True
@@ -441,7 +489,7 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
         solids = []
         for s in range(S):
             if walls is not None:
-                solids.append(sweep_solid(walls.V, walls.patch_faces[s], D[s], wall))
+                solids.append(sweep_solid(walls.patch_V[s], walls.patch_faces[s], D[s], wall))
             else:
                 solids.append(sweep_solid(Vc, Fseg[dfm.segment_of_face == s], -D[s], 0.05 * diag))
         man = [_manifold(p) for p in solids]
@@ -451,7 +499,8 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
                 v = (man[i] ^ man[j]).volume()
                 if v > 1e-9 * diag**3:
                     overlaps.append({"pieces": [i, j], "volume": float(v)})
-        rem = removal_analysis(solids, D if mode == "mold" else -D, cast if mode == "mold" else None, eps=1e-4 * diag)
+        rem = removal_analysis(solids, D if mode == "mold" else -D, cast if mode == "mold" else None, eps=1e-4 * diag,
+                               known_blockers=None if walls is None else walls.blocking_pairs)
         return {"width": width, "walls": walls, "solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
 
     tried = []

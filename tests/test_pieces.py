@@ -87,7 +87,7 @@ def _mold_pieces(V, F, seg, D, width, wall):
     from mold.pieces import contact_walls
 
     cw = contact_walls(V, F, seg, D, width)
-    return cw, [sweep_solid(cw.V, cw.patch_faces[s], D[s], wall) for s in range(len(D))]
+    return cw, [sweep_solid(cw.patch_V[s], cw.patch_faces[s], D[s], wall) for s in range(len(D))]
 
 
 def test_sphere_contact_walls_seal_the_cavity():
@@ -115,8 +115,8 @@ def test_sphere_contact_walls_seal_the_cavity():
     def canon(t):
         return tuple(int(x) for x in np.roll(t, -np.argmin(t)))
 
-    wa = {canon(t) for t in cw.patch_faces[0][ka:]}
-    wb = {canon(t[::-1]) for t in cw.patch_faces[1][kb:]}
+    wa = {canon(cw.patch_global[0][t]) for t in cw.patch_faces[0][ka:]}
+    wb = {canon(cw.patch_global[1][t][::-1]) for t in cw.patch_faces[1][kb:]}
     assert wa == wb and len(wa) == 2 * cw.seam_edges
     # the two pieces form one connected solid with one void, the sphere
     shells = (ma + mb).decompose()
@@ -205,3 +205,24 @@ def test_bunny_mold_pieces_or_honest_report(tmp_path):
           f"overlaps {mold['piece_overlaps']}, contact walls {mold['contact_walls']['width']:.4g}")
     # most of the pieces are usable
     assert mold["valid_pieces"] >= rep["pieces"] - 1
+
+
+def test_blocking_walls_make_pieces_blocked():
+    """Walls that interlock (Eq. 4 violated) block the pieces even where sampled
+    rays would miss the narrow lip."""
+    from mold.pieces import contact_walls
+
+    xs = np.linspace(-1, 1, 5)
+    V = np.array([[x, y, 0.0] for y in (0.0, 1.0) for x in xs])
+    F = []
+    for i in range(4):
+        F += [[i, i + 1, i + 6], [i, i + 6, i + 5]]
+    F = np.array(F, dtype=np.int64)
+    seg = (V[F].mean(1)[:, 0] > 0).astype(np.int64)
+    toward = np.array([[0.5, 0, 1.0], [-0.5, 0, 1.0]])
+    toward /= np.linalg.norm(toward, axis=1, keepdims=True)
+    cw = contact_walls(V, F, seg, toward, 1e-3)
+    assert cw.blocking_pairs.tolist() == [[0, 1], [1, 0]]
+    sol = [sweep_solid(cw.patch_V[s], cw.patch_faces[s], toward[s], 0.5) for s in range(2)]
+    rem = removal_analysis(sol, toward, None, eps=1e-4, known_blockers=cw.blocking_pairs)
+    assert [r["blocked_by"] for r in rem] == [[1], [0]] and not any(r["removable"] for r in rem)
