@@ -186,7 +186,13 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
     order = np.argsort(key)
     pos = np.searchsorted(key[order], rev).clip(0, len(key) - 1)
     twin = np.where(key[order][pos] == rev, order[pos], -1)
-    seam = (twin >= 0) & (segment_of_face[hf] != segment_of_face[hf[np.maximum(twin, 0)]])
+    # twins within the same segment (an edge may carry more than two faces)
+    sg = segment_of_face[hf].astype(np.int64) * (n * n)
+    skey, srev = sg + key, sg + rev
+    sorder = np.argsort(skey)
+    spos = np.searchsorted(skey[sorder], srev).clip(0, len(key) - 1)
+    twin_same = np.where(skey[sorder][spos] == srev, sorder[spos], -1)
+    seam = (twin >= 0) & (twin_same < 0) & (segment_of_face[hf] != segment_of_face[hf[np.maximum(twin, 0)]])
     sv = np.unique(he[seam])
     # wall direction per seam vertex: the mean of its seam edges' best directions
     one = np.flatnonzero(seam & (he[:, 0] < he[:, 1]))
@@ -233,8 +239,8 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
     hk = np.repeat(np.arange(3), m)
     start = 3 * hf + hk
     end = 3 * hf + (hk + 1) % 3
-    inner = (twin >= 0) & ~seam
-    tw = twin[inner]
+    inner = twin_same >= 0
+    tw = twin_same[inner]
     _, fan = connected_components(3 * m, np.r_[start[inner], end[inner]], np.r_[end[tw], start[tw]])
     corner_vertex = F.ravel()
     patch_V, patch, patch_global = [], [], []
