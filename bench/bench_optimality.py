@@ -8,7 +8,9 @@ limit ``--time-limit`` s). Printed per instance (JSON): both energies, the gap
 (expansion - optimum) / optimum, or, when HiGHS stops at its time limit, the
 gap to its lower bound (an upper bound on the true gap), hard violations,
 labels used, and times. Run for the default label cost and for a small one
-(where seams, not label counts, dominate).
+(where seams, not label counts, dominate). Where HiGHS proves that no labeling
+satisfies every hard term, expansion's remaining violations are unavoidable
+and no gap is printed.
 
 Usage: python bench/bench_optimality.py [--faces 1000] [--directions 30] [--time-limit 180]
        [--lambdas 1000 1] [--restarts 4] [--meshes spot.obj cow.obj fandisk.obj]
@@ -47,16 +49,16 @@ def decimated(name: str, faces: int):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--faces", type=int, default=1000)
+    ap.add_argument("--faces", type=int, nargs="+", default=[500, 1000])
     ap.add_argument("--directions", type=int, default=30)
-    ap.add_argument("--time-limit", type=float, default=180.0)
+    ap.add_argument("--time-limit", type=float, default=120.0)
     ap.add_argument("--restarts", type=int, default=4)
     ap.add_argument("--lambdas", type=float, nargs="+", default=[1000.0, 1.0])
-    ap.add_argument("--meshes", nargs="+", default=["spot.obj", "cow.obj", "fandisk.obj"])
+    ap.add_argument("--meshes", nargs="+", default=["fandisk.obj", "rocker-arm.obj", "homer.obj", "spot.obj", "cow.obj"])
     a = ap.parse_args()
     rows = []
-    for name in a.meshes:
-        V, F = decimated(name, a.faces)
+    for name, nf in [(m, f) for m in a.meshes for f in a.faces]:
+        V, F = decimated(name, nf)
         fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=a.directions), workers=1),
                                rng=np.random.default_rng(0))
         for lam in a.lambdas:
@@ -70,6 +72,7 @@ def main():
             t_ex = time.perf_counter() - t
             e_exp = e.seam + e.label_cost
             ref = ex.energy if ex.optimal else ex.lower_bound
+            infeasible = "infeasible" in ex.status
             gap = None if (ref is None or e.hard_violations or ref <= 0) else (e_exp - ref) / ref
             row = {
                 "mesh": name, "faces": int(len(F)), "labels": int(p.L), "lambda": lam,
@@ -78,7 +81,8 @@ def main():
                 "exact": {"energy": ex.energy, "lower_bound": ex.lower_bound, "optimal": ex.optimal, "status": ex.status,
                           "labels_used": None if ex.labels is None else int(len(np.unique(ex.labels))),
                           "seconds": t_ex, "variables": ex.variables, "constraints": ex.constraints},
-                "gap": gap, "gap_kind": "to optimum" if ex.optimal else "to lower bound (upper bound on the gap)",
+                "gap": gap, "gap_kind": ("none: no labeling satisfies every hard term" if infeasible else
+                                         "to optimum" if ex.optimal else "to lower bound (upper bound on the gap)"),
             }
             rows.append(row)
             print(json.dumps(row), flush=True)

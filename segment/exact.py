@@ -21,6 +21,7 @@ seam cost ``w_e``: the edge length, times the hidden-seam weight where set),
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -35,15 +36,20 @@ class ExactResult:
     labels : (m,) int64 or None
         An optimal (or the best found) labeling; None if none was found.
     energy : float or None
-        Its energy (seam + label cost), hard terms all satisfied.
+        Its finite energy (seam + label cost); in "strict" mode only for a
+        labeling with no hard violation.
     lower_bound : float or None
-        HiGHS's dual bound: no labeling satisfying the hard terms is cheaper.
+        HiGHS's dual bound on the finite energy (in "lexicographic" mode,
+        among labelings with the minimal number of violations found).
     optimal : bool
         Solved to optimality (within ``mip_rel_gap``).
     status : str
         HiGHS's message.
     variables, constraints : int
         Size of the program.
+    hard_violations : int or None
+        Hard violations of ``labels`` (0 in "strict" mode; the proven
+        minimum in "lexicographic" mode when ``optimal``).
     """
 
     labels: np.ndarray | None
@@ -53,9 +59,11 @@ class ExactResult:
     status: str
     variables: int
     constraints: int
+    hard_violations: int | None = None
 
 
-def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6) -> ExactResult:
+def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6,
+                  hard: Literal["strict", "lexicographic"] = "strict") -> ExactResult:
     """Solve the segmentation energy exactly (small instances only).
 
     Parameters
@@ -63,9 +71,15 @@ def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6)
     problem : SegmentationProblem
         With a labels-independent seam cost (shell "mold" or "mill").
     time_limit : float
-        Seconds for HiGHS.
+        Seconds for HiGHS (per solve; "lexicographic" solves twice).
     mip_rel_gap : float
         Relative optimality gap at which HiGHS stops.
+    hard : {"strict", "lexicographic"}
+        "strict": hard pairwise terms are constraints (infeasible when no
+        labeling satisfies them all). "lexicographic": the order
+        alpha-expansion optimises, (hard violations, finite energy): first
+        the fewest seam edges that violate a hard term (one indicator per
+        edge), then the least finite energy with no more violations than that.
 
     Returns
     -------
@@ -137,19 +151,43 @@ def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6)
     a, b = labs[pa], labs[pb]
     diff = a != b
     e_rep, pa, pb, a, b = e_rep[diff], pa[diff], pb[diff], a[diff], b[diff]
-    hard = problem.pairwise_hard(e_rep, a, b)
-    nh = int(hard.sum())
+    hard_pair = problem.pairwise_hard(e_rep, a, b)
+    nh = int(hard_pair.sum())
     rr = np.arange(nh)
-    add(np.r_[rr, rr], np.r_[X + pa[hard], X + pb[hard]], np.ones(2 * nh), -np.inf, 1.0, nh)
-
-    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, nvar))
     w = problem.seam_cost(np.arange(E), np.zeros(E, dtype=np.int64), np.ones(E, dtype=np.int64))
     c = np.concatenate([np.zeros(nnz), np.full(L, problem.options.label_cost), w])
-    res = milp(c, integrality=np.ones(nvar), bounds=(0, 1),
-               constraints=LinearConstraint(A, np.concatenate(lo), np.concatenate(hi)),
-               options={"time_limit": float(time_limit), "mip_rel_gap": float(mip_rel_gap)})
+    opts = {"time_limit": float(time_limit), "mip_rel_gap": float(mip_rel_gap)}
+    if hard == "strict":
+        add(np.r_[rr, rr], np.r_[X + pa[hard_pair], X + pb[hard_pair]], np.ones(2 * nh), -np.inf, 1.0, nh)
+        A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, nvar))
+        res = milp(c, integrality=np.ones(nvar), bounds=(0, 1),
+                   constraints=LinearConstraint(A, np.concatenate(lo), np.concatenate(hi)), options=opts)
+    else:
+        # one violation indicator per edge with a hard pair: x_ia + x_jb - v_e <= 1
+        he_edges, v_of = np.unique(e_rep[hard_pair], return_inverse=True)
+        V0 = nvar
+        nvar += len(he_edges)
+        add(np.r_[rr, rr, rr], np.r_[X + pa[hard_pair], X + pb[hard_pair], V0 + v_of],
+            np.r_[np.ones(2 * nh), -np.ones(nh)], -np.inf, 1.0, nh)
+        A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, nvar))
+        lo_, hi_ = np.concatenate(lo), np.concatenate(hi)
+        c1 = np.r_[np.zeros(V0), np.ones(len(he_edges))]
+        res1 = milp(c1, integrality=np.ones(nvar), bounds=(0, 1), constraints=LinearConstraint(A, lo_, hi_), options=opts)
+        if res1.x is None:
+            res = res1
+        else:
+            vmin = float(np.round(res1.fun))
+            cap = sp.csr_matrix(c1[None, :])
+            A2 = sp.vstack([A, cap]).tocsr()
+            res = milp(np.r_[c, np.zeros(len(he_edges))], integrality=np.ones(nvar), bounds=(0, 1),
+                       constraints=LinearConstraint(A2, np.r_[lo_, -np.inf], np.r_[hi_, vmin]), options=opts)
+            r += 1
+            if res1.status != 0:
+                res.message = f"violations not proven minimal ({res1.message}); {res.message}"
+                res.status = res1.status
     labels = None
     energy = None
+    violations = None
     if res.x is not None:
         x = res.x[:nnz]
         best = np.maximum.reduceat(x, indptr[:-1])
@@ -157,10 +195,12 @@ def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6)
         first = hit[np.r_[True, owner[hit][1:] != owner[hit][:-1]]]
         labels = labs[first].astype(np.int64)
         en = problem.energy(labels)
-        energy = en.seam + en.label_cost if en.hard_violations == 0 else None
+        violations = en.hard_violations
+        energy = en.seam + en.label_cost if (en.hard_violations == 0 or hard == "lexicographic") else None
     bound = getattr(res, "mip_dual_bound", None)
     return ExactResult(
         labels=labels, energy=energy,
         lower_bound=None if bound is None or not np.isfinite(bound) else float(bound),
         optimal=res.status == 0, status=str(res.message), variables=nvar, constraints=r,
+        hard_violations=violations,
     )

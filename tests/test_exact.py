@@ -54,3 +54,13 @@ def test_print_mode_refused():
     V, F = (np.asarray(s.vertices) + 1) / 2, np.asarray(s.faces, dtype=np.int64)
     with pytest.raises(ValueError, match="print"):
         exact_minimum(_problem(V, F, 12, shell="print"))
+
+
+def test_lexicographic_equals_strict_when_feasible():
+    m = trimesh.creation.box((1, 1, 1))
+    V, F = np.asarray(m.vertices) + 0.5, np.asarray(m.faces, dtype=np.int64)
+    p = _problem(V, F, 60)
+    strict = exact_minimum(p, time_limit=60)
+    lex = exact_minimum(p, time_limit=60, hard="lexicographic")
+    assert lex.optimal and lex.hard_violations == 0
+    assert lex.energy == pytest.approx(strict.energy)
