@@ -63,7 +63,7 @@ class ExactResult:
 
 
 def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6,
-                  hard: Literal["strict", "lexicographic"] = "strict") -> ExactResult:
+                  hard: Literal["strict", "lexicographic"] = "strict", max_violations: int | None = None) -> ExactResult:
     """Solve the segmentation energy exactly (small instances only).
 
     Parameters
@@ -80,6 +80,10 @@ def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6,
         alpha-expansion optimises, (hard violations, finite energy): first
         the fewest seam edges that violate a hard term (one indicator per
         edge), then the least finite energy with no more violations than that.
+    max_violations : int, optional
+        "lexicographic" only: skip the first solve and allow this many
+        violating seam edges (e.g. as many as alpha-expansion left, to
+        compare finite energies at equal footing).
 
     Returns
     -------
@@ -172,17 +176,21 @@ def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6,
         A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, nvar))
         lo_, hi_ = np.concatenate(lo), np.concatenate(hi)
         c1 = np.r_[np.zeros(V0), np.ones(len(he_edges))]
-        res1 = milp(c1, integrality=np.ones(nvar), bounds=(0, 1), constraints=LinearConstraint(A, lo_, hi_), options=opts)
-        if res1.x is None:
+        if max_violations is None:
+            res1 = milp(c1, integrality=np.ones(nvar), bounds=(0, 1), constraints=LinearConstraint(A, lo_, hi_),
+                        options=opts)
+        else:
+            res1 = None
+        if res1 is not None and res1.x is None:
             res = res1
         else:
-            vmin = float(np.round(res1.fun))
+            vmin = float(np.round(res1.fun)) if res1 is not None else float(max_violations)
             cap = sp.csr_matrix(c1[None, :])
             A2 = sp.vstack([A, cap]).tocsr()
             res = milp(np.r_[c, np.zeros(len(he_edges))], integrality=np.ones(nvar), bounds=(0, 1),
                        constraints=LinearConstraint(A2, np.r_[lo_, -np.inf], np.r_[hi_, vmin]), options=opts)
             r += 1
-            if res1.status != 0:
+            if res1 is not None and res1.status != 0:
                 res.message = f"violations not proven minimal ({res1.message}); {res.message}"
                 res.status = res1.status
     labels = None

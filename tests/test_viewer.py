@@ -125,6 +125,12 @@ def test_viewer_shows_segments_deformation_and_pieces(live, browser):
     assert int(page.evaluate("document.body.dataset.segments")) == S
     assert str(S) in page.inner_text("#stats")
     page.screenshot(path=os.path.join(shots, "segments.png"))
+    # downloads go through the key too
+    import zipfile
+
+    with page.expect_download() as dl:
+        page.click("a[data-file='bundle.zip']")
+    assert zipfile.ZipFile(dl.value.path()).testzip() is None
 
     # one colour per segment: the surface's colour buffer holds exactly S colours ...
     colors = np.array(page.evaluate("heightcut.surfaceColors()")).reshape(-1, 3)

@@ -555,6 +555,34 @@ function showNumbers() {
   $('numbers').hidden = false;
 }
 
+// ---------------------------------------------------------------- downloads
+
+/** Links that fetch an artifact with the key (plain links cannot send it) and save it. */
+function showFiles(job) {
+  const box = $('file-list');
+  box.replaceChildren();
+  const names = new Set((job.artifacts || []).map((a) => a.name));
+  const wanted = [['bundle.zip', `/v1/jobs/${job.id}/bundle.zip`], ...['report.json', 'assembly.3mf', 'preview.glb',
+    'mill/manifest.json', 'print/manifest.json'].filter((n) => names.has(n)).map((n) => [n, `/v1/jobs/${job.id}/artifacts/${n}`])];
+  for (const [name, url] of wanted) {
+    const a = document.createElement('a');
+    a.href = '#'; a.textContent = name; a.dataset.file = name;
+    a.onclick = async (ev) => {
+      ev.preventDefault();
+      try {
+        const blob = await (await api(url, {}, 'response')).blob();
+        const link = document.createElement('a');
+        link.href = URL.createObjectURL(blob);
+        link.download = `${job.id}-${name.replace('/', '-')}`;
+        link.click();
+        setTimeout(() => URL.revokeObjectURL(link.href), 10_000);
+      } catch (err) { fail(err); }
+    };
+    box.append(a);
+  }
+  $('files').hidden = false;
+}
+
 // ---------------------------------------------------------------- pages
 
 async function openJob(id) {
@@ -582,6 +610,7 @@ async function openJob(id) {
   initScene();
   buildSurfaces();
   showNumbers();
+  showFiles(job);
   $('view-controls').hidden = false;
   $('surface-deformed').disabled = !state.data.V_deformed;
   $('color-deviation').disabled = !state.data.deviation;
