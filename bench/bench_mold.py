@@ -82,7 +82,7 @@ def main():
             "mesh": name, "faces": int(len(mesh.F)), "pieces": S, "closed": bool(mesh.watertight),
             "hard_violations": rep["energy"]["hard_violations"],
             "contact_width_fraction_of_diag": width / diag, "widths_tried": rep["mold"]["contact_walls"]["tried"],
-            "blocking_wall_edges": int(cw.blocking_edges.sum()), "seam_edges": cw.seam_edges,
+            "blocking_wall_edges": int(cw.blocking_edges.sum()), "line_contact_edges": int(cw.line_edges.sum()), "seam_edges": cw.seam_edges,
             "bare": {**evaluate(V, F, D, bare, mesh.watertight, diag), "build_s": tb},
             "walls": {**evaluate(V, F, D, walled, mesh.watertight, diag), "build_s": tw},
             "pipeline_s": total, "mold_stage_s": rep["timings_s"]["mold"],

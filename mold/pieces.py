@@ -34,6 +34,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -132,6 +133,10 @@ class ContactWalls:
         sliding off its neighbour (``d_a . m > tol``).
     blocking_pairs : (k, 2) int64
         Unique (a, b): a wall between a and b keeps a from sliding off b.
+    line_edges : (S,) int64
+        Per segment: seam edges where the wall was shrunk to a sliver
+        because no wall direction lets both pieces slide off (the pieces
+        meet along the seam line there).
     seam_edges : int
         Seam edges of the cast (each gives one wall shared by two pieces).
     widths : (r,) float64
@@ -144,12 +149,13 @@ class ContactWalls:
     patch_global: list
     blocking_edges: np.ndarray
     blocking_pairs: np.ndarray
+    line_edges: np.ndarray
     seam_edges: int
     widths: np.ndarray
 
 
 def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
-                  width: float, tol: float = 1e-6) -> ContactWalls:
+                  width: float, tol: float = 1e-6, where_blocking: Literal["line", "wall"] = "line") -> ContactWalls:
     """Build the shared contact walls of a segmented closed (or open) surface.
 
     Parameters
@@ -165,6 +171,12 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
         Wall width along the vertex normal, input units.
     tol : float
         Slack of the separation test ``d_a . m <= tol`` (a unit-vector dot).
+    where_blocking : {"line", "wall"}
+        At seam edges where no wall lets both pieces slide off (Eq. 4 fails
+        for every wall direction): "line" (default) shrinks the wall there to
+        a sliver (1e-4 of ``width``), so the pieces meet along the seam line
+        only and still come apart (expect flash there); "wall" keeps the full
+        wall, sealing the cavity but interlocking the pieces.
 
     Returns
     -------
@@ -204,17 +216,6 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
     np.add.at(acc, he[one, 1], we)
     nrm = np.linalg.norm(acc[sv], axis=1)
     wv[sv] = np.where(nrm[:, None] > 1e-9, acc[sv] / np.maximum(nrm, 1e-300)[:, None], vn[sv])
-    # width per seam vertex: at most ``width``, and small enough that the rim of
-    # every wall keeps its edge's orientation (rim points of an edge whose ends
-    # have different wall directions approach each other by width * |w_p - w_q|)
-    wd = np.full(n, float(width))
-    el = np.linalg.norm(V[he[one, 1]] - V[he[one, 0]], axis=1)
-    lim = 0.5 * el / np.maximum(np.linalg.norm(wv[he[one, 0]] - wv[he[one, 1]], axis=1), 1e-12)
-    np.minimum.at(wd, he[one, 0], lim)
-    np.minimum.at(wd, he[one, 1], lim)
-    rim = np.full(n, -1, dtype=np.int64)
-    rim[sv] = n + np.arange(len(sv))
-    Vall = np.concatenate([V, V[sv] + wd[sv, None] * wv[sv]])
     p, q = he[seam, 0], he[seam, 1]
     seg_of = segment_of_face[hf[seam]]
     # separation: m = unit(w x edge) oriented from this piece into the neighbour
@@ -226,7 +227,21 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
     mm *= np.where(np.einsum("ij,ij->i", mm, inward) > 0, -1.0, 1.0)[:, None]
     blocking = np.einsum("ij,ij->i", directions[seg_of], mm) > tol
     nb_of = segment_of_face[hf[twin[seam]]]
-    pairs = np.unique(np.stack([seg_of[blocking], nb_of[blocking]], 1), axis=0).reshape(-1, 2)
+    hard_block = blocking & (where_blocking == "wall")
+    pairs = np.unique(np.stack([seg_of[hard_block], nb_of[hard_block]], 1), axis=0).reshape(-1, 2)
+    # width per seam vertex: at most ``width``, and small enough that the rim of
+    # every wall keeps its edge's orientation (rim points of an edge whose ends
+    # have different wall directions approach each other by width * |w_p - w_q|)
+    wd = np.full(n, float(width))
+    el = np.linalg.norm(V[he[one, 1]] - V[he[one, 0]], axis=1)
+    lim = 0.5 * el / np.maximum(np.linalg.norm(wv[he[one, 0]] - wv[he[one, 1]], axis=1), 1e-12)
+    np.minimum.at(wd, he[one, 0], lim)
+    np.minimum.at(wd, he[one, 1], lim)
+    line = blocking & (where_blocking == "line")
+    wd[he[seam][line].ravel()] = 1e-4 * width
+    rim = np.full(n, -1, dtype=np.int64)
+    rim[sv] = n + np.arange(len(sv))
+    Vall = np.concatenate([V, V[sv] + wd[sv, None] * wv[sv]])
     # Wall quads: two triangles continuing the face's winding across (p, q),
     # split along the diagonal from the smaller vertex id to the other's rim
     # point, so that the pieces on both sides triangulate a (non-planar) quad
@@ -267,8 +282,9 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
         patch_global.append(np.r_[fan_vertex, rim[fan_vertex[rim_fans]]])
     return ContactWalls(
         V=Vall, patch_V=patch_V, patch_faces=patch, patch_global=patch_global,
-        blocking_edges=np.bincount(seg_of[blocking], minlength=S).astype(np.int64),
+        blocking_edges=np.bincount(seg_of[blocking & ~line], minlength=S).astype(np.int64),
         blocking_pairs=pairs,
+        line_edges=np.bincount(seg_of[line], minlength=S).astype(np.int64),
         seam_edges=int(seam.sum() // 2),
         widths=wd[sv],
     )
@@ -599,6 +615,7 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
             "manifold_status": str(man[s].status()),
             "cast_overlap_volume": cast_overlap[s] if cast_overlap else None,
             "blocking_contact_edges": int(walls.blocking_edges[s]) if walls is not None else None,
+            "line_contact_edges": int(walls.line_edges[s]) if walls is not None else None,
             **{k: v for k, v in rem[s].items() if k != "piece"},
         })
     valid = sum(1 for p in per if p["watertight"] and p["volume"] > 0)
@@ -617,6 +634,9 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
             "width_min": float(walls.widths.min()) if len(walls.widths) else None,
             "width_median": float(np.median(walls.widths)) if len(walls.widths) else None,
             "blocking_edges": int(walls.blocking_edges.sum()),
+            # seam edges where no wall lets both pieces slide off (Eq. 4 fails):
+            # the wall is a sliver there and the pieces meet along the seam line
+            "line_contact_edges": int(walls.line_edges.sum()),
         },
         # the enclosed cavity against the deformed cast; tolerance: 1e-4 relative
         # (manifold3d computes in float32 coordinates)

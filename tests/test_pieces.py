@@ -146,7 +146,7 @@ def test_contact_wall_sign_follows_eq4():
     apart /= np.linalg.norm(apart, axis=1, keepdims=True)
     toward /= np.linalg.norm(toward, axis=1, keepdims=True)
     ok = contact_walls(V, F, seg, apart, 0.3)
-    bad = contact_walls(V, F, seg, toward, 0.3)
+    bad = contact_walls(V, F, seg, toward, 0.3, where_blocking="wall")
     assert ok.blocking_edges.tolist() == [0, 0]
     assert bad.blocking_edges.tolist() == [1, 1]  # the one seam edge, for both pieces
     # the wall runs up from the seam, square to the surface where both can slide off
@@ -221,8 +221,12 @@ def test_blocking_walls_make_pieces_blocked():
     seg = (V[F].mean(1)[:, 0] > 0).astype(np.int64)
     toward = np.array([[0.5, 0, 1.0], [-0.5, 0, 1.0]])
     toward /= np.linalg.norm(toward, axis=1, keepdims=True)
-    cw = contact_walls(V, F, seg, toward, 1e-3)
+    cw = contact_walls(V, F, seg, toward, 1e-3, where_blocking="wall")
     assert cw.blocking_pairs.tolist() == [[0, 1], [1, 0]]
     sol = [sweep_solid(cw.patch_V[s], cw.patch_faces[s], toward[s], 0.5) for s in range(2)]
     rem = removal_analysis(sol, toward, None, eps=1e-4, known_blockers=cw.blocking_pairs)
     assert [r["blocked_by"] for r in rem] == [[1], [0]] and not any(r["removable"] for r in rem)
+    # by default the wall shrinks to a sliver there: line contact, the pieces come apart
+    cl = contact_walls(V, F, seg, toward, 0.3)
+    assert cl.line_edges.tolist() == [1, 1] and cl.blocking_edges.tolist() == [0, 0] and len(cl.blocking_pairs) == 0
+    np.testing.assert_allclose(np.linalg.norm(cl.V[len(V):] - V[[2, 7]], axis=1), 0.3e-4, rtol=1e-6)
