@@ -77,6 +77,9 @@ class ExpansionOptions:
         Faces per cluster at most (default 48).
     band_rings : int
         Width of the refinement band around seams, in face rings (default 4).
+    polish_sweeps : int
+        multilevel: full-resolution sweeps over all labels after the band
+        refinement (default 0).
     """
 
     restarts: int = 4
@@ -86,6 +89,7 @@ class ExpansionOptions:
     strategy: Literal["auto", "multilevel", "flat"] = "auto"
     cluster_size: int = 48
     band_rings: int = 4
+    polish_sweeps: int = 0
     auto_threshold: float = 3e7
 
     def resolve(self, problem) -> str:
@@ -464,8 +468,15 @@ def multilevel_run(
         labels0 = coarse.expand(rc.labels)
         hist, sweeps, accepted = list(rc.history), rc.sweeps, rc.accepted
     labels0 = seed_no_seam(problem, labels0)
-    rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 1.0), restart, band_rings=options.band_rings)
-    return RunResult(rf.labels, rf.energy, hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted, restart)
+    span = 0.4 if options.polish_sweeps == 0 else 0.25
+    rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 0.6 + span), restart,
+                       band_rings=options.band_rings)
+    hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
+    if options.polish_sweeps:
+        # full-resolution sweeps without the band: moves that need a seam to travel further
+        rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(0.85, 1.0), restart)
+        hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
+    return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, restart)
 
 
 def _one_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
