@@ -521,8 +521,13 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
                 v = (man[i] ^ man[j]).volume()
                 if v > 1e-9 * diag**3:
                     overlaps.append({"pieces": [i, j], "volume": float(v)})
-        rem = removal_analysis(solids, D if mode == "mold" else -D, cast if mode == "mold" else None, eps=1e-4 * diag,
-                               known_blockers=None if walls is None else walls.blocking_pairs)
+        if mode == "mold":
+            rem = removal_analysis(solids, D, cast, eps=1e-4 * diag,
+                                   known_blockers=None if walls is None else walls.blocking_pairs)
+        else:
+            # milled parts are glued together, never pulled apart: removal does not apply
+            rem = [{"piece": i, "removable": None, "order": None, "blocked_by_cast": None, "blocked_by": []}
+                   for i in range(S)]
         return {"width": width, "walls": walls, "solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
 
     tried = []
@@ -627,7 +632,8 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
         "valid_pieces": valid,
         "piece_overlaps": overlaps,
         "removal_order": [r["piece"] for r in sorted((r for r in rem if r["removable"]), key=lambda r: r["order"])],
-        "all_removable": all(r["removable"] for r in rem),
+        # None in mill mode (parts are glued, not removed)
+        "all_removable": all(r["removable"] for r in rem) if mode == "mold" else None,
         "overlap_tolerance_volume": 1e-9 * diag**3,
         "contact_walls": None if walls is None else {
             "width": width, "tried": tried, "seam_edges": walls.seam_edges,

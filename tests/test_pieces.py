@@ -230,3 +230,17 @@ def test_blocking_walls_make_pieces_blocked():
     cl = contact_walls(V, F, seg, toward, 0.3)
     assert cl.line_edges.tolist() == [1, 1] and cl.blocking_edges.tolist() == [0, 0] and len(cl.blocking_pairs) == 0
     np.testing.assert_allclose(np.linalg.norm(cl.V[len(V):] - V[[2, 7]], axis=1), 0.3e-4, rtol=1e-6)
+
+
+def test_mill_mode_reports_no_removal(tmp_path):
+    """Milled parts are glued, not pulled apart: the report says removal does not
+    apply instead of listing every part as blocked by its neighbours."""
+    m = trimesh.creation.box((20, 20, 20)).subdivide()
+    p = tmp_path / "cube.stl"
+    m.export(p)
+    rep = _run_mold(tmp_path, p, directions=60, mode="mill")
+    mold = rep["mold"]
+    assert mold["mode"] == "mill" and mold["all_removable"] is None and mold["removal_order"] == []
+    assert all(q["removable"] is None and q["blocked_by"] == [] for q in mold["pieces"])
+    assert mold["contact_walls"] is None and mold["cavity"] is None
+    assert mold["valid_pieces"] == rep["pieces"]

@@ -368,9 +368,9 @@ async function loadPieces(buffer) {
     tbody.append(tr);
   }
   const order = mold.removal_order || [];
-  $('removal').textContent = mold.pieces
-    ? `removal order: ${order.length ? order.join(' → ') : 'none'}${mold.all_removable ? '' : ' (not every piece comes out)'}`
-    : '';
+  $('removal').textContent = !mold.pieces ? ''
+    : mold.mode === 'mill' ? 'milled parts (glued, not removed): no removal order'
+    : `removal order: ${order.length ? order.join(' → ') : 'none'}${mold.all_removable ? '' : ' (not every piece comes out)'}`;
   $('pieces-box').hidden = false;
 }
 
@@ -535,7 +535,16 @@ function showNumbers() {
   }
   if (rep.mold) {
     row(tb, 'valid pieces', `${rep.mold.valid_pieces} / ${rep.pieces}`, rep.mold.valid_pieces === rep.pieces ? 'good' : 'bad');
-    row(tb, 'all removable', rep.mold.all_removable ? 'yes' : 'no', rep.mold.all_removable ? 'good' : 'bad');
+    if (rep.mold.all_removable !== null && rep.mold.all_removable !== undefined) {
+      row(tb, 'all removable', rep.mold.all_removable ? 'yes' : 'no', rep.mold.all_removable ? 'good' : 'bad');
+    }
+    if (rep.mold.cavity) {
+      const ok = rep.mold.cavity_matches_cast;
+      row(tb, 'cavity vs cast', rep.mold.cavity.cavity_volume > 0 ? `${pct(rep.mold.cavity.relative_difference)} off` : 'not enclosed', ok ? 'good' : 'bad');
+    }
+    if (rep.mold.contact_walls && rep.mold.contact_walls.line_contact_edges) {
+      row(tb, 'line-contact seam edges', rep.mold.contact_walls.line_contact_edges, 'bad');
+    }
     row(tb, 'piece overlaps', (rep.mold.piece_overlaps || []).length, (rep.mold.piece_overlaps || []).length ? 'bad' : 'good');
   }
   const tt = $('timings').querySelector('tbody');
