@@ -128,19 +128,20 @@ def test_sphere_contact_walls_seal_the_cavity():
     assert cavity_check(bare, sphere_volume)["cavity_volume"] == 0.0
 
 
+def _flat_seam():
+    """A 2 x 1 strip of the plane z = 0 (8 triangles), segment 0 at x < 0, 1 at x > 0."""
+    xs = np.linspace(-1, 1, 5)
+    V = np.array([[x, y, 0.0] for y in (0.0, 1.0) for x in xs])
+    F = np.array([t for i in range(4) for t in ([i, i + 1, i + 6], [i, i + 6, i + 5])], dtype=np.int64)
+    return V, F, (V[F].mean(1)[:, 0] > 0).astype(np.int64)
+
+
 def test_contact_wall_sign_follows_eq4():
     """A flat seam (plane z = 0 split at x = 0): pieces pulled apart along +-x
     tilted up slide off the vertical wall; pulled toward each other they block."""
     from mold.pieces import contact_walls
 
-    xs = np.linspace(-1, 1, 5)
-    V = np.array([[x, y, 0.0] for y in (0.0, 1.0) for x in xs])
-    F = []
-    for i in range(4):
-        F += [[i, i + 1, i + 6], [i, i + 6, i + 5]]
-    F = np.array(F, dtype=np.int64)
-    cx = V[F].mean(1)[:, 0]
-    seg = (cx > 0).astype(np.int64)
+    V, F, seg = _flat_seam()
     apart = np.array([[-0.5, 0, 1.0], [0.5, 0, 1.0]])
     toward = np.array([[0.5, 0, 1.0], [-0.5, 0, 1.0]])
     apart /= np.linalg.norm(apart, axis=1, keepdims=True)
@@ -212,13 +213,7 @@ def test_blocking_walls_make_pieces_blocked():
     rays would miss the narrow lip."""
     from mold.pieces import contact_walls
 
-    xs = np.linspace(-1, 1, 5)
-    V = np.array([[x, y, 0.0] for y in (0.0, 1.0) for x in xs])
-    F = []
-    for i in range(4):
-        F += [[i, i + 1, i + 6], [i, i + 6, i + 5]]
-    F = np.array(F, dtype=np.int64)
-    seg = (V[F].mean(1)[:, 0] > 0).astype(np.int64)
+    V, F, seg = _flat_seam()
     toward = np.array([[0.5, 0, 1.0], [-0.5, 0, 1.0]])
     toward /= np.linalg.norm(toward, axis=1, keepdims=True)
     cw = contact_walls(V, F, seg, toward, 1e-3, where_blocking="wall")
