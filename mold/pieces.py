@@ -195,15 +195,10 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
     hf = np.tile(np.arange(m), 3)
     key = he[:, 0] * n + he[:, 1]
     rev = he[:, 1] * n + he[:, 0]
-    order = np.argsort(key)
-    pos = np.searchsorted(key[order], rev).clip(0, len(key) - 1)
-    twin = np.where(key[order][pos] == rev, order[pos], -1)
+    twin = _find(key, rev)
     # twins within the same segment (an edge may carry more than two faces)
     sg = segment_of_face[hf].astype(np.int64) * (n * n)
-    skey, srev = sg + key, sg + rev
-    sorder = np.argsort(skey)
-    spos = np.searchsorted(skey[sorder], srev).clip(0, len(key) - 1)
-    twin_same = np.where(skey[sorder][spos] == srev, sorder[spos], -1)
+    twin_same = _find(sg + key, sg + rev)
     seam = (twin >= 0) & (twin_same < 0) & (segment_of_face[hf] != segment_of_face[hf[np.maximum(twin, 0)]])
     sv = np.unique(he[seam])
     # wall direction per seam vertex: the mean of its seam edges' best directions
@@ -290,14 +285,24 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
     )
 
 
+def _find(keys: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """(q,) int64: an index i with ``keys[i] == queries[j]`` for each j, or -1."""
+    order = np.argsort(keys)
+    pos = np.searchsorted(keys[order], queries).clip(0, len(keys) - 1)
+    return np.where(keys[order][pos] == queries, order[pos], -1)
+
+
 def _edge_wall_directions(V, F, N, fa, fb, E, da, db, samples: int = 61) -> np.ndarray:
     """Best wall direction w per seam edge between faces ``fa`` (piece a) and ``fb`` (piece b).
 
     In the plane orthogonal to the edge, w sweeps +-80 degrees around the
     mean normal. The wall lets both pieces slide off when its normal m
-    (from a into b) has ``d_a . m <= 0 <= d_b . m`` (Eq. 4); among such w
-    the one furthest from both faces' tangent planes wins (a wall square to
-    the surface); where none exists, the one with the least interference.
+    (from a into b) has ``d_a . m <= 0 <= d_b . m`` (Eq. 4). The chosen w
+    maximises the smaller of two margins: the Eq. 4 margin
+    ``min(-d_a . m, d_b . m)`` and the margin off both faces' tangent
+    planes ``min(w . n_a, w . n_b)``; so a wall satisfies Eq. 4 with room to
+    spare and stays square to the surface where it can, and where Eq. 4
+    cannot hold it is the least interfering one.
 
     Parameters
     ----------
@@ -535,13 +540,14 @@ def build_and_export(result, params, out_dir: str, Vc: np.ndarray, Fc: np.ndarra
         # the widest contact walls (from the default down by halves) that neither
         # make pieces overlap nor cost a piece its removability
         widths = [params.contact_width] if params.contact_width is not None else [0.2 * wall * 0.5**k for k in range(4)]
-        best = None
+        best, best_rank = None, None
         for k, w in enumerate(widths):
             b = build(w)
             n_rem = sum(r["removable"] for r in b["rem"])
             tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
-            if best is None or (len(b["overlaps"]), -n_rem) < (len(best["overlaps"]), -sum(r["removable"] for r in best["rem"])):
-                best = b
+            rank = (len(b["overlaps"]), -n_rem)  # ties keep the wider walls
+            if best is None or rank < best_rank:
+                best, best_rank = b, rank
             if progress is not None:
                 progress("mold", 0.5 * (k + 1) / len(widths), f"contact walls {w:.3g}")
             if not b["overlaps"] and n_rem == S:

@@ -143,7 +143,7 @@ function soup(V, F) {
 const state = {
   job: null, report: null, index: null, data: null,
   surface: 'original', color: 'segments', shaded: true,
-  painted: null, brush: 'off', painting: false, lastHit: null, rerun: null,
+  painted: null, brush: 'off', painting: false, lastHit: null,
 };
 
 let renderer, scene, camera, controls, world, surfaceMeshes = {}, arrows, pieces = [];
