@@ -24,13 +24,13 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Literal
 
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components as _cc
 
 from segment.directions import DirectionOptions, sample_directions
-from segment.geometry import TOL, FaceGraph, face_graph, face_normals_areas, projection_frame
-from segment.occlusion import occlusion_marks
+from segment.geometry import TOL, FaceGraph, face_graph, face_neighbours, face_normals_areas, projection_frame
+from segment.occlusion import winding_marks
 
 Progress = Callable[[str, float, str], None]
 
@@ -132,11 +132,310 @@ class FaceSets:
 
 
 @dataclass(frozen=True)
-class _DirResult:
-    members: list[np.ndarray]
-    marked: list[np.ndarray]
-    flipped: list[np.ndarray]
-    area: list[float]
+class DirectionSets:
+    """The kept face sets of one direction, largest area first.
+
+    Attributes
+    ----------
+    indptr : (k + 1,) int64
+        CSR row pointers into ``members``.
+    members : (nnz,) int64
+        Faces of each set, increasing within a set.
+    marked, flipped : (nnz,) bool
+        Aligned with ``members`` (see :class:`FaceSets`).
+    area : (k,) float64
+        Surface area of each set.
+    """
+
+    indptr: np.ndarray
+    members: np.ndarray
+    marked: np.ndarray
+    flipped: np.ndarray
+    area: np.ndarray
+
+    @property
+    def n_sets(self) -> int:
+        return int(len(self.area))
+
+
+@nb.njit(cache=True)
+def _find(parent, x):
+    r = x
+    while parent[r] != r:
+        r = parent[r]
+    while parent[x] != r:
+        parent[x], x = r, parent[x]
+    return r
+
+
+@nb.njit(cache=True)
+def _front_components(m, dual_i, dual_j, front):
+    """Components over shared edges of faces with equal ``front``.
+
+    Returns ``(ncomp, comp)`` with components numbered by their first face.
+    """
+    parent = np.arange(m)
+    for e in range(dual_i.shape[0]):
+        i, j = dual_i[e], dual_j[e]
+        if front[i] == front[j]:
+            ri, rj = _find(parent, i), _find(parent, j)
+            if ri != rj:
+                if ri < rj:
+                    parent[rj] = ri
+                else:
+                    parent[ri] = rj
+    comp = np.empty(m, dtype=np.int64)
+    label = np.full(m, -1, dtype=np.int64)
+    n = 0
+    for f in range(m):
+        r = _find(parent, f)
+        if label[r] < 0:
+            label[r] = n
+            n += 1
+        comp[f] = label[r]
+    return n, comp
+
+
+@nb.njit(cache=True)
+def _csr(n, keys, vals):
+    """CSR rows ``keys`` -> ``vals`` (stable: values keep their order)."""
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for k in keys:
+        indptr[k + 1] += 1
+    for i in range(n):
+        indptr[i + 1] += indptr[i]
+    fill = indptr[:-1].copy()
+    out = np.empty(keys.shape[0], dtype=np.int64)
+    for t in range(keys.shape[0]):
+        out[fill[keys[t]]] = vals[t]
+        fill[keys[t]] += 1
+    return indptr, out
+
+
+@nb.njit(cache=True)
+def _component_graph(ncomp, comp, dual_i, dual_j, front):
+    """Adjacency (CSR, no duplicates) of front and back components."""
+    cnt = 0
+    for e in range(dual_i.shape[0]):
+        if front[dual_i[e]] != front[dual_j[e]]:
+            cnt += 1
+    key = np.empty(cnt, dtype=np.int64)
+    t = 0
+    for e in range(dual_i.shape[0]):
+        if front[dual_i[e]] != front[dual_j[e]]:
+            a, b = comp[dual_i[e]], comp[dual_j[e]]
+            if a > b:
+                a, b = b, a
+            key[t] = a * ncomp + b
+            t += 1
+    key = np.unique(key)
+    src = np.empty(2 * key.shape[0], dtype=np.int64)
+    dst = np.empty(2 * key.shape[0], dtype=np.int64)
+    for t in range(key.shape[0]):
+        a, b = key[t] // ncomp, key[t] % ncomp
+        src[2 * t], dst[2 * t] = a, b
+        src[2 * t + 1], dst[2 * t + 1] = b, a
+    return _csr(ncomp, src, dst)
+
+
+@nb.njit(cache=True)
+def _dfs_forest(n, indptr, adj, weight):
+    """Iterative DFS over every component: preorder, low-link, subtree sizes
+    and weights, parents, and the root of each node's tree.
+
+    Returns ``pre, low, size, subw, parent, by_pre, root``; the nodes of a
+    DFS subtree of c are ``by_pre[pre[c]:pre[c] + size[c]]``.
+    """
+    pre = np.full(n, -1, dtype=np.int64)
+    low = np.zeros(n, dtype=np.int64)
+    size = np.ones(n, dtype=np.int64)
+    subw = weight.copy()
+    parent = np.full(n, -1, dtype=np.int64)
+    by_pre = np.empty(n, dtype=np.int64)
+    root = np.empty(n, dtype=np.int64)
+    ptr = np.empty(n, dtype=np.int64)
+    stack = np.empty(n, dtype=np.int64)
+    counter = 0
+    for s in range(n):
+        if pre[s] >= 0:
+            continue
+        top = 0
+        stack[0] = s
+        pre[s] = low[s] = counter
+        by_pre[counter] = s
+        counter += 1
+        root[s] = s
+        ptr[s] = indptr[s]
+        while top >= 0:
+            v = stack[top]
+            if ptr[v] < indptr[v + 1]:
+                w = adj[ptr[v]]
+                ptr[v] += 1
+                if pre[w] < 0:
+                    parent[w] = v
+                    pre[w] = low[w] = counter
+                    by_pre[counter] = w
+                    counter += 1
+                    root[w] = s
+                    ptr[w] = indptr[w]
+                    top += 1
+                    stack[top] = w
+                elif w != parent[v]:
+                    low[v] = min(low[v], pre[w])
+            else:
+                top -= 1
+                p = parent[v]
+                if p >= 0:
+                    low[p] = min(low[p], low[v])
+                    size[p] += size[v]
+                    subw[p] += subw[v]
+    return pre, low, size, subw, parent, by_pre, root
+
+
+@nb.njit(cache=True, nogil=True)
+def _direction_sets(F, N, A, dual_i, dual_j, nbr, uv, d, gamma, front_tol, eps, marks):
+    """Relaxed face sets of one direction, dominance-pruned, with marks.
+
+    Returns ``indptr, members, marked, flipped, area`` of the kept sets,
+    largest area first (see :func:`direction_face_sets`).
+    """
+    m = F.shape[0]
+    s = np.empty(m)
+    area2 = np.zeros(m)
+    if marks:
+        for f in range(m):
+            a, b, c = F[f, 0], F[f, 1], F[f, 2]
+            area2[f] = (uv[b, 0] - uv[a, 0]) * (uv[c, 1] - uv[a, 1]) - (uv[b, 1] - uv[a, 1]) * (uv[c, 0] - uv[a, 0])
+    front = np.empty(m, dtype=np.bool_)
+    flip = np.empty(m, dtype=np.bool_)
+    for f in range(m):
+        s[f] = N[f, 0] * d[0] + N[f, 1] * d[1] + N[f, 2] * d[2]
+        front[f] = s[f] >= -front_tol
+        flip[f] = not front[f]
+    ncomp, comp = _front_components(m, dual_i, dual_j, front)
+    pa = np.zeros(ncomp)
+    is_front = np.zeros(ncomp, dtype=np.bool_)
+    for f in range(m):
+        pa[comp[f]] += A[f] * abs(s[f])
+        is_front[comp[f]] = front[f]
+    c_ptr, c_faces = _csr(ncomp, comp, np.arange(m))
+    g_ptr, g_adj = _component_graph(ncomp, comp, dual_i, dual_j, front)
+    pre, low, size, subw, parent, by_pre, root = _dfs_forest(ncomp, g_ptr, g_adj, pa)
+
+    # nodes absorbed by each front component (Sec. 4.1): the components of
+    # the component graph minus j, in j's tree, with projected area < gamma
+    fronts = np.flatnonzero(is_front)
+    nsets = fronts.shape[0]
+    n_ptr = np.zeros(nsets + 1, dtype=np.int64)
+    nodes = np.empty(max(16, ncomp), dtype=np.int64)
+    nn = 0
+    for t in range(nsets):
+        j = fronts[t]
+        if nn + ncomp > nodes.shape[0]:
+            grown = np.empty(max(2 * nodes.shape[0], nn + ncomp), dtype=np.int64)
+            grown[:nn] = nodes[:nn]
+            nodes = grown
+        nodes[nn] = j
+        nn += 1
+        rest = subw[root[j]] - pa[j]
+        for q in range(g_ptr[j], g_ptr[j + 1]):
+            c = g_adj[q]
+            if parent[c] == j and (parent[j] < 0 or low[c] >= pre[j]):  # c's subtree splits off
+                rest -= subw[c]
+                if subw[c] < gamma:
+                    for p in range(pre[c], pre[c] + size[c]):
+                        nodes[nn] = by_pre[p]
+                        nn += 1
+        if parent[j] >= 0 and rest < gamma:
+            # what stays connected to j's parent: the tree minus j's subtree,
+            # plus j's children that do not split off
+            r = root[j]
+            for p in range(pre[r], pre[j]):
+                nodes[nn] = by_pre[p]
+                nn += 1
+            for p in range(pre[j] + size[j], pre[r] + size[r]):
+                nodes[nn] = by_pre[p]
+                nn += 1
+            for q in range(g_ptr[j], g_ptr[j + 1]):
+                c = g_adj[q]
+                if parent[c] == j and low[c] < pre[j]:
+                    for p in range(pre[c], pre[c] + size[c]):
+                        nodes[nn] = by_pre[p]
+                        nn += 1
+        n_ptr[t + 1] = nn
+
+    # faces and areas of the sets
+    nf = np.zeros(nsets, dtype=np.int64)
+    area = np.zeros(nsets)
+    for t in range(nsets):
+        for q in range(n_ptr[t], n_ptr[t + 1]):
+            c = nodes[q]
+            nf[t] += c_ptr[c + 1] - c_ptr[c]
+            for p in range(c_ptr[c], c_ptr[c + 1]):
+                area[t] += A[c_faces[p]]
+    order = np.argsort(-area, kind="mergesort")
+
+    # dominance pruning, largest first: a set whose faces all lie in one
+    # larger kept set that marks none of them adds no labeling option
+    owner = np.full(m, -1, dtype=np.int64)
+    owner_mark = np.zeros(m, dtype=np.bool_)
+    inset = np.zeros(m, dtype=np.bool_)
+    slot = np.full(m, -1, dtype=np.int64)
+    total = 0
+    for t in range(nsets):
+        total += nf[t]
+    out_members = np.empty(total, dtype=np.int64)
+    out_marked = np.zeros(total, dtype=np.bool_)
+    out_ptr = np.zeros(nsets + 1, dtype=np.int64)
+    out_area = np.empty(nsets)
+    kept = 0
+    pos = 0
+    for t in order:
+        k = nf[t]
+        fs = out_members[pos : pos + k]
+        w = 0
+        if k * 20 > m:  # large set: sorted by a scan over all faces
+            for q in range(n_ptr[t], n_ptr[t + 1]):
+                c = nodes[q]
+                for p in range(c_ptr[c], c_ptr[c + 1]):
+                    inset[c_faces[p]] = True
+            for f in range(m):
+                if inset[f]:
+                    fs[w] = f
+                    w += 1
+                    inset[f] = False
+        else:
+            for q in range(n_ptr[t], n_ptr[t + 1]):
+                c = nodes[q]
+                for p in range(c_ptr[c], c_ptr[c + 1]):
+                    fs[w] = c_faces[p]
+                    w += 1
+            fs.sort()
+        o = owner[fs[0]]
+        dominated = o >= 0
+        if dominated:
+            for f in fs:
+                if owner[f] != o or owner_mark[f]:
+                    dominated = False
+                    break
+        if dominated:
+            continue
+        mk = out_marked[pos : pos + k]
+        if marks:
+            winding_marks(uv, F, nbr, area2, flip, fs, eps, slot, mk)
+        for q in range(k):
+            f = fs[q]
+            if owner[f] < 0:
+                owner[f] = kept
+                owner_mark[f] = mk[q]
+        out_area[kept] = area[t]
+        kept += 1
+        pos += k
+        out_ptr[kept] = pos
+    flipped = np.empty(pos, dtype=np.bool_)
+    for q in range(pos):
+        flipped[q] = flip[out_members[q]]
+    return out_ptr[: kept + 1].copy(), out_members[:pos].copy(), out_marked[:pos].copy(), flipped, out_area[:kept].copy()
 
 
 def direction_face_sets(
@@ -148,9 +447,9 @@ def direction_face_sets(
     d: np.ndarray,
     gamma: float,
     marks: bool = True,
-    min_area: float = 0.0,
     front_dot: float | None = None,
-) -> _DirResult:
+    nbr: np.ndarray | None = None,
+) -> DirectionSets:
     """Relaxed face sets and their marks for one direction.
 
     Parameters
@@ -167,90 +466,23 @@ def direction_face_sets(
     gamma : float
         Relaxation threshold (projected area).
     marks : bool
-        Compute occlusion marks (False when only areas are needed).
-    min_area : float
-        Sets smaller than this get ``marked = None`` (computed later only if
-        the set is kept for coverage).
+        Compute occlusion marks (False: all marks false, as for printing).
     front_dot : float, optional
-        Faces with d . n >= -front_dot are "front" (default ``TOL.front_dot``;
-        ``cos(overhang)`` for printing).
+        Faces with d . n >= -front_dot are "front" (default ``TOL.front_dot``).
+    nbr : (m, 3) int64, optional
+        ``face_neighbours(g)``, when the caller has it.
+
+    Returns
+    -------
+    DirectionSets
     """
-    m = len(F)
-    s = N @ d
-    front = s >= -(TOL.front_dot if front_dot is None else front_dot)
-    uv = V @ projection_frame(d).T if marks else None  # once per direction, shared by its sets
-    same = front[g.dual_i] == front[g.dual_j]
-    mm = sp.csr_matrix(
-        (np.ones(int(same.sum()), dtype=np.int8), (g.dual_i[same], g.dual_j[same])), shape=(m, m)
+    nbr = face_neighbours(g) if nbr is None else nbr
+    uv = np.ascontiguousarray(V @ projection_frame(d).T) if marks else np.zeros((1, 2))
+    ptr, members, marked, flipped, area = _direction_sets(
+        F, N, A, g.dual_i, g.dual_j, nbr, uv, np.asarray(d, dtype=np.float64), float(gamma),
+        float(TOL.front_dot if front_dot is None else front_dot), float(TOL.overlap_area), bool(marks),
     )
-    ncomp, comp = _cc(mm, directed=False)
-    comp_front = np.zeros(ncomp, dtype=bool)
-    comp_front[comp] = front
-    pa = np.bincount(comp, weights=A * np.abs(s), minlength=ncomp)
-    ci, cj = comp[g.dual_i[~same]], comp[g.dual_j[~same]]
-    pairs = np.unique(np.sort(np.stack([ci, cj], 1), axis=1), axis=0) if len(ci) else np.zeros((0, 2), np.int64)
-    cg = sp.csr_matrix(
-        (np.ones(2 * len(pairs), dtype=np.int8), (np.r_[pairs[:, 0], pairs[:, 1]], np.r_[pairs[:, 1], pairs[:, 0]])),
-        shape=(ncomp, ncomp),
-    )
-    deg = np.diff(cg.indptr)
-    _, body = _cc(cg, directed=False)
-    body_pa = np.bincount(body, weights=pa)
-    order = np.argsort(comp, kind="stable")
-    starts = np.searchsorted(comp[order], np.arange(ncomp + 1))
-    faces_of = lambda c: order[starts[c] : starts[c + 1]]  # noqa: E731
-
-    sets: list[np.ndarray] = []
-    for j in np.flatnonzero(comp_front):
-        added: list[int] = []
-        if deg[j] == 1:
-            rest = body_pa[body[j]] - pa[j]
-            if rest < gamma:
-                added = [c for c in np.flatnonzero(body == body[j]) if c != j]
-        elif deg[j] > 1:
-            keep = np.ones(ncomp, dtype=bool)
-            keep[j] = False
-            sub = cg[keep][:, keep]
-            nsub, sublab = _cc(sub, directed=False)
-            idx = np.flatnonzero(keep)
-            sub_pa = np.bincount(sublab, weights=pa[idx], minlength=nsub)
-            nbrs = cg.indices[cg.indptr[j] : cg.indptr[j + 1]]
-            touch = np.unique(sublab[np.searchsorted(idx, nbrs)])
-            small = touch[sub_pa[touch] < gamma]
-            if len(small):
-                added = idx[np.isin(sublab, small)].tolist()
-        sets.append(np.sort(np.concatenate([faces_of(j)] + [faces_of(c) for c in added])))
-
-    # Dominance pruning: a set whose faces all lie, unflipped, in one larger
-    # front-only-absorbing set of the same direction adds no labeling option
-    # that the larger set lacks except fewer occlusion marks, which are
-    # checked below before dropping.
-    areas = np.array([A[fs].sum() for fs in sets])
-    order_sets = np.argsort(-areas, kind="stable")
-    best = np.full(m, -1, dtype=np.int64)
-    out = _DirResult([], [], [], [])
-    kept_marks: dict[int, np.ndarray] = {}
-    for k in order_sets:
-        fs = sets[k]
-        owners = best[fs]
-        if owners[0] >= 0 and (owners == owners[0]).all():
-            o = int(owners[0])
-            pos = np.searchsorted(sets[o], fs)
-            if kept_marks[o] is not None and not kept_marks[o][pos].any():
-                continue  # dominated by set o: same direction, superset, no marks here
-        flipped = ~front[fs]
-        if front_dot is not None:  # overhang sets: no marks (no C2/C3)
-            mk = np.zeros(len(fs), dtype=bool)
-        else:
-            mk = occlusion_marks(V, F[fs], N[fs], d, uv) if (marks and areas[k] >= min_area) else None
-        kept_marks[int(k)] = mk
-        free = best[fs] < 0
-        best[fs[free]] = k
-        out.members.append(fs)
-        out.marked.append(mk)
-        out.flipped.append(flipped)
-        out.area.append(float(areas[k]))
-    return out
+    return DirectionSets(ptr, members, marked, flipped, area)
 
 
 def compute_face_sets(
@@ -284,19 +516,20 @@ def compute_face_sets(
     t0 = time.perf_counter()
     N, A = face_normals_areas(V, F)
     g = face_graph(F)
+    nbr = face_neighbours(g)
     t_graph = time.perf_counter() - t0
-    results: list[_DirResult] = []
+    results: list[DirectionSets] = []
     dirs: list[np.ndarray] = []
     budget = options.directions.budget if directions is None else len(directions)
+    if options.kind == "overhang":
+        gamma, marks, front_dot = 0.0, False, float(np.cos(np.radians(options.overhang_angle)))
+    else:
+        gamma, marks, front_dot = options.gamma, True, None
 
     def run(D: np.ndarray) -> np.ndarray:
         done0 = len(dirs)
         with ThreadPoolExecutor(max_workers=max(1, options.workers)) as ex:
-            if options.kind == "overhang":
-                args = (0.0, False, options.min_set_area, float(np.cos(np.radians(options.overhang_angle))))
-            else:
-                args = (options.gamma, True, options.min_set_area, None)
-            futs = [ex.submit(direction_face_sets, V, F, N, A, g, d, *args) for d in D]
+            futs = [ex.submit(direction_face_sets, V, F, N, A, g, d, gamma, marks, front_dot, nbr) for d in D]
             res = []
             for k, f in enumerate(futs):
                 res.append(f.result())
@@ -304,7 +537,7 @@ def compute_face_sets(
                     progress("facesets", min(1.0, (done0 + k + 1) / budget), f"direction {done0 + k + 1}/{budget}")
         results.extend(res)
         dirs.extend(list(D))
-        return np.array([max(r.area) if r.area else 0.0 for r in res])
+        return np.array([r.area.max() if r.n_sets else 0.0 for r in res])
 
     t1 = time.perf_counter()
     if directions is None:
@@ -314,57 +547,51 @@ def compute_face_sets(
     # coverage: a face in no set gets a direction along its own normal
     covered = np.zeros(len(F), dtype=bool)
     for r in results:
-        for fs in r.members:
-            covered[fs] = True
+        covered[r.members] = True
     while not covered.all():
         f = int(np.flatnonzero(~covered)[0])
-        run(N[f][None] if np.linalg.norm(N[f]) > 0 else np.array([[0.0, 0.0, 1.0]]))
-        for fs in results[-1].members:
-            covered[fs] = True
-        if np.linalg.norm(N[f]) == 0:
-            covered[f] = True  # degenerate face: covered by construction below
+        degenerate = not np.linalg.norm(N[f]) > 0
+        run(np.array([[0.0, 0.0, 1.0]]) if degenerate else N[f][None])
+        covered[results[-1].members] = True
+        covered[f] |= degenerate  # degenerate face: no direction sees it; keep going
     t_sets = time.perf_counter() - t1
 
-    members, marked, flipped, area, didx = [], [], [], [], []
-    for i, r in enumerate(results):
-        members += r.members
-        marked += r.marked
-        flipped += r.flipped
-        area += r.area
-        didx += [i] * len(r.members)
     # drop slivers whose faces are covered elsewhere; keep those needed for coverage
-    big = np.array([a >= options.min_set_area for a in area], dtype=bool)
-    cover = np.zeros(len(F), dtype=np.int64)
-    for k in np.flatnonzero(big):
-        cover[members[k]] += 1
+    area = np.concatenate([r.area for r in results])
+    sizes = np.concatenate([np.diff(r.indptr) for r in results])
+    didx = np.repeat(np.arange(len(results)), [r.n_sets for r in results])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    big = area >= options.min_set_area
     keep = big.copy()
-    for k in np.argsort(-np.array(area)):
-        if not big[k] and (cover[members[k]] == 0).any():
+    set_of = np.repeat(np.arange(len(area)), sizes)
+    all_members = np.concatenate([r.members for r in results])
+    cover = np.bincount(all_members[big[set_of]], minlength=len(F))
+    orphan = np.zeros(len(area), dtype=bool)
+    np.logical_or.at(orphan, set_of, cover[all_members] == 0)
+    del set_of
+    for k in np.flatnonzero(orphan)[np.argsort(-area[orphan], kind="stable")]:
+        fs = all_members[starts[k] : starts[k] + sizes[k]]
+        if (cover[fs] == 0).any():
             keep[k] = True
-            cover[members[k]] += 1
+            cover[fs] += 1
+    sel = np.repeat(keep, sizes)
+    members = all_members[sel]
+    del all_members
+    marked = np.concatenate([r.marked for r in results])[sel]
+    flipped = np.concatenate([r.flipped for r in results])[sel]
+    results.clear()
+    indptr = np.zeros(int(keep.sum()) + 1, dtype=np.int64)
+    np.cumsum(sizes[keep], out=indptr[1:])
     sampled = np.array(dirs)
-    for k in np.flatnonzero(keep):
-        if marked[k] is None:
-            fs = members[k]
-            marked[k] = occlusion_marks(V, F[fs], N[fs], sampled[didx[k]])
-    kidx = np.flatnonzero(keep)
-    members = [members[k] for k in kidx]
-    marked = [marked[k] for k in kidx]
-    flipped = [flipped[k] for k in kidx]
-    area = [area[k] for k in kidx]
-    didx = [didx[k] for k in kidx]
-    sizes = np.array([len(x) for x in members], dtype=np.int64)
-    indptr = np.zeros(len(members) + 1, dtype=np.int64)
-    np.cumsum(sizes, out=indptr[1:])
-    didx_a = np.array(didx, dtype=np.int64)
+    didx_a = didx[keep].astype(np.int64)
     return FaceSets(
         directions=sampled[didx_a],
         direction_index=didx_a,
         sampled=sampled,
         members_indptr=indptr,
-        members=np.concatenate(members).astype(np.int64),
-        marked=np.concatenate(marked).astype(bool),
-        flipped=np.concatenate(flipped).astype(bool),
-        area=np.array(area),
+        members=members.astype(np.int64, copy=False),
+        marked=marked,
+        flipped=flipped,
+        area=area[keep],
         timings_s={"graph": t_graph, "facesets_and_marks": t_sets},
     )

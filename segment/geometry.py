@@ -164,6 +164,27 @@ def face_graph(F: np.ndarray) -> FaceGraph:
     )
 
 
+def face_neighbours(g: FaceGraph) -> np.ndarray:
+    """Face across each edge of each face.
+
+    Parameters
+    ----------
+    g : FaceGraph
+
+    Returns
+    -------
+    (m, 3) int64
+        ``nbr[f, i]`` is the face sharing the edge from corner i to corner
+        (i + 1) % 3 of f, or -1 where that edge is a boundary or non-manifold
+        edge.
+    """
+    m = g.n_faces
+    ef = g.edge_faces[g.face_edges]  # (m, 3, 2)
+    f = np.arange(m)[:, None]
+    other = np.where(ef[:, :, 0] == f, ef[:, :, 1], ef[:, :, 0])
+    return np.where(g.interior[g.face_edges], other, -1).astype(np.int64)
+
+
 def edge_lengths(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Lengths of edges.
 

@@ -120,3 +120,64 @@ def test_same_seed_same_directions():
     a = fibonacci_sphere(50, np.random.default_rng(7))
     b = fibonacci_sphere(50, np.random.default_rng(7))
     np.testing.assert_array_equal(a, b)
+
+
+def _reference_sets(V, F, d, gamma):
+    """Sec. 4.1 straight from the definition, on faces: each front component
+    plus every complement component touching it with projected area < gamma."""
+    N, A = face_normals_areas(V, F)
+    s = N @ d
+    front = s >= -1e-9
+    g = face_graph(F)
+    both = front[g.dual_i] & front[g.dual_j]
+    _, comp = connected_components(len(F), g.dual_i[both], g.dual_j[both])
+    pa = A * np.abs(s)
+    sets = []
+    for c in np.unique(comp[front]):
+        inside = front & (comp == c)
+        out = ~inside
+        keep = out[g.dual_i] & out[g.dual_j]
+        _, lab = connected_components(len(F), g.dual_i[keep], g.dual_j[keep])
+        cross = inside[g.dual_i] != inside[g.dual_j]
+        touching = np.unique(np.where(inside[g.dual_i[cross]], lab[g.dual_j[cross]], lab[g.dual_i[cross]]))
+        comp_pa = np.bincount(lab[out], weights=pa[out], minlength=len(F))
+        small = touching[comp_pa[touching] < gamma]
+        sets.append(np.flatnonzero(inside | (out & np.isin(lab, small))))
+    return sets
+
+
+def test_relaxed_sets_match_definition_on_real_mesh():
+    """The component-graph relaxation (articulation points of the front/back
+    component graph) gives exactly the sets of the face-level definition;
+    the sets it drops are dominated: inside a kept set of the same direction
+    that marks none of their faces. Marks equal the pairwise reference."""
+    from app.meshio import load_mesh
+    from conftest import data_path
+    from segment.occlusion import occlusion_marks
+
+    mesh = load_mesh(data_path("spot.obj"))
+    V, F = mesh.V_unit, mesh.F
+    N, _ = face_normals_areas(V, F)
+    rng = np.random.default_rng(3)
+    D = rng.normal(size=(4, 3))
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    absorbed = 0
+    for d in D:
+        fs = compute_face_sets(V, F, FaceSetOptions(gamma=0.01, min_set_area=0), directions=d[None])
+        mine = np.flatnonzero(fs.direction_index == 0)  # later ones only cover leftover faces
+        got = {tuple(fs.faces_of(j)) for j in mine}
+        ref = {tuple(x) for x in _reference_sets(V, F, d, 0.01)}
+        assert got <= ref
+        for j in mine:
+            f = fs.faces_of(j)
+            mk = fs.marked[fs.members_indptr[j] : fs.members_indptr[j + 1]]
+            np.testing.assert_array_equal(mk, occlusion_marks(V, F[f], N[f], d, method="pairwise"))
+            absorbed += int((N[f] @ d < -1e-9).sum())
+        for r in ref - got:
+            r = np.array(r)
+            hosts = [j for j in mine if np.isin(r, fs.faces_of(j)).all()]
+            assert hosts, "a dropped set must lie inside a kept one"
+            j = hosts[0]
+            pos = np.searchsorted(fs.faces_of(j), r)
+            assert not fs.marked[fs.members_indptr[j] + pos].any()
+    assert absorbed > 0  # relaxation really happened

@@ -86,3 +86,63 @@ def test_projection_orientation():
     _, a_up = project_triangles(V, F, np.array([0, 0, 1.0]))
     _, a_dn = project_triangles(V, F, np.array([0, 0, -1.0]))
     assert a_up[0] > 0 and a_dn[0] < 0
+
+
+# --- winding-number marks (the pipeline's method) ---------------------------
+
+
+def test_winding_fold_and_torus_match_bruteforce():
+    """Face for face against the shapely all-pairs reference: the fold (front
+    faces, and all faces with the flipped ones) and a torus, whose inner
+    front half is hidden by its outer front half."""
+    m = trimesh.creation.torus(major_radius=1.0, minor_radius=0.35, major_sections=24, minor_sections=10)
+    torus = (unit(m.vertices), np.asarray(m.faces, dtype=np.int64))
+    for (V, F), seed in ((fold_surface(), 4), (torus, 5)):
+        N, _ = face_normals_areas(V, F)
+        overlapped = 0
+        for d in np.r_[[[0, 0, 1.0], [0, 0, -1.0]], _random_dirs(5, seed)]:
+            for idx in (np.flatnonzero(N @ d >= 0), np.arange(len(F))):
+                got = occlusion_marks(V, F[idx], N[idx], d, method="winding")
+                ref = (N[idx] @ d < -1e-9) | overlapped_faces_bruteforce(V, F[idx], d)
+                np.testing.assert_array_equal(got, ref)
+                overlapped += int((got & (N[idx] @ d >= 0)).sum())
+        assert overlapped > 0  # front faces really are hidden
+
+
+@pytest.mark.parametrize("name", ["spot", "fandisk", "rocker-arm"])
+def test_winding_matches_pairwise_on_real_meshes(name):
+    """The winding-number marks equal the all-overlapping-pairs grid marks on
+    real meshes, for the front half and for the whole mesh."""
+    from app.meshio import load_mesh
+    from conftest import data_path
+
+    mesh = load_mesh(data_path(f"{name}.obj"))
+    V, F = mesh.V_unit, mesh.F
+    N, _ = face_normals_areas(V, F)
+    marked = 0
+    for d in _random_dirs(6, 7):
+        for idx in (np.flatnonzero(N @ d >= 0), np.arange(len(F))):
+            got = occlusion_marks(V, F[idx], N[idx], d, method="winding")
+            np.testing.assert_array_equal(got, occlusion_marks(V, F[idx], N[idx], d, method="pairwise"))
+            marked += int(got.sum())
+    assert marked > 0
+
+
+def test_winding_stacked_squares():
+    """Hand-made layers: two unit squares of two triangles each, the upper one
+    shifted by (0.5, 0.5): exactly the faces meeting the shared quarter are
+    covered twice. A third, disjoint square is never marked."""
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=float)
+    V = np.concatenate([
+        np.c_[sq, np.zeros(4)],
+        np.c_[sq + 0.5, np.full(4, 1.0)],
+        np.c_[sq + [3.0, 0.0], np.zeros(4)],
+    ])
+    F = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7], [8, 9, 10], [8, 10, 11]])
+    N, _ = face_normals_areas(V, F)
+    d = np.array([0.0, 0.0, 1.0])
+    got = occlusion_marks(V, F, N, d)
+    # each triangle of the two stacked squares meets the shared quarter
+    # [0.5, 1]^2 with positive area (each holds half of it)
+    np.testing.assert_array_equal(got, overlapped_faces_bruteforce(V, F, d))
+    assert got[:4].all() and not got[4:].any()
