@@ -9,10 +9,18 @@ overlapped in projection by another face of L_j is marked (Sec. 5, 7;
 see :mod:`segment.occlusion`).
 
 Complement components are found on the small graph of front/back
-components (nodes) rather than on faces: removing L_j's node from that graph
-and taking connected components gives the complement components of L_j. A
-leaf node (one neighbour) cannot disconnect the graph, which settles most
-tiny components without a graph search.
+components (nodes) rather than on faces: removing L_j's node j from that
+graph splits j's connected part into the complement components of L_j.
+One depth-first search per direction gives them all (Tarjan's articulation
+points): a DFS child c of j whose low-link does not reach above j carries
+its whole DFS subtree away as one component; what is left (the tree minus
+j's subtree, plus the children that do reach above j) is one more. Their
+projected areas are subtree sums, so each front component's relaxation
+costs only the size of what it absorbs.
+
+Everything per direction (components, relaxation, dominance pruning and
+the marks of :func:`segment.occlusion.winding_marks`) runs in one compiled
+kernel that releases the GIL; directions run on a thread pool.
 
 The face-by-label incidence is kept sparse (CSR over face sets).
 """
@@ -20,16 +28,24 @@ The face-by-label incidence is kept sparse (CSR over face sets).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable, Literal
+from typing import Literal
 
 import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
 from segment.directions import DirectionOptions, sample_directions
-from segment.geometry import TOL, FaceGraph, face_graph, face_neighbours, face_normals_areas, projection_frame
+from segment.geometry import (
+    TOL,
+    FaceGraph,
+    face_graph,
+    face_neighbours,
+    face_normals_areas,
+    projection_frame,
+)
 from segment.occlusion import winding_marks
 
 Progress = Callable[[str, float, str], None]
@@ -118,7 +134,7 @@ class FaceSets:
 
     @property
     def n_labels(self) -> int:
-        return int(len(self.directions))
+        return len(self.directions)
 
     def incidence(self, n_faces: int) -> sp.csr_matrix:
         """(n_faces, L) sparse incidence; value 1 = member, 2 = marked member."""
@@ -139,8 +155,9 @@ class DirectionSets:
     ----------
     indptr : (k + 1,) int64
         CSR row pointers into ``members``.
-    members : (nnz,) int64
-        Faces of each set, increasing within a set.
+    members : (nnz,) int32
+        Faces of each set, increasing within a set (int32: 600 directions
+        of a 400k-face mesh hold over 10^8 of them).
     marked, flipped : (nnz,) bool
         Aligned with ``members`` (see :class:`FaceSets`).
     area : (k,) float64
@@ -155,7 +172,7 @@ class DirectionSets:
 
     @property
     def n_sets(self) -> int:
-        return int(len(self.area))
+        return len(self.area)
 
 
 @nb.njit(cache=True)
@@ -293,7 +310,7 @@ def _dfs_forest(n, indptr, adj, weight):
 
 
 @nb.njit(cache=True, nogil=True)
-def _direction_sets(F, N, A, dual_i, dual_j, nbr, uv, d, gamma, front_tol, eps, marks):
+def _direction_sets(V, F, N, A, dual_i, dual_j, nbr, frame, d, gamma, front_tol, eps, marks):
     """Relaxed face sets of one direction, dominance-pruned, with marks.
 
     Returns ``indptr, members, marked, flipped, area`` of the kept sets,
@@ -302,7 +319,11 @@ def _direction_sets(F, N, A, dual_i, dual_j, nbr, uv, d, gamma, front_tol, eps, 
     m = F.shape[0]
     s = np.empty(m)
     area2 = np.zeros(m)
+    uv = np.empty((V.shape[0] if marks else 0, 2))
     if marks:
+        for v in range(V.shape[0]):  # the same products for every face: shared corners stay bit-identical
+            uv[v, 0] = V[v, 0] * frame[0, 0] + V[v, 1] * frame[0, 1] + V[v, 2] * frame[0, 2]
+            uv[v, 1] = V[v, 0] * frame[1, 0] + V[v, 1] * frame[1, 1] + V[v, 2] * frame[1, 2]
         for f in range(m):
             a, b, c = F[f, 0], F[f, 1], F[f, 2]
             area2[f] = (uv[b, 0] - uv[a, 0]) * (uv[c, 1] - uv[a, 1]) - (uv[b, 1] - uv[a, 1]) * (uv[c, 0] - uv[a, 0])
@@ -384,7 +405,7 @@ def _direction_sets(F, N, A, dual_i, dual_j, nbr, uv, d, gamma, front_tol, eps, 
     total = 0
     for t in range(nsets):
         total += nf[t]
-    out_members = np.empty(total, dtype=np.int64)
+    out_members = np.empty(total, dtype=np.int32)
     out_marked = np.zeros(total, dtype=np.bool_)
     out_ptr = np.zeros(nsets + 1, dtype=np.int64)
     out_area = np.empty(nsets)
@@ -470,16 +491,17 @@ def direction_face_sets(
     front_dot : float, optional
         Faces with d . n >= -front_dot are "front" (default ``TOL.front_dot``).
     nbr : (m, 3) int64, optional
-        ``face_neighbours(g)``, when the caller has it.
+        ``face_neighbours(F, g)``, when the caller has it.
 
     Returns
     -------
     DirectionSets
     """
-    nbr = face_neighbours(g) if nbr is None else nbr
-    uv = np.ascontiguousarray(V @ projection_frame(d).T) if marks else np.zeros((1, 2))
+    nbr = face_neighbours(F, g) if nbr is None else nbr
+    # projected in the kernel: a BLAS product here would wake BLAS threads
+    # that spin on the core the other direction's thread is using
     ptr, members, marked, flipped, area = _direction_sets(
-        F, N, A, g.dual_i, g.dual_j, nbr, uv, np.asarray(d, dtype=np.float64), float(gamma),
+        V, F, N, A, g.dual_i, g.dual_j, nbr, projection_frame(d), np.asarray(d, dtype=np.float64), float(gamma),
         float(TOL.front_dot if front_dot is None else front_dot), float(TOL.overlap_area), bool(marks),
     )
     return DirectionSets(ptr, members, marked, flipped, area)
@@ -516,9 +538,9 @@ def compute_face_sets(
     t0 = time.perf_counter()
     N, A = face_normals_areas(V, F)
     g = face_graph(F)
-    nbr = face_neighbours(g)
+    nbr = face_neighbours(F, g)
     t_graph = time.perf_counter() - t0
-    results: list[DirectionSets] = []
+    results: list[DirectionSets | None] = []
     dirs: list[np.ndarray] = []
     budget = options.directions.budget if directions is None else len(directions)
     if options.kind == "overhang":
@@ -556,30 +578,44 @@ def compute_face_sets(
         covered[f] |= degenerate  # degenerate face: no direction sees it; keep going
     t_sets = time.perf_counter() - t1
 
-    # drop slivers whose faces are covered elsewhere; keep those needed for coverage
+    # drop slivers whose faces are covered elsewhere; keep those needed for
+    # coverage. Per direction, so that nothing of the size of all
+    # directions' members exists twice.
+    t2 = time.perf_counter()
     area = np.concatenate([r.area for r in results])
     sizes = np.concatenate([np.diff(r.indptr) for r in results])
     didx = np.repeat(np.arange(len(results)), [r.n_sets for r in results])
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    first = np.concatenate([[0], np.cumsum([r.n_sets for r in results])])
     big = area >= options.min_set_area
     keep = big.copy()
-    set_of = np.repeat(np.arange(len(area)), sizes)
-    all_members = np.concatenate([r.members for r in results])
-    cover = np.bincount(all_members[big[set_of]], minlength=len(F))
-    orphan = np.zeros(len(area), dtype=bool)
-    np.logical_or.at(orphan, set_of, cover[all_members] == 0)
-    del set_of
-    for k in np.flatnonzero(orphan)[np.argsort(-area[orphan], kind="stable")]:
-        fs = all_members[starts[k] : starts[k] + sizes[k]]
+    cover = np.zeros(len(F), dtype=np.int64)
+    for i, r in enumerate(results):
+        cover += np.bincount(r.members[np.repeat(big[first[i] : first[i + 1]], np.diff(r.indptr))], minlength=len(F))
+    orphans = []  # small sets holding a face no big set covers
+    for i, r in enumerate(results):
+        if r.n_sets == 0:
+            continue
+        bare = np.logical_or.reduceat(cover[r.members] == 0, r.indptr[:-1])
+        orphans += [(i, int(j)) for j in np.flatnonzero(bare & ~big[first[i] : first[i + 1]])]
+    for i, j in sorted(orphans, key=lambda ij: -area[first[ij[0]] + ij[1]]):
+        fs = results[i].members[results[i].indptr[j] : results[i].indptr[j + 1]]
         if (cover[fs] == 0).any():
-            keep[k] = True
+            keep[first[i] + j] = True
             cover[fs] += 1
-    sel = np.repeat(keep, sizes)
-    members = all_members[sel]
-    del all_members
-    marked = np.concatenate([r.marked for r in results])[sel]
-    flipped = np.concatenate([r.flipped for r in results])[sel]
-    results.clear()
+    total = int(sizes[keep].sum())
+    members = np.empty(total, dtype=np.int64)
+    marked = np.empty(total, dtype=bool)
+    flipped = np.empty(total, dtype=bool)
+    pos = 0
+    for i in range(len(results)):
+        r = results[i]
+        sel = np.repeat(keep[first[i] : first[i + 1]], np.diff(r.indptr))
+        n = int(sel.sum())
+        members[pos : pos + n] = r.members[sel]
+        marked[pos : pos + n] = r.marked[sel]
+        flipped[pos : pos + n] = r.flipped[sel]
+        pos += n
+        results[i] = None  # free as we go
     indptr = np.zeros(int(keep.sum()) + 1, dtype=np.int64)
     np.cumsum(sizes[keep], out=indptr[1:])
     sampled = np.array(dirs)
@@ -589,9 +625,9 @@ def compute_face_sets(
         direction_index=didx_a,
         sampled=sampled,
         members_indptr=indptr,
-        members=members.astype(np.int64, copy=False),
+        members=members,
         marked=marked,
         flipped=flipped,
         area=area[keep],
-        timings_s={"graph": t_graph, "facesets_and_marks": t_sets},
+        timings_s={"graph": t_graph, "facesets_and_marks": t_sets, "assemble": time.perf_counter() - t2},
     )

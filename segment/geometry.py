@@ -164,26 +164,33 @@ def face_graph(F: np.ndarray) -> FaceGraph:
     )
 
 
-def face_neighbours(g: FaceGraph) -> np.ndarray:
-    """Face across each edge of each face.
+def face_neighbours(F: np.ndarray, g: FaceGraph | None = None) -> np.ndarray:
+    """Face across each edge of each face, where the winding agrees.
 
     Parameters
     ----------
-    g : FaceGraph
+    F : (m, 3) int64
+    g : FaceGraph, optional
+        ``face_graph(F)``, when the caller has it.
 
     Returns
     -------
     (m, 3) int64
         ``nbr[f, i]`` is the face sharing the edge from corner i to corner
         (i + 1) % 3 of f, or -1 where that edge is a boundary or non-manifold
-        edge.
+        edge, or the other face runs along it the same way (inconsistent
+        winding).
     """
-    m = g.n_faces
+    g = face_graph(F) if g is None else g
+    m = len(F)
     ef = g.edge_faces[g.face_edges]  # (m, 3, 2)
-    f = np.arange(m)[:, None]
-    other = np.where(ef[:, :, 0] == f, ef[:, :, 1], ef[:, :, 0])
-    return np.where(g.interior[g.face_edges], other, -1).astype(np.int64)
-
+    other = np.where(ef[:, :, 0] == np.arange(m)[:, None], ef[:, :, 1], ef[:, :, 0])
+    ok = g.interior[g.face_edges]
+    o = np.where(ok, other, 0)
+    p, q = F, np.roll(F, -1, axis=1)  # our half-edges p -> q
+    Fo = F[o]  # (m, 3, 3) corners of each neighbour
+    reversed_twin = ((Fo == q[:, :, None]) & (np.roll(Fo, -1, axis=2) == p[:, :, None])).any(axis=2)
+    return np.where(ok & reversed_twin, other, -1).astype(np.int64)
 
 def edge_lengths(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Lengths of edges.

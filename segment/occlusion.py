@@ -13,8 +13,18 @@ all three vertices x of the other triangle satisfy orient(a, b, x) <= eps.
 shared by both triangles gives exactly 0: shared edges and vertices never
 count as overlaps, without any tolerance on them.
 
-Candidate pairs come from a uniform grid over the projected bounding boxes
-(each pair is tested in one cell only), compiled with numba.
+Two exact implementations, which the tests hold to each other and to a
+shapely all-pairs reference face for face:
+
+- :func:`winding_marks` (the pipeline's): the coverage of the projection
+  plane by a set's faces is the winding number of the set's projected
+  outline, so a face is overlapped exactly when the outline enters it or
+  covers its centroid twice. Near-linear per face set.
+- :func:`overlapped_faces`: every overlapping pair, candidates from a
+  uniform grid over the projected bounding boxes (each pair tested in one
+  cell only). Also used by the deformation checks, which need no adjacency.
+
+Both are compiled with numba.
 """
 
 from __future__ import annotations
@@ -24,7 +34,7 @@ from typing import Literal
 import numba as nb
 import numpy as np
 
-from segment.geometry import TOL, face_graph, face_neighbours, projection_frame
+from segment.geometry import TOL, face_neighbours, projection_frame
 
 
 @nb.njit(cache=True, inline="always")
@@ -189,9 +199,7 @@ def _segment_enters(px, py, qx, qy, T, t, eps):
     o2 = _orient(px, py, qx, qy, T[t, 2, 0], T[t, 2, 1])
     if o0 <= eps and o1 <= eps and o2 <= eps:
         return False
-    if o0 >= -eps and o1 >= -eps and o2 >= -eps:
-        return False
-    return True
+    return not (o0 >= -eps and o1 >= -eps and o2 >= -eps)
 
 
 @nb.njit(cache=True, inline="always")
@@ -216,8 +224,9 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
     F : (m, 3) int64
         All faces of the mesh.
     nbr : (m, 3) int64
-        ``nbr[f, i]``: the face across the edge from corner i to corner
-        (i + 1) % 3 of f, or -1 (boundary or non-manifold edge).
+        :func:`segment.geometry.face_neighbours`: the face across the edge
+        from corner i to corner (i + 1) % 3 of f, or -1. Only used to cancel
+        twin half-edges; a missing neighbour costs time, never correctness.
     area2 : (m,) float64
         Twice the signed projected area of every face (> 0 counter-clockwise).
     flipped : (m,) bool
@@ -237,110 +246,86 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
         out[a] = flipped[faces[a]]
     if k < 2:
         return
-    for a in range(k):
-        slot[faces[a]] = a
-    # projected CCW corners, validity, bounding box
-    T = np.empty((k, 3, 2))
-    valid = np.zeros(k, dtype=np.bool_)
-    gx0, gy0, gx1, gy1 = np.inf, np.inf, -np.inf, -np.inf
-    bbox_sum = 0.0
+    lim = 2 * eps
     nvalid = 0
     for a in range(k):
         f = faces[a]
-        ccw = area2[f] > 0
-        for c in range(3):
-            v = F[f, c] if ccw else F[f, 2 - c]
-            T[a, c, 0] = uv[v, 0]
-            T[a, c, 1] = uv[v, 1]
-        if abs(area2[f]) > 2 * eps:
-            valid[a] = True
+        slot[f] = a
+        if abs(area2[f]) > lim:
             nvalid += 1
-            lx = min(T[a, 0, 0], T[a, 1, 0], T[a, 2, 0])
-            hx_ = max(T[a, 0, 0], T[a, 1, 0], T[a, 2, 0])
-            ly = min(T[a, 0, 1], T[a, 1, 1], T[a, 2, 1])
-            hy_ = max(T[a, 0, 1], T[a, 1, 1], T[a, 2, 1])
-            gx0 = min(gx0, lx)
-            gx1 = max(gx1, hx_)
-            gy0 = min(gy0, ly)
-            gy1 = max(gy1, hy_)
-            bbox_sum += (hx_ - lx) * (hy_ - ly)
     if nvalid < 2:
         for a in range(k):
             slot[faces[a]] = -1
         return
     # chain: projected CCW half-edges of valid faces not cancelled by a twin
-    E = np.empty((3 * nvalid, 2), dtype=np.int64)
+    # (same orientation in projection, so the twin runs the other way);
+    # stored as coordinates ax, ay, bx, by
+    EC = np.empty((3 * nvalid, 4))
     ne = 0
+    gx0, gy0, gx1, gy1 = np.inf, np.inf, -np.inf, -np.inf
     for a in range(k):
-        if not valid[a]:
-            continue
         f = faces[a]
+        af = area2[f]
+        if abs(af) <= lim:
+            continue
         for c in range(3):
             p, q = F[f, c], F[f, (c + 1) % 3]
-            if area2[f] < 0:
-                p, q = q, p
+            gx0 = min(gx0, uv[p, 0])
+            gx1 = max(gx1, uv[p, 0])
+            gy0 = min(gy0, uv[p, 1])
+            gy1 = max(gy1, uv[p, 1])
             g = nbr[f, c]
-            if g >= 0 and slot[g] >= 0 and valid[slot[g]]:
-                # twin's projected CCW half-edge on {p, q}
-                cancel = False
-                for c2 in range(3):
-                    x, y = F[g, c2], F[g, (c2 + 1) % 3]
-                    if area2[g] < 0:
-                        x, y = y, x
-                    if x == q and y == p:
-                        cancel = True
-                if cancel:
+            if g >= 0 and slot[g] >= 0:
+                ag = area2[g]
+                if abs(ag) > lim and (ag > 0) == (af > 0):
                     continue
-            E[ne, 0] = p
-            E[ne, 1] = q
+            if af < 0:
+                p, q = q, p
+            EC[ne, 0] = uv[p, 0]
+            EC[ne, 1] = uv[p, 1]
+            EC[ne, 2] = uv[q, 0]
+            EC[ne, 3] = uv[q, 1]
             ne += 1
     if ne == 0:  # no outline: nothing covers anything twice
         for a in range(k):
             slot[faces[a]] = -1
         return
-    # grid: one padding column on the left so that the reference point of
-    # column 0 lies outside the chain (winding 0)
-    h = np.sqrt(bbox_sum / nvalid) * 1.5
+    # grid of about 4 cells per chain edge (the outline is sparse), with one
+    # padding column on the left whose reference points lie outside (winding 0)
     W_, H_ = gx1 - gx0, gy1 - gy0
-    if h <= 0.0:
-        h = max(W_, H_, 1e-300)
+    cells = max(16, min(4 * ne, 4 * nvalid))
+    h = np.sqrt(max(W_ * H_, 1e-300) / cells)
     nx = min(max(1, int(W_ / h) + 1), 2048)
     ny = min(max(1, int(H_ / h) + 1), 2048)
-    while nx * ny > 4 * nvalid + 64:
-        nx = max(1, nx // 2)
-        ny = max(1, ny // 2)
     hx = W_ / nx if W_ > 0 else 1.0
     hy = H_ / ny if H_ > 0 else 1.0
     x0 = gx0 - hx
-    nx += 2  # left and right padding
+    nx += 2
     margin = 1e-9
-    cnt = np.zeros(nx * ny + 1, dtype=np.int64)
-    ex0 = np.empty(ne, dtype=np.int64)
-    ex1 = np.empty(ne, dtype=np.int64)
-    ey0 = np.empty(ne, dtype=np.int64)
-    ey1 = np.empty(ne, dtype=np.int64)
+    cnt = np.zeros(nx * ny + 1, dtype=np.int32)
+    ecell = np.empty((ne, 4), dtype=np.int32)
     for e in range(ne):
-        ax, ay = uv[E[e, 0], 0], uv[E[e, 0], 1]
-        bx, by = uv[E[e, 1], 0], uv[E[e, 1], 1]
-        ex0[e] = max(0, min(nx - 1, int((min(ax, bx) - x0) / hx - margin)))
-        ex1[e] = max(0, min(nx - 1, int((max(ax, bx) - x0) / hx + margin)))
-        ey0[e] = max(0, min(ny - 1, int((min(ay, by) - gy0) / hy - margin)))
-        ey1[e] = max(0, min(ny - 1, int((max(ay, by) - gy0) / hy + margin)))
-        for cy in range(ey0[e], ey1[e] + 1):
-            for cx in range(ex0[e], ex1[e] + 1):
+        ax, ay, bx, by = EC[e, 0], EC[e, 1], EC[e, 2], EC[e, 3]
+        cx0 = max(0, min(nx - 1, int((min(ax, bx) - x0) / hx - margin)))
+        cx1 = max(0, min(nx - 1, int((max(ax, bx) - x0) / hx + margin)))
+        cy0 = max(0, min(ny - 1, int((min(ay, by) - gy0) / hy - margin)))
+        cy1 = max(0, min(ny - 1, int((max(ay, by) - gy0) / hy + margin)))
+        ecell[e, 0], ecell[e, 1], ecell[e, 2], ecell[e, 3] = cx0, cx1, cy0, cy1
+        for cy in range(cy0, cy1 + 1):
+            for cx in range(cx0, cx1 + 1):
                 cnt[cy * nx + cx + 1] += 1
     for c in range(nx * ny):
         cnt[c + 1] += cnt[c]
     fill = cnt[:-1].copy()
-    items = np.empty(cnt[-1], dtype=np.int64)
+    items = np.empty(cnt[-1], dtype=np.int32)
     for e in range(ne):
-        for cy in range(ey0[e], ey1[e] + 1):
-            for cx in range(ex0[e], ex1[e] + 1):
+        for cy in range(ecell[e, 2], ecell[e, 3] + 1):
+            for cx in range(ecell[e, 0], ecell[e, 1] + 1):
                 c = cy * nx + cx
                 items[fill[c]] = e
                 fill[c] += 1
     # winding number at each cell's reference point (left edge, row line)
-    Wref = np.zeros(nx * ny, dtype=np.int64)
+    Wref = np.zeros(nx * ny, dtype=np.int32)
     for cy in range(ny):
         ry = gy0 + (cy + _ROW_OFFSET) * hy
         w = 0
@@ -351,15 +336,26 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
             rx1 = x0 + (cx + 1) * hx
             for s in range(cnt[c], cnt[c + 1]):
                 e = items[s]
-                w += _crossing(rx0, ry, rx1, ry, uv[E[e, 0], 0], uv[E[e, 0], 1], uv[E[e, 1], 0], uv[E[e, 1], 1])
+                if min(EC[e, 1], EC[e, 3]) > ry or max(EC[e, 1], EC[e, 3]) < ry:
+                    continue
+                w += _crossing(rx0, ry, rx1, ry, EC[e, 0], EC[e, 1], EC[e, 2], EC[e, 3])
     # query every valid, unflipped face
+    T = np.empty((1, 3, 2))
     for a in range(k):
-        if not valid[a] or out[a]:
+        if out[a]:
             continue
-        lx = min(T[a, 0, 0], T[a, 1, 0], T[a, 2, 0])
-        hx_ = max(T[a, 0, 0], T[a, 1, 0], T[a, 2, 0])
-        ly = min(T[a, 0, 1], T[a, 1, 1], T[a, 2, 1])
-        hy_ = max(T[a, 0, 1], T[a, 1, 1], T[a, 2, 1])
+        f = faces[a]
+        if abs(area2[f]) <= lim:
+            continue
+        ccw = area2[f] > 0
+        for c in range(3):
+            v = F[f, c] if ccw else F[f, 2 - c]
+            T[0, c, 0] = uv[v, 0]
+            T[0, c, 1] = uv[v, 1]
+        lx = min(T[0, 0, 0], T[0, 1, 0], T[0, 2, 0])
+        hx_ = max(T[0, 0, 0], T[0, 1, 0], T[0, 2, 0])
+        ly = min(T[0, 0, 1], T[0, 1, 1], T[0, 2, 1])
+        hy_ = max(T[0, 0, 1], T[0, 1, 1], T[0, 2, 1])
         cx0 = max(0, min(nx - 1, int((lx - x0) / hx)))
         cx1 = max(0, min(nx - 1, int((hx_ - x0) / hx)))
         cy0 = max(0, min(ny - 1, int((ly - gy0) / hy)))
@@ -370,7 +366,14 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
                 c = cy * nx + cx
                 for s in range(cnt[c], cnt[c + 1]):
                     e = items[s]
-                    if _segment_enters(uv[E[e, 0], 0], uv[E[e, 0], 1], uv[E[e, 1], 0], uv[E[e, 1], 1], T, a, eps):
+                    if (
+                        min(EC[e, 0], EC[e, 2]) >= hx_
+                        or max(EC[e, 0], EC[e, 2]) <= lx
+                        or min(EC[e, 1], EC[e, 3]) >= hy_
+                        or max(EC[e, 1], EC[e, 3]) <= ly
+                    ):
+                        continue  # bounding boxes apart: the edge cannot enter
+                    if _segment_enters(EC[e, 0], EC[e, 1], EC[e, 2], EC[e, 3], T, 0, eps):
                         hit = True
                         break
                 if hit:
@@ -378,8 +381,8 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
             if hit:
                 break
         if not hit:
-            px = (T[a, 0, 0] + T[a, 1, 0] + T[a, 2, 0]) / 3.0
-            py = (T[a, 0, 1] + T[a, 1, 1] + T[a, 2, 1]) / 3.0
+            px = (T[0, 0, 0] + T[0, 1, 0] + T[0, 2, 0]) / 3.0
+            py = (T[0, 0, 1] + T[0, 1, 1] + T[0, 2, 1]) / 3.0
             cx = max(0, min(nx - 1, int((px - x0) / hx)))
             cy = max(0, min(ny - 1, int((py - gy0) / hy)))
             c = cy * nx + cx
@@ -388,7 +391,14 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
             w = Wref[c]
             for s in range(cnt[c], cnt[c + 1]):
                 e = items[s]
-                w += _crossing(rx, ry, px, py, uv[E[e, 0], 0], uv[E[e, 0], 1], uv[E[e, 1], 0], uv[E[e, 1], 1])
+                if (
+                    max(EC[e, 0], EC[e, 2]) < min(rx, px)
+                    or min(EC[e, 0], EC[e, 2]) > max(rx, px)
+                    or max(EC[e, 1], EC[e, 3]) < min(ry, py)
+                    or min(EC[e, 1], EC[e, 3]) > max(ry, py)
+                ):
+                    continue
+                w += _crossing(rx, ry, px, py, EC[e, 0], EC[e, 1], EC[e, 2], EC[e, 3])
             hit = w >= 2
         out[a] = hit
     for a in range(k):
@@ -493,7 +503,7 @@ def occlusion_marks(
     if uv is None:
         uv = V @ projection_frame(d).T
     _, area2 = project_triangles(V, F, d, uv)
-    nbr = face_neighbours(face_graph(F))
+    nbr = face_neighbours(F)
     out = np.zeros(len(F), dtype=np.bool_)
     slot = np.full(len(F), -1, dtype=np.int64)
     winding_marks(np.ascontiguousarray(uv), F, nbr, area2, flipped, np.arange(len(F), dtype=np.int64),

@@ -1,7 +1,12 @@
 import numpy as np
-
 from conftest import height_grid
-from segment.directions import DirectionOptions, fibonacci_sphere, local_maxima, sample_directions
+
+from segment.directions import (
+    DirectionOptions,
+    fibonacci_sphere,
+    local_maxima,
+    sample_directions,
+)
 from segment.facesets import FaceSetOptions, compute_face_sets
 from segment.geometry import connected_components, face_graph, face_normals_areas
 
@@ -151,8 +156,9 @@ def test_relaxed_sets_match_definition_on_real_mesh():
     component graph) gives exactly the sets of the face-level definition;
     the sets it drops are dominated: inside a kept set of the same direction
     that marks none of their faces. Marks equal the pairwise reference."""
-    from app.meshio import load_mesh
     from conftest import data_path
+
+    from app.meshio import load_mesh
     from segment.occlusion import occlusion_marks
 
     mesh = load_mesh(data_path("spot.obj"))

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 import trimesh
-
 from conftest import fold_surface, unit
+
 from segment.geometry import face_normals_areas
 from segment.occlusion import (
     occlusion_marks,
@@ -113,8 +113,9 @@ def test_winding_fold_and_torus_match_bruteforce():
 def test_winding_matches_pairwise_on_real_meshes(name):
     """The winding-number marks equal the all-overlapping-pairs grid marks on
     real meshes, for the front half and for the whole mesh."""
-    from app.meshio import load_mesh
     from conftest import data_path
+
+    from app.meshio import load_mesh
 
     mesh = load_mesh(data_path(f"{name}.obj"))
     V, F = mesh.V_unit, mesh.F
