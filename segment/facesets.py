@@ -41,6 +41,7 @@ from segment.directions import DirectionOptions, sample_directions
 from segment.geometry import (
     TOL,
     FaceGraph,
+    FaceNeighbours,
     face_graph,
     face_neighbours,
     face_normals_areas,
@@ -176,41 +177,47 @@ class DirectionSets:
 
 
 @nb.njit(cache=True)
-def _find(parent, x):
-    r = x
-    while parent[r] != r:
-        r = parent[r]
-    while parent[x] != r:
-        parent[x], x = r, parent[x]
-    return r
+def _front_components(adj, front):
+    """Components over shared edges of faces with equal ``front`` (BFS).
 
-
-@nb.njit(cache=True)
-def _front_components(m, dual_i, dual_j, front):
-    """Components over shared edges of faces with equal ``front``.
-
-    Returns ``(ncomp, comp)`` with components numbered by their first face.
+    Returns ``(ncomp, comp, cross)``: components numbered by their first
+    face, and the face pairs (f < g) across which ``front`` changes, (k, 2).
     """
-    parent = np.arange(m)
-    for e in range(dual_i.shape[0]):
-        i, j = dual_i[e], dual_j[e]
-        if front[i] == front[j]:
-            ri, rj = _find(parent, i), _find(parent, j)
-            if ri != rj:
-                if ri < rj:
-                    parent[rj] = ri
-                else:
-                    parent[ri] = rj
-    comp = np.empty(m, dtype=np.int64)
-    label = np.full(m, -1, dtype=np.int64)
+    m = adj.shape[0]
+    comp = np.full(m, -1, dtype=np.int32)
+    stack = np.empty(m, dtype=np.int32)
+    cross = np.empty((max(16, m // 8), 2), dtype=np.int32)
+    nc = 0
     n = 0
     for f in range(m):
-        r = _find(parent, f)
-        if label[r] < 0:
-            label[r] = n
-            n += 1
-        comp[f] = label[r]
-    return n, comp
+        if comp[f] >= 0:
+            continue
+        fr = front[f]
+        comp[f] = n
+        stack[0] = f
+        top = 0
+        while top >= 0:
+            x = stack[top]
+            top -= 1
+            for c in range(3):
+                y = adj[x, c]
+                if y < 0:
+                    continue
+                if front[y] != fr:
+                    if x < y:
+                        if nc == cross.shape[0]:
+                            grown = np.empty((2 * nc, 2), dtype=np.int32)
+                            grown[:nc] = cross
+                            cross = grown
+                        cross[nc, 0] = x
+                        cross[nc, 1] = y
+                        nc += 1
+                elif comp[y] < 0:
+                    comp[y] = n
+                    top += 1
+                    stack[top] = y
+        n += 1
+    return n, comp, cross[:nc]
 
 
 @nb.njit(cache=True)
@@ -230,21 +237,15 @@ def _csr(n, keys, vals):
 
 
 @nb.njit(cache=True)
-def _component_graph(ncomp, comp, dual_i, dual_j, front):
-    """Adjacency (CSR, no duplicates) of front and back components."""
-    cnt = 0
-    for e in range(dual_i.shape[0]):
-        if front[dual_i[e]] != front[dual_j[e]]:
-            cnt += 1
-    key = np.empty(cnt, dtype=np.int64)
-    t = 0
-    for e in range(dual_i.shape[0]):
-        if front[dual_i[e]] != front[dual_j[e]]:
-            a, b = comp[dual_i[e]], comp[dual_j[e]]
-            if a > b:
-                a, b = b, a
-            key[t] = a * ncomp + b
-            t += 1
+def _component_graph(ncomp, comp, cross):
+    """Adjacency (CSR, no duplicates) of front and back components, from the
+    face pairs across which ``front`` changes."""
+    key = np.empty(cross.shape[0], dtype=np.int64)
+    for t in range(cross.shape[0]):
+        a, b = np.int64(comp[cross[t, 0]]), np.int64(comp[cross[t, 1]])
+        if a > b:
+            a, b = b, a
+        key[t] = a * ncomp + b
     key = np.unique(key)
     src = np.empty(2 * key.shape[0], dtype=np.int64)
     dst = np.empty(2 * key.shape[0], dtype=np.int64)
@@ -310,7 +311,7 @@ def _dfs_forest(n, indptr, adj, weight):
 
 
 @nb.njit(cache=True, nogil=True)
-def _direction_sets(V, F, N, A, dual_i, dual_j, nbr, frame, d, gamma, front_tol, eps, marks):
+def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks):
     """Relaxed face sets of one direction, dominance-pruned, with marks.
 
     Returns ``indptr, members, marked, flipped, area`` of the kept sets,
@@ -333,14 +334,14 @@ def _direction_sets(V, F, N, A, dual_i, dual_j, nbr, frame, d, gamma, front_tol,
         s[f] = N[f, 0] * d[0] + N[f, 1] * d[1] + N[f, 2] * d[2]
         front[f] = s[f] >= -front_tol
         flip[f] = not front[f]
-    ncomp, comp = _front_components(m, dual_i, dual_j, front)
+    ncomp, comp, cross = _front_components(adj, front)
     pa = np.zeros(ncomp)
     is_front = np.zeros(ncomp, dtype=np.bool_)
     for f in range(m):
         pa[comp[f]] += A[f] * abs(s[f])
         is_front[comp[f]] = front[f]
     c_ptr, c_faces = _csr(ncomp, comp, np.arange(m))
-    g_ptr, g_adj = _component_graph(ncomp, comp, dual_i, dual_j, front)
+    g_ptr, g_adj = _component_graph(ncomp, comp, cross)
     pre, low, size, subw, parent, by_pre, root = _dfs_forest(ncomp, g_ptr, g_adj, pa)
 
     # nodes absorbed by each front component (Sec. 4.1): the components of
@@ -401,7 +402,7 @@ def _direction_sets(V, F, N, A, dual_i, dual_j, nbr, frame, d, gamma, front_tol,
     owner = np.full(m, -1, dtype=np.int64)
     owner_mark = np.zeros(m, dtype=np.bool_)
     inset = np.zeros(m, dtype=np.bool_)
-    slot = np.full(m, -1, dtype=np.int64)
+    slot = np.full(m, -1, dtype=np.int32)
     total = 0
     for t in range(nsets):
         total += nf[t]
@@ -469,7 +470,7 @@ def direction_face_sets(
     gamma: float,
     marks: bool = True,
     front_dot: float | None = None,
-    nbr: np.ndarray | None = None,
+    nbr: FaceNeighbours | None = None,
 ) -> DirectionSets:
     """Relaxed face sets and their marks for one direction.
 
@@ -490,7 +491,7 @@ def direction_face_sets(
         Compute occlusion marks (False: all marks false, as for printing).
     front_dot : float, optional
         Faces with d . n >= -front_dot are "front" (default ``TOL.front_dot``).
-    nbr : (m, 3) int64, optional
+    nbr : FaceNeighbours, optional
         ``face_neighbours(F, g)``, when the caller has it.
 
     Returns
@@ -501,7 +502,7 @@ def direction_face_sets(
     # projected in the kernel: a BLAS product here would wake BLAS threads
     # that spin on the core the other direction's thread is using
     ptr, members, marked, flipped, area = _direction_sets(
-        V, F, N, A, g.dual_i, g.dual_j, nbr, projection_frame(d), np.asarray(d, dtype=np.float64), float(gamma),
+        V, F, N, A, nbr.across, nbr.consistent, projection_frame(d), np.asarray(d, dtype=np.float64), float(gamma),
         float(TOL.front_dot if front_dot is None else front_dot), float(TOL.overlap_area), bool(marks),
     )
     return DirectionSets(ptr, members, marked, flipped, area)

@@ -139,13 +139,22 @@ def face_graph(F: np.ndarray) -> FaceGraph:
     FaceGraph
     """
     m = len(F)
-    he = np.stack([F, np.roll(F, -1, axis=1)], axis=2).reshape(-1, 2)  # (3m, 2)
-    key = np.sort(he, axis=1)
-    edges, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
+    F = np.asarray(F, dtype=np.int64)
+    a = F.reshape(-1)
+    b = np.roll(F, -1, axis=1).reshape(-1)  # half-edge 3f + i runs from corner i to i + 1
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    n = int(F.max()) + 1 if m else 1
+    key = lo * n + hi  # one int64 per undirected edge: sorting it is ~10x faster than unique(axis=0)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    start = np.ones(len(ks), dtype=bool)
+    start[1:] = ks[1:] != ks[:-1]
+    first = np.flatnonzero(start)  # first half-edge of each edge, in sorted order
+    inv = np.empty(3 * m, dtype=np.int64)
+    inv[order] = np.cumsum(start) - 1
+    edges = np.stack([lo[order[first]], hi[order[first]]], axis=1)
+    counts = np.diff(np.append(first, 3 * m))
     face_of_he = np.repeat(np.arange(m, dtype=np.int64), 3)
-    order = np.argsort(inv, kind="stable")
-    first = np.searchsorted(inv[order], np.arange(len(edges)))
     ef = np.full((len(edges), 2), -1, dtype=np.int64)
     ef[:, 0] = face_of_he[order[first]]
     has2 = counts >= 2
@@ -164,8 +173,27 @@ def face_graph(F: np.ndarray) -> FaceGraph:
     )
 
 
-def face_neighbours(F: np.ndarray, g: FaceGraph | None = None) -> np.ndarray:
-    """Face across each edge of each face, where the winding agrees.
+@dataclass(frozen=True)
+class FaceNeighbours:
+    """Face across each edge of each face, as (m, 3) tables.
+
+    Attributes
+    ----------
+    across : (m, 3) int32
+        ``across[f, i]`` is the face sharing the edge from corner i to corner
+        (i + 1) % 3 of f, or -1 where that edge is a boundary or non-manifold
+        edge.
+    consistent : (m, 3) int32
+        As ``across``, and also -1 where the other face runs along the edge
+        the same way (inconsistent winding).
+    """
+
+    across: np.ndarray
+    consistent: np.ndarray
+
+
+def face_neighbours(F: np.ndarray, g: FaceGraph | None = None) -> FaceNeighbours:
+    """Neighbour tables of a mesh (int32: they are read once per direction).
 
     Parameters
     ----------
@@ -175,11 +203,7 @@ def face_neighbours(F: np.ndarray, g: FaceGraph | None = None) -> np.ndarray:
 
     Returns
     -------
-    (m, 3) int64
-        ``nbr[f, i]`` is the face sharing the edge from corner i to corner
-        (i + 1) % 3 of f, or -1 where that edge is a boundary or non-manifold
-        edge, or the other face runs along it the same way (inconsistent
-        winding).
+    FaceNeighbours
     """
     g = face_graph(F) if g is None else g
     m = len(F)
@@ -190,7 +214,10 @@ def face_neighbours(F: np.ndarray, g: FaceGraph | None = None) -> np.ndarray:
     p, q = F, np.roll(F, -1, axis=1)  # our half-edges p -> q
     Fo = F[o]  # (m, 3, 3) corners of each neighbour
     reversed_twin = ((Fo == q[:, :, None]) & (np.roll(Fo, -1, axis=2) == p[:, :, None])).any(axis=2)
-    return np.where(ok & reversed_twin, other, -1).astype(np.int64)
+    return FaceNeighbours(
+        across=np.where(ok, other, -1).astype(np.int32),
+        consistent=np.where(ok & reversed_twin, other, -1).astype(np.int32),
+    )
 
 def edge_lengths(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Lengths of edges.

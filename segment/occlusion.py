@@ -223,19 +223,19 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
         Vertices projected along the set's direction (``V @ projection_frame(d).T``).
     F : (m, 3) int64
         All faces of the mesh.
-    nbr : (m, 3) int64
-        :func:`segment.geometry.face_neighbours`: the face across the edge
+    nbr : (m, 3) int32
+        ``face_neighbours(F).consistent``: the face across the edge
         from corner i to corner (i + 1) % 3 of f, or -1. Only used to cancel
         twin half-edges; a missing neighbour costs time, never correctness.
     area2 : (m,) float64
         Twice the signed projected area of every face (> 0 counter-clockwise).
     flipped : (m,) bool
         ``d . n < 0`` (marked whatever the overlap).
-    faces : (k,) int64
+    faces : (k,) int32 or int64
         The faces of the set.
     eps : float
         Orientation tolerance (as in :func:`triangles_overlap`).
-    slot : (m,) int64
+    slot : (m,) int32
         Scratch, all -1 on entry and on exit.
     out : (k,) bool
         Set to the marks: flipped, or front-facing and overlapped in
@@ -317,12 +317,14 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
     for c in range(nx * ny):
         cnt[c + 1] += cnt[c]
     fill = cnt[:-1].copy()
-    items = np.empty(cnt[-1], dtype=np.int32)
+    # the edges of each cell, as coordinates in cell order (streamed below)
+    IC = np.empty((cnt[-1], 4))
     for e in range(ne):
         for cy in range(ecell[e, 2], ecell[e, 3] + 1):
             for cx in range(ecell[e, 0], ecell[e, 1] + 1):
                 c = cy * nx + cx
-                items[fill[c]] = e
+                t = fill[c]
+                IC[t, 0], IC[t, 1], IC[t, 2], IC[t, 3] = EC[e, 0], EC[e, 1], EC[e, 2], EC[e, 3]
                 fill[c] += 1
     # winding number at each cell's reference point (left edge, row line)
     Wref = np.zeros(nx * ny, dtype=np.int32)
@@ -334,12 +336,12 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
             Wref[c] = w
             rx0 = x0 + cx * hx
             rx1 = x0 + (cx + 1) * hx
-            for s in range(cnt[c], cnt[c + 1]):
-                e = items[s]
-                if min(EC[e, 1], EC[e, 3]) > ry or max(EC[e, 1], EC[e, 3]) < ry:
+            for t in range(cnt[c], cnt[c + 1]):
+                if min(IC[t, 1], IC[t, 3]) > ry or max(IC[t, 1], IC[t, 3]) < ry:
                     continue
-                w += _crossing(rx0, ry, rx1, ry, EC[e, 0], EC[e, 1], EC[e, 2], EC[e, 3])
-    # query every valid, unflipped face
+                w += _crossing(rx0, ry, rx1, ry, IC[t, 0], IC[t, 1], IC[t, 2], IC[t, 3])
+    # query every valid, unflipped face: covered twice at its centroid, or
+    # entered by the outline (only asked when the centroid is covered once)
     T = np.empty((1, 3, 2))
     for a in range(k):
         if out[a]:
@@ -352,6 +354,28 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
             v = F[f, c] if ccw else F[f, 2 - c]
             T[0, c, 0] = uv[v, 0]
             T[0, c, 1] = uv[v, 1]
+        px = (T[0, 0, 0] + T[0, 1, 0] + T[0, 2, 0]) / 3.0
+        py = (T[0, 0, 1] + T[0, 1, 1] + T[0, 2, 1]) / 3.0
+        cx = max(0, min(nx - 1, int((px - x0) / hx)))
+        cy = max(0, min(ny - 1, int((py - gy0) / hy)))
+        c = cy * nx + cx
+        rx = x0 + cx * hx
+        ry = gy0 + (cy + _ROW_OFFSET) * hy
+        w = Wref[c]
+        for t in range(cnt[c], cnt[c + 1]):
+            if (
+                max(IC[t, 0], IC[t, 2]) < min(rx, px)
+                or min(IC[t, 0], IC[t, 2]) > max(rx, px)
+                or max(IC[t, 1], IC[t, 3]) < min(ry, py)
+                or min(IC[t, 1], IC[t, 3]) > max(ry, py)
+            ):
+                continue
+            w += _crossing(rx, ry, px, py, IC[t, 0], IC[t, 1], IC[t, 2], IC[t, 3])
+        # w >= 2: covered twice, or an outline edge runs through the centroid,
+        # which also means an overlap (it enters the open face)
+        if w >= 2:
+            out[a] = True
+            continue
         lx = min(T[0, 0, 0], T[0, 1, 0], T[0, 2, 0])
         hx_ = max(T[0, 0, 0], T[0, 1, 0], T[0, 2, 0])
         ly = min(T[0, 0, 1], T[0, 1, 1], T[0, 2, 1])
@@ -364,42 +388,21 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
         for cy in range(cy0, cy1 + 1):
             for cx in range(cx0, cx1 + 1):
                 c = cy * nx + cx
-                for s in range(cnt[c], cnt[c + 1]):
-                    e = items[s]
+                for t in range(cnt[c], cnt[c + 1]):
                     if (
-                        min(EC[e, 0], EC[e, 2]) >= hx_
-                        or max(EC[e, 0], EC[e, 2]) <= lx
-                        or min(EC[e, 1], EC[e, 3]) >= hy_
-                        or max(EC[e, 1], EC[e, 3]) <= ly
+                        min(IC[t, 0], IC[t, 2]) >= hx_
+                        or max(IC[t, 0], IC[t, 2]) <= lx
+                        or min(IC[t, 1], IC[t, 3]) >= hy_
+                        or max(IC[t, 1], IC[t, 3]) <= ly
                     ):
                         continue  # bounding boxes apart: the edge cannot enter
-                    if _segment_enters(EC[e, 0], EC[e, 1], EC[e, 2], EC[e, 3], T, 0, eps):
+                    if _segment_enters(IC[t, 0], IC[t, 1], IC[t, 2], IC[t, 3], T, 0, eps):
                         hit = True
                         break
                 if hit:
                     break
             if hit:
                 break
-        if not hit:
-            px = (T[0, 0, 0] + T[0, 1, 0] + T[0, 2, 0]) / 3.0
-            py = (T[0, 0, 1] + T[0, 1, 1] + T[0, 2, 1]) / 3.0
-            cx = max(0, min(nx - 1, int((px - x0) / hx)))
-            cy = max(0, min(ny - 1, int((py - gy0) / hy)))
-            c = cy * nx + cx
-            rx = x0 + cx * hx
-            ry = gy0 + (cy + _ROW_OFFSET) * hy
-            w = Wref[c]
-            for s in range(cnt[c], cnt[c + 1]):
-                e = items[s]
-                if (
-                    max(EC[e, 0], EC[e, 2]) < min(rx, px)
-                    or min(EC[e, 0], EC[e, 2]) > max(rx, px)
-                    or max(EC[e, 1], EC[e, 3]) < min(ry, py)
-                    or min(EC[e, 1], EC[e, 3]) > max(ry, py)
-                ):
-                    continue
-                w += _crossing(rx, ry, px, py, EC[e, 0], EC[e, 1], EC[e, 2], EC[e, 3])
-            hit = w >= 2
         out[a] = hit
     for a in range(k):
         slot[faces[a]] = -1
@@ -503,9 +506,9 @@ def occlusion_marks(
     if uv is None:
         uv = V @ projection_frame(d).T
     _, area2 = project_triangles(V, F, d, uv)
-    nbr = face_neighbours(F)
+    nbr = face_neighbours(F).consistent
     out = np.zeros(len(F), dtype=np.bool_)
-    slot = np.full(len(F), -1, dtype=np.int64)
+    slot = np.full(len(F), -1, dtype=np.int32)
     winding_marks(np.ascontiguousarray(uv), F, nbr, area2, flipped, np.arange(len(F), dtype=np.int64),
                   TOL.overlap_area, slot, out)
     return out
