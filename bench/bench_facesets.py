@@ -36,11 +36,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from app.meshio import load_mesh  # noqa: E402
-from segment.directions import DirectionOptions  # noqa: E402
-from segment.facesets import FaceSetOptions, compute_face_sets, direction_face_sets  # noqa: E402
-from segment.geometry import face_graph, face_neighbours, face_normals_areas  # noqa: E402
-from segment.occlusion import occlusion_marks  # noqa: E402
+from app.meshio import load_mesh
+from segment.directions import DirectionOptions
+from segment.facesets import FaceSetOptions, compute_face_sets, direction_face_sets
+from segment.geometry import face_graph, face_neighbours, face_normals_areas
+from segment.occlusion import occlusion_marks
 
 HERE = os.path.dirname(__file__)
 

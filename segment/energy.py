@@ -49,7 +49,13 @@ import numba as nb
 import numpy as np
 
 from segment.facesets import FaceSets
-from segment.geometry import TOL, FaceGraph, edge_lengths, face_normals_areas, incidence_csr
+from segment.geometry import (
+    TOL,
+    FaceGraph,
+    edge_lengths,
+    face_normals_areas,
+    incidence_csr,
+)
 
 ShellMode = Literal["mold", "mill", "c3", "print"]
 _SHELL_CODE = {"mill": 0, "mold": 1, "c3": 2, "print": 0}

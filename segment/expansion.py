@@ -35,11 +35,12 @@ after every accepted exact move.
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-import multiprocessing as mp
-from typing import Callable, Literal
+from typing import Literal
 
 import maxflow
 import numpy as np
@@ -433,7 +434,7 @@ def _init_worker(shared) -> None:
 
 def multilevel_run(
     problem: SegmentationProblem,
-    options: "ExpansionOptions",
+    options: ExpansionOptions,
     rng: np.random.Generator,
     restart: int,
     progress: Callable[[float, str], None] | None = None,

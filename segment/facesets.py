@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -163,6 +163,9 @@ class DirectionSets:
         Aligned with ``members`` (see :class:`FaceSets`).
     area : (k,) float64
         Surface area of each set.
+    has_marks : (k,) bool
+        False for slivers (area < ``min_area``) whose marks were not computed
+        (``marked`` holds zeros there; :func:`set_marks` computes them).
     """
 
     indptr: np.ndarray
@@ -170,6 +173,7 @@ class DirectionSets:
     marked: np.ndarray
     flipped: np.ndarray
     area: np.ndarray
+    has_marks: np.ndarray
 
     @property
     def n_sets(self) -> int:
@@ -310,40 +314,13 @@ def _dfs_forest(n, indptr, adj, weight):
     return pre, low, size, subw, parent, by_pre, root
 
 
-@nb.njit(cache=True, nogil=True)
-def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks):
-    """Relaxed face sets of one direction, dominance-pruned, with marks.
-
-    Returns ``indptr, members, marked, flipped, area`` of the kept sets,
-    largest area first (see :func:`direction_face_sets`).
-    """
+@nb.njit(cache=True)
+def _side_sets(F, A, nbr, uv, area2, flip, ncomp, c_ptr, c_faces, g_ptr, g_adj, pa, pre, low, size, subw,
+               parent, by_pre, root, is_front, gamma, eps, marks, min_area):
+    """The sets of one side (see :func:`_direction_sets`) from the shared
+    component structure; ``is_front`` (ncomp,) says which components are
+    front for this side, ``flip`` (m,) which faces are flipped."""
     m = F.shape[0]
-    s = np.empty(m)
-    area2 = np.zeros(m)
-    uv = np.empty((V.shape[0] if marks else 0, 2))
-    if marks:
-        for v in range(V.shape[0]):  # the same products for every face: shared corners stay bit-identical
-            uv[v, 0] = V[v, 0] * frame[0, 0] + V[v, 1] * frame[0, 1] + V[v, 2] * frame[0, 2]
-            uv[v, 1] = V[v, 0] * frame[1, 0] + V[v, 1] * frame[1, 1] + V[v, 2] * frame[1, 2]
-        for f in range(m):
-            a, b, c = F[f, 0], F[f, 1], F[f, 2]
-            area2[f] = (uv[b, 0] - uv[a, 0]) * (uv[c, 1] - uv[a, 1]) - (uv[b, 1] - uv[a, 1]) * (uv[c, 0] - uv[a, 0])
-    front = np.empty(m, dtype=np.bool_)
-    flip = np.empty(m, dtype=np.bool_)
-    for f in range(m):
-        s[f] = N[f, 0] * d[0] + N[f, 1] * d[1] + N[f, 2] * d[2]
-        front[f] = s[f] >= -front_tol
-        flip[f] = not front[f]
-    ncomp, comp, cross = _front_components(adj, front)
-    pa = np.zeros(ncomp)
-    is_front = np.zeros(ncomp, dtype=np.bool_)
-    for f in range(m):
-        pa[comp[f]] += A[f] * abs(s[f])
-        is_front[comp[f]] = front[f]
-    c_ptr, c_faces = _csr(ncomp, comp, np.arange(m))
-    g_ptr, g_adj = _component_graph(ncomp, comp, cross)
-    pre, low, size, subw, parent, by_pre, root = _dfs_forest(ncomp, g_ptr, g_adj, pa)
-
     # nodes absorbed by each front component (Sec. 4.1): the components of
     # the component graph minus j, in j's tree, with projected area < gamma
     fronts = np.flatnonzero(is_front)
@@ -410,6 +387,7 @@ def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks
     out_marked = np.zeros(total, dtype=np.bool_)
     out_ptr = np.zeros(nsets + 1, dtype=np.int64)
     out_area = np.empty(nsets)
+    out_done = np.zeros(nsets, dtype=np.bool_)
     kept = 0
     pos = 0
     for t in order:
@@ -443,13 +421,17 @@ def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks
         if dominated:
             continue
         mk = out_marked[pos : pos + k]
-        if marks:
+        done = True
+        if marks and area[t] >= min_area:
             winding_marks(uv, F, nbr, area2, flip, fs, eps, slot, mk)
+        elif marks:  # a sliver: marked later only if kept for coverage
+            done = False
         for q in range(k):
             f = fs[q]
             if owner[f] < 0:
                 owner[f] = kept
-                owner_mark[f] = mk[q]
+                owner_mark[f] = mk[q] or not done  # unknown marks: dominate nothing
+        out_done[kept] = done
         out_area[kept] = area[t]
         kept += 1
         pos += k
@@ -457,7 +439,75 @@ def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks
     flipped = np.empty(pos, dtype=np.bool_)
     for q in range(pos):
         flipped[q] = flip[out_members[q]]
-    return out_ptr[: kept + 1].copy(), out_members[:pos].copy(), out_marked[:pos].copy(), flipped, out_area[:kept].copy()
+    return (
+        out_ptr[: kept + 1].copy(),
+        out_members[:pos].copy(),
+        out_marked[:pos].copy(),
+        flipped,
+        out_area[:kept].copy(),
+        out_done[:kept].copy(),
+    )
+
+
+@nb.njit(cache=True, nogil=True)
+def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks, min_area, pair):
+    """Relaxed face sets of direction d (and of -d when ``pair``), dominance-
+    pruned, with marks.
+
+    d and -d share everything but the side: when no face has |d . n| within
+    the tolerance, the front faces of -d are the back faces of d, so both
+    have the same components, component graph and DFS forest, and -d's
+    projection is d's mirrored, (u, -v), with exactly negated signed areas.
+
+    Returns ``(shared, out_d, out_minus_d)``; each ``out`` is ``indptr,
+    members, marked, flipped, area, has_marks`` of the kept sets, largest
+    area first (see :func:`direction_face_sets`); ``shared`` is False when -d
+    was asked for but could not share (``out_minus_d`` is then empty).
+    """
+    m = F.shape[0]
+    s = np.empty(m)
+    area2 = np.zeros(m)
+    uv = np.empty((V.shape[0] if marks else 0, 2))
+    if marks:
+        for v in range(V.shape[0]):  # the same products for every face: shared corners stay bit-identical
+            uv[v, 0] = V[v, 0] * frame[0, 0] + V[v, 1] * frame[0, 1] + V[v, 2] * frame[0, 2]
+            uv[v, 1] = V[v, 0] * frame[1, 0] + V[v, 1] * frame[1, 1] + V[v, 2] * frame[1, 2]
+        for f in range(m):
+            a, b, c = F[f, 0], F[f, 1], F[f, 2]
+            area2[f] = (uv[b, 0] - uv[a, 0]) * (uv[c, 1] - uv[a, 1]) - (uv[b, 1] - uv[a, 1]) * (uv[c, 0] - uv[a, 0])
+    front = np.empty(m, dtype=np.bool_)
+    flip = np.empty(m, dtype=np.bool_)
+    for f in range(m):
+        s[f] = N[f, 0] * d[0] + N[f, 1] * d[1] + N[f, 2] * d[2]
+        front[f] = s[f] >= -front_tol
+        flip[f] = not front[f]
+    ncomp, comp, cross = _front_components(adj, front)
+    pa = np.zeros(ncomp)
+    is_front = np.zeros(ncomp, dtype=np.bool_)
+    for f in range(m):
+        pa[comp[f]] += A[f] * abs(s[f])
+        is_front[comp[f]] = front[f]
+    c_ptr, c_faces = _csr(ncomp, comp, np.arange(m))
+    g_ptr, g_adj = _component_graph(ncomp, comp, cross)
+    pre, low, size, subw, parent, by_pre, root = _dfs_forest(ncomp, g_ptr, g_adj, pa)
+
+    out_d = _side_sets(F, A, nbr, uv, area2, flip, ncomp, c_ptr, c_faces, g_ptr, g_adj, pa, pre, low, size, subw,
+                       parent, by_pre, root, is_front, gamma, eps, marks, min_area)
+    shared = pair
+    if pair:
+        for f in range(m):
+            if abs(s[f]) <= front_tol:  # front for both sides: the partitions differ
+                shared = False
+                break
+    if not shared:
+        return shared, out_d, _side_sets(F, A, nbr, uv, area2, flip, 0, c_ptr, c_faces, g_ptr, g_adj, pa, pre, low,
+                                         size, subw, parent, by_pre, root, is_front[:0], gamma, eps, False, min_area)
+    uv2 = uv.copy()
+    for v in range(uv2.shape[0]):
+        uv2[v, 1] = -uv2[v, 1]
+    out_m = _side_sets(F, A, nbr, uv2, -area2, front, ncomp, c_ptr, c_faces, g_ptr, g_adj, pa, pre, low, size, subw,
+                       parent, by_pre, root, ~is_front, gamma, eps, marks, min_area)
+    return shared, out_d, out_m
 
 
 def direction_face_sets(
@@ -471,6 +521,7 @@ def direction_face_sets(
     marks: bool = True,
     front_dot: float | None = None,
     nbr: FaceNeighbours | None = None,
+    min_area: float = 0.0,
 ) -> DirectionSets:
     """Relaxed face sets and their marks for one direction.
 
@@ -489,6 +540,8 @@ def direction_face_sets(
         Relaxation threshold (projected area).
     marks : bool
         Compute occlusion marks (False: all marks false, as for printing).
+    min_area : float
+        Sets with less area get no marks yet (``has_marks`` false).
     front_dot : float, optional
         Faces with d . n >= -front_dot are "front" (default ``TOL.front_dot``).
     nbr : FaceNeighbours, optional
@@ -501,11 +554,91 @@ def direction_face_sets(
     nbr = face_neighbours(F, g) if nbr is None else nbr
     # projected in the kernel: a BLAS product here would wake BLAS threads
     # that spin on the core the other direction's thread is using
-    ptr, members, marked, flipped, area = _direction_sets(
+    _, out, _ = _direction_sets(
         V, F, N, A, nbr.across, nbr.consistent, projection_frame(d), np.asarray(d, dtype=np.float64), float(gamma),
         float(TOL.front_dot if front_dot is None else front_dot), float(TOL.overlap_area), bool(marks),
+        float(min_area), False,
     )
-    return DirectionSets(ptr, members, marked, flipped, area)
+    return DirectionSets(*out)
+
+
+def antipodal_face_sets(
+    V: np.ndarray,
+    F: np.ndarray,
+    N: np.ndarray,
+    A: np.ndarray,
+    g: FaceGraph,
+    d: np.ndarray,
+    gamma: float,
+    marks: bool = True,
+    front_dot: float | None = None,
+    nbr: FaceNeighbours | None = None,
+    min_area: float = 0.0,
+) -> tuple[DirectionSets, DirectionSets]:
+    """:func:`direction_face_sets` of d and of -d, sharing their components.
+
+    Same parameters; returns the sets of d and those of -d. Where a face is
+    edge-on (|d . n| within the tolerance, front for both), -d is computed
+    on its own.
+    """
+    nbr = face_neighbours(F, g) if nbr is None else nbr
+    d = np.asarray(d, dtype=np.float64)
+    args = (float(gamma), float(TOL.front_dot if front_dot is None else front_dot), float(TOL.overlap_area),
+            bool(marks), float(min_area))
+    shared, out, out_m = _direction_sets(V, F, N, A, nbr.across, nbr.consistent, projection_frame(d), d,
+                                         *args[:4], args[4], True)
+    if not shared:
+        _, out_m, _ = _direction_sets(V, F, N, A, nbr.across, nbr.consistent, projection_frame(-d), -d,
+                                      *args[:4], args[4], False)
+    return DirectionSets(*out), DirectionSets(*out_m)
+
+
+def set_marks(V: np.ndarray, F: np.ndarray, N: np.ndarray, nbr: FaceNeighbours, d: np.ndarray,
+              faces: np.ndarray) -> np.ndarray:
+    """Marks of one face set of the whole mesh (as the kernel computes them).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    N : (m, 3) float64
+    nbr : FaceNeighbours
+    d : (3,) float64
+    faces : (k,) int32 or int64
+        The set's faces.
+
+    Returns
+    -------
+    (k,) bool
+    """
+    frame = projection_frame(d)
+    uv = np.ascontiguousarray(np.stack([V @ frame[0], V @ frame[1]], axis=1))
+    T = uv[F]
+    area2 = (T[:, 1, 0] - T[:, 0, 0]) * (T[:, 2, 1] - T[:, 0, 1]) - (T[:, 1, 1] - T[:, 0, 1]) * (T[:, 2, 0] - T[:, 0, 0])
+    flipped = N @ d < -TOL.front_dot
+    out = np.zeros(len(faces), dtype=np.bool_)
+    winding_marks(uv, F, nbr.consistent, area2, flipped, np.ascontiguousarray(faces), TOL.overlap_area,
+                  np.full(len(F), -1, dtype=np.int32), out)
+    return out
+
+
+def _antipodal_pairs(D: np.ndarray) -> list[tuple[int, int | None]]:
+    """Index pairs (i, j) with D[j] == -D[i] exactly (the samplers emit every
+    direction with its antipode), and (i, None) for the rest."""
+    where = {(-D[i]).tobytes(): i for i in range(len(D))}
+    used = np.zeros(len(D), dtype=bool)
+    out: list[tuple[int, int | None]] = []
+    for i in range(len(D)):
+        if used[i]:
+            continue
+        used[i] = True
+        j = where.get(D[i].tobytes())  # D[i] == -D[j]
+        if j is not None and not used[j]:
+            used[j] = True
+            out.append((i, j))
+        else:
+            out.append((i, None))
+    return out
 
 
 def compute_face_sets(
@@ -551,13 +684,22 @@ def compute_face_sets(
 
     def run(D: np.ndarray) -> np.ndarray:
         done0 = len(dirs)
+        res: list[DirectionSets | None] = [None] * len(D)
+        extra = (gamma, marks, front_dot, nbr, options.min_set_area)
         with ThreadPoolExecutor(max_workers=max(1, options.workers)) as ex:
-            futs = [ex.submit(direction_face_sets, V, F, N, A, g, d, gamma, marks, front_dot, nbr) for d in D]
-            res = []
-            for k, f in enumerate(futs):
-                res.append(f.result())
-                if k % 8 == 0 or k == len(futs) - 1:
-                    progress("facesets", min(1.0, (done0 + k + 1) / budget), f"direction {done0 + k + 1}/{budget}")
+            futs = {}
+            for i, j in _antipodal_pairs(D):
+                if j is None:
+                    futs[ex.submit(direction_face_sets, V, F, N, A, g, D[i], *extra)] = (i,)
+                else:
+                    futs[ex.submit(antipodal_face_sets, V, F, N, A, g, D[i], *extra)] = (i, j)
+            done = 0
+            for fut in as_completed(futs):
+                out = fut.result()
+                for i, r in zip(futs[fut], out if isinstance(out, tuple) else (out,)):
+                    res[i] = r
+                    done += 1
+                progress("facesets", min(1.0, (done0 + done) / budget), f"direction {done0 + done}/{budget}")
         results.extend(res)
         dirs.extend(list(D))
         return np.array([r.area.max() if r.n_sets else 0.0 for r in res])
@@ -603,6 +745,9 @@ def compute_face_sets(
         if (cover[fs] == 0).any():
             keep[first[i] + j] = True
             cover[fs] += 1
+            if not results[i].has_marks[j]:
+                r = results[i]
+                r.marked[r.indptr[j] : r.indptr[j + 1]] = set_marks(V, F, N, nbr, dirs[i], fs)
     total = int(sizes[keep].sum())
     members = np.empty(total, dtype=np.int64)
     marked = np.empty(total, dtype=bool)

@@ -6,15 +6,26 @@ Each segment becomes one piece with its label's direction.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from segment.energy import Energy, EnergyOptions, SegmentationProblem, Violations, check_labeling
+from segment.energy import (
+    Energy,
+    EnergyOptions,
+    SegmentationProblem,
+    Violations,
+    check_labeling,
+)
 from segment.expansion import ExpansionOptions, ExpansionResult, minimize
 from segment.facesets import FaceSets
-from segment.geometry import FaceGraph, connected_components, face_graph, face_normals_areas
+from segment.geometry import (
+    FaceGraph,
+    connected_components,
+    face_graph,
+    face_normals_areas,
+)
 
 
 @dataclass(frozen=True)
@@ -59,7 +70,7 @@ class Segmentation:
 
     @property
     def n_segments(self) -> int:
-        return int(len(self.seg_label))
+        return len(self.seg_label)
 
 
 def segments_from_labels(F: np.ndarray | None, g: FaceGraph, labels: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

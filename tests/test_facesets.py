@@ -187,3 +187,66 @@ def test_relaxed_sets_match_definition_on_real_mesh():
             pos = np.searchsorted(fs.faces_of(j), r)
             assert not fs.marked[fs.members_indptr[j] + pos].any()
     assert absorbed > 0  # relaxation really happened
+
+
+def test_kept_slivers_get_their_marks():
+    """Sets below min_set_area are marked lazily, only when kept to cover a
+    face. A sphere plus a small second body (a fold, 5e-4 in area, below the
+    default 1e-3): the fold's sets are all slivers and must be kept, with
+    the same marks as the pairwise reference."""
+    import trimesh
+    from conftest import fold_surface
+
+    from segment.occlusion import occlusion_marks
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    Vf, Ff = fold_surface()
+    V = np.concatenate([np.asarray(s.vertices) * 0.5 + 0.5, Vf * 0.05 + 1.2])
+    F = np.concatenate([np.asarray(s.faces), Ff + len(s.vertices)]).astype(np.int64)
+    N, _ = face_normals_areas(V, F)
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=16)))
+    fold = np.arange(len(s.faces), len(F))
+    covered = np.zeros(len(F), bool)
+    covered[fs.members] = True
+    assert covered[fold].all()
+    slivers = marked = 0
+    for j in range(fs.n_labels):
+        f = fs.faces_of(j)
+        mk = fs.marked[fs.members_indptr[j] : fs.members_indptr[j + 1]]
+        np.testing.assert_array_equal(mk, occlusion_marks(V, F[f], N[f], fs.directions[j], method="pairwise"))
+        if fs.area[j] < 1e-3:
+            slivers += 1
+            marked += int(mk.sum())
+    assert slivers > 0 and marked > 0  # slivers were kept, and their marks computed
+
+
+def test_antipodal_pair_equals_two_directions():
+    """d and -d computed together (shared components, mirrored projection)
+    give exactly the sets and marks of computing each alone; a cube seen
+    along +z has edge-on side faces (front for both), which takes the
+    separate path and must agree too."""
+    import trimesh
+    from conftest import data_path
+
+    from app.meshio import load_mesh
+    from segment.facesets import antipodal_face_sets, direction_face_sets
+    from segment.geometry import face_neighbours
+
+    spot = load_mesh(data_path("spot.obj"))
+    box = trimesh.creation.box()
+    cases = [
+        (spot.V_unit, spot.F, np.array([0.3, -0.5, 0.7])),
+        (np.asarray(box.vertices) + 0.5, np.asarray(box.faces, dtype=np.int64), np.array([0.0, 0.0, 1.0])),
+    ]
+    for V, F, d in cases:
+        d = d / np.linalg.norm(d)
+        N, A = face_normals_areas(V, F)
+        g = face_graph(F)
+        nbr = face_neighbours(F, g)
+        pair = antipodal_face_sets(V, F, N, A, g, d, 0.05, nbr=nbr)
+        for got, dd in zip(pair, (d, -d)):
+            ref = direction_face_sets(V, F, N, A, g, dd, 0.05, nbr=nbr)
+            for k in ("indptr", "members", "marked", "flipped", "has_marks"):
+                np.testing.assert_array_equal(getattr(got, k), getattr(ref, k))
+            np.testing.assert_allclose(got.area, ref.area)
+            assert got.n_sets >= 1
