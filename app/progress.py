@@ -25,7 +25,7 @@ class ConsoleProgress:
     def __call__(self, stage: str, fraction: float, message: str = "") -> None:
         if self.quiet:
             return
-        pct = int(round(100 * max(0.0, min(1.0, fraction))))
+        pct = int(100 * max(0.0, min(1.0, fraction)) + 1e-9)  # floor: 100% only when done
         if stage != self.stage:
             if self.stage is not None and self.tty:
                 self.stream.write("\n")

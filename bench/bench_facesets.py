@@ -137,13 +137,13 @@ def scaling(sizes, directions, workers):
 
         os.makedirs(os.path.join(HERE, "out"), exist_ok=True)
         fig, ax = plt.subplots(figsize=(5, 3.5))
-        x = [r["faces"] for r in rows]
+        x = [r["faces"] / 1e3 for r in rows]
         y = [1e3 * r["s_per_direction"] for r in rows]
         ax.plot(x, y, "o-", label=f"{workers} workers")
         ax.plot(x, [y[-1] * xi / x[-1] for xi in x], "--", color="grey", label="linear")
-        ax.set_xlabel("triangles")
+        ax.set_xlabel("triangles (thousands)")
         ax.set_ylabel("ms per direction (wall)")
-        ax.set_title("face sets + occlusion marks, bunny")
+        ax.set_title(f"face sets + marks, bunny, {directions} directions")
         ax.legend()
         fig.tight_layout()
         fig.savefig(os.path.join(HERE, "out", "facesets-scaling.png"), dpi=100)
