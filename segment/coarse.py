@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from segment.energy import Energy, SegmentationProblem
+from segment.energy import Energy, SegmentationProblem, _transpose
 from segment.facesets import FaceSets
 from segment.geometry import incidence_csr
 
@@ -86,6 +86,74 @@ def _grow(m, L, fe_indptr, fe, ei, ej, face_indptr, face_labels, order, size, ke
     return cluster, ncl
 
 
+@nb.njit(cache=True)
+def _cluster_label_sets(of_face, ncl, face_indptr, face_labels, face_marked, L):
+    """Labels every face of a cluster may take (the intersection), per cluster.
+
+    Returns ``indptr (L + 1,), clusters, marked``: label-major CSR of the
+    clusters that may take each label (increasing), and whether any face of
+    the cluster is marked for it. O(nnz) with one counter per label.
+    """
+    m = of_face.shape[0]
+    start = np.zeros(ncl + 1, dtype=np.int64)
+    for f in range(m):
+        start[of_face[f] + 1] += 1
+    for c in range(ncl):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    faces = np.empty(m, dtype=np.int64)
+    for f in range(m):
+        faces[fill[of_face[f]]] = f
+        fill[of_face[f]] += 1
+    cnt = np.zeros(L, dtype=np.int64)
+    mk = np.zeros(L, dtype=np.bool_)
+    touched = np.empty(L, dtype=np.int64)
+    cap = 16
+    for c in range(ncl):
+        f0 = faces[start[c]]
+        cap += face_indptr[f0 + 1] - face_indptr[f0]
+    ck = np.empty(cap, dtype=np.int64)
+    lab = np.empty(cap, dtype=np.int64)
+    cm = np.empty(cap, dtype=np.bool_)
+    n = 0
+    for c in range(ncl):
+        size = start[c + 1] - start[c]
+        nt = 0
+        for q in range(start[c], start[c + 1]):
+            f = faces[q]
+            for p in range(face_indptr[f], face_indptr[f + 1]):
+                lb = face_labels[p]
+                if cnt[lb] == 0:
+                    touched[nt] = lb
+                    nt += 1
+                cnt[lb] += 1
+                if face_marked[p]:
+                    mk[lb] = True
+        for t in range(nt):
+            lb = touched[t]
+            if cnt[lb] == size:
+                ck[n] = c
+                lab[n] = lb
+                cm[n] = mk[lb]
+                n += 1
+            cnt[lb] = 0
+            mk[lb] = False
+    indptr = np.zeros(L + 1, dtype=np.int64)
+    for t in range(n):
+        indptr[lab[t] + 1] += 1
+    for lb in range(L):
+        indptr[lb + 1] += indptr[lb]
+    fill = indptr[:-1].copy()
+    clusters = np.empty(n, dtype=np.int64)
+    marked = np.empty(n, dtype=np.bool_)
+    for t in range(n):  # clusters ascending within each label: t runs over c in order
+        q = fill[lab[t]]
+        clusters[q] = ck[t]
+        marked[q] = cm[t]
+        fill[lab[t]] += 1
+    return indptr, clusters, marked
+
+
 @dataclass(frozen=True)
 class Clusters:
     """Face clusters.
@@ -139,26 +207,19 @@ class CoarseProblem:
         self.length = fine.length[self.fine_e]
         self.face_area = np.bincount(c, weights=fine.face_area, minlength=self.m)
         self.fe_indptr, self.fe = incidence_csr(self.ei, self.ej, self.m)
-        # label sets of clusters: (cluster, label) pairs present in all its faces
-        owner = np.repeat(np.arange(fine.m), np.diff(fine.face_indptr))
-        key = c[owner] * self.L + fine.face_labels
-        uk, cnt = np.unique(key, return_counts=True)
-        size = np.bincount(c, minlength=self.m)
-        full = cnt == size[uk // self.L]
-        ck, lab = uk[full] // self.L, uk[full] % self.L
-        # a cluster counts as marked for l if any of its faces is (greedy scoring only)
-        mk = np.zeros(len(uk), dtype=bool)
-        np.logical_or.at(mk, np.searchsorted(uk, key), fine.face_label_marked)
-        mk = mk[full]
-        order = np.lexsort((ck, lab))
-        indptr = np.zeros(self.L + 1, dtype=np.int64)
-        np.cumsum(np.bincount(lab, minlength=self.L), out=indptr[1:])
+        # label sets of clusters: the labels all its faces may take; a cluster
+        # counts as marked for l if any of its faces is (greedy scoring only)
+        indptr, members, marked = _cluster_label_sets(c, self.m, fine.face_indptr, fine.face_labels,
+                                                      fine.face_label_marked, self.L)
+        self.face_indptr, self.face_labels, self.face_label_marked = _transpose(indptr, members, marked, self.m)
         fs = fine.facesets
         self.facesets = FaceSets(
             directions=fs.directions, direction_index=fs.direction_index, sampled=fs.sampled,
-            members_indptr=indptr, members=ck[order], marked=mk[order],
+            members_indptr=indptr, members=members, marked=marked,
             **{k: getattr(fs, k) for k in _extra_fields(fs)},
         )
+
+    lookup = SegmentationProblem.lookup  # on the cluster-major label lists (marked: any face marked)
 
     def pairwise_hard(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return self.fine.pairwise_hard(self.fine_e[e], a, b)

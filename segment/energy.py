@@ -61,6 +61,27 @@ ShellMode = Literal["mold", "mill", "c3", "print"]
 _SHELL_CODE = {"mill": 0, "mold": 1, "c3": 2, "print": 0}
 
 
+@nb.njit(cache=True)
+def _transpose(indptr, members, marked, m):
+    """Face-major CSR of a label-major incidence (labels increasing per face)."""
+    L = indptr.shape[0] - 1
+    fptr = np.zeros(m + 1, dtype=np.int64)
+    for q in range(members.shape[0]):
+        fptr[members[q] + 1] += 1
+    for f in range(m):
+        fptr[f + 1] += fptr[f]
+    fill = fptr[:-1].copy()
+    labels = np.empty(members.shape[0], dtype=np.int64)
+    mk = np.empty(members.shape[0], dtype=np.bool_)
+    for lb in range(L):
+        for q in range(indptr[lb], indptr[lb + 1]):
+            f = members[q]
+            labels[fill[f]] = lb
+            mk[fill[f]] = marked[q]
+            fill[f] += 1
+    return fptr, labels, mk
+
+
 @nb.njit(cache=True, inline="always")
 def _find(indptr, labs, f, lab):
     """Position of label ``lab`` in face f's sorted label row, or -1."""
@@ -216,16 +237,10 @@ class SegmentationProblem:
         N, self.face_area = face_normals_areas(V, F)
         self.ti = _outward_tangent(V, F, N, self.ei, E)
         self.tj = _outward_tangent(V, F, N, self.ej, E)
-        # sorted (face, label) keys for membership / mark lookups
-        labels = np.repeat(np.arange(self.L, dtype=np.int64), np.diff(facesets.members_indptr))
-        key = facesets.members * self.L + labels
-        order = np.argsort(key, kind="stable")
-        key = key[order]
-        # per-face label lists (CSR by face)
-        self.face_indptr = np.zeros(self.m + 1, dtype=np.int64)
-        np.cumsum(np.bincount(facesets.members, minlength=self.m), out=self.face_indptr[1:])
-        self.face_labels = np.ascontiguousarray(key % self.L, dtype=np.int64)
-        self.face_label_marked = np.ascontiguousarray(facesets.marked[order])
+        # per-face label lists (CSR by face, labels increasing) for membership /
+        # mark lookups: a counting-sort transpose of the face sets, O(nnz)
+        self.face_indptr, self.face_labels, self.face_label_marked = _transpose(
+            facesets.members_indptr, facesets.members, facesets.marked, self.m)
         self.D = np.ascontiguousarray(self.D)
         # incident dual edges per face (CSR)
         self.fe_indptr, self.fe = incidence_csr(self.ei, self.ej, self.m)

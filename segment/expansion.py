@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import maxflow
+import numba as nb
 import numpy as np
 
 from segment.constraints import seed_no_seam
@@ -81,6 +82,10 @@ class ExpansionOptions:
     polish_sweeps : int
         multilevel: full-resolution sweeps over all labels after the band
         refinement (default 0).
+    screen : bool
+        Skip expansion moves that cannot be accepted (:func:`worth_trying`;
+        default True). The result is the same either way (tests); off only
+        to check that.
     """
 
     restarts: int = 4
@@ -92,6 +97,7 @@ class ExpansionOptions:
     band_rings: int = 4
     polish_sweeps: int = 0
     auto_threshold: float = 3e7
+    screen: bool = True
 
     def resolve(self, problem) -> str:
         """The strategy used on ``problem`` ("flat" or "multilevel")."""
@@ -193,6 +199,8 @@ class _State:
     def __init__(self, problem: SegmentationProblem, labels: np.ndarray):
         self.p = problem
         self.labels = labels.copy()
+        self.node = np.full(problem.m, -1, dtype=np.int64)  # per-move scratch
+        self.edge_seen = np.zeros(len(problem.ei), dtype=bool)  # per-move scratch
         self.count = np.bincount(labels, minlength=problem.L)
         en = problem.energy(self.labels)
         self.hard = problem.hard_score(self.labels)  # weighted: user constraints rank first
@@ -210,6 +218,18 @@ class _State:
         s = a != b
         hard = self.p.pairwise_hard(e[s], a[s], b[s])
         return int(self.p.hard_weight(e[s][hard]).sum()), float(self.p.seam_cost(e[s], a[s], b[s])[~hard].sum())
+
+
+def _unique_edges(state: _State, e: np.ndarray) -> np.ndarray:
+    """Sorted distinct ids of ``e``: a scan of a scratch mask when ``e`` is a
+    large part of all edges, a sort otherwise."""
+    if len(e) * 16 < len(state.edge_seen):
+        return np.unique(e)
+    seen = state.edge_seen
+    seen[e] = True
+    out = np.flatnonzero(seen)
+    seen[out] = False
+    return out
 
 
 def expansion_move(state: _State, alpha: int, soft: float | None = None, candidates: np.ndarray | None = None) -> bool:
@@ -232,11 +252,12 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
     if len(movers) == 0:
         return False
     k = len(movers)
-    node = np.full(p.m, -1, dtype=np.int64)
+    node = state.node  # scratch, -1 everywhere between moves: no O(m) work per move
     node[movers] = np.arange(k)
-    e = np.unique(_gather(p.fe_indptr, p.fe, movers))
+    e = _unique_edges(state, _gather(p.fe_indptr, p.fe, movers))
     i, j = p.ei[e], p.ej[e]
     ni, nj = node[i], node[j]
+    node[movers] = -1
     a, b = labels[i], labels[j]
     al = np.full(len(e), alpha, dtype=np.int64)
     u0 = np.zeros(k)
@@ -247,12 +268,12 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
     # edges with one mover: unary terms
     if oi.any():
         eb = e[oi]
-        np.add.at(u0, ni[oi], p.pairwise(eb, a[oi], b[oi], soft))
-        np.add.at(u1, ni[oi], p.pairwise(eb, al[oi], b[oi], soft))
+        u0 += np.bincount(ni[oi], weights=p.pairwise(eb, a[oi], b[oi], soft), minlength=k)
+        u1 += np.bincount(ni[oi], weights=p.pairwise(eb, al[oi], b[oi], soft), minlength=k)
     if oj.any():
         eb = e[oj]
-        np.add.at(u0, nj[oj], p.pairwise(eb, a[oj], b[oj], soft))
-        np.add.at(u1, nj[oj], p.pairwise(eb, a[oj], al[oj], soft))
+        u0 += np.bincount(nj[oj], weights=p.pairwise(eb, a[oj], b[oj], soft), minlength=k)
+        u1 += np.bincount(nj[oj], weights=p.pairwise(eb, a[oj], al[oj], soft), minlength=k)
     g = maxflow.Graph[float](k + 16, int(both.sum()) + k)
     g.add_nodes(k)
     if both.any():
@@ -267,8 +288,8 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         raise01 = E01 <= E10
         E01 = E01 + np.where(raise01, excess, 0.0)
         E10 = E10 + np.where(raise01, 0.0, excess)
-        np.add.at(u1, ni[both], E10 - E00)
-        np.add.at(u1, nj[both], -E10)
+        u1 += np.bincount(ni[both], weights=E10 - E00, minlength=k)
+        u1 -= np.bincount(nj[both], weights=E10, minlength=k)
         C = E01 + E10 - E00
         g.add_edges(ni[both], nj[both], C, np.zeros_like(C))
     # label costs of labels that may vanish
@@ -293,11 +314,12 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         return False
     changed = movers[switch]
     # exact energy delta on the affected edges
-    ec = np.unique(_gather(p.fe_indptr, p.fe, changed))
+    ec = _unique_edges(state, _gather(p.fe_indptr, p.fe, changed))
     h0, s0 = state.edge_cost(ec, labels)
-    new = labels.copy()
-    new[changed] = alpha
-    h1, s1 = state.edge_cost(ec, new)
+    before = labels[changed].copy()
+    labels[changed] = alpha  # in place; undone below if the move is rejected
+    h1, s1 = state.edge_cost(ec, labels)
+    labels[changed] = before
     count1 = state.count.copy()
     np.subtract.at(count1, labels[changed], 1)
     count1[alpha] += len(changed)
@@ -312,7 +334,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
             new_key[0] == old_key[0] and new_key[1] < old_key[1] - 1e-12 * max(1.0, abs(old_key[1]))
         )
     if better:
-        state.labels = new
+        labels[changed] = alpha
         state.count = count1
         state.hard = new_key[0]
         state.seam = state.seam - s0 + s1
@@ -359,6 +381,104 @@ def _band_candidates(problem: SegmentationProblem, band: np.ndarray) -> tuple[np
     return indptr, owner[o]
 
 
+@nb.njit(cache=True)
+def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
+    """out[l] = True where label l's set holds every face of some used label
+    whose faces are all movable (an expansion of l could make it vanish)."""
+    m = labels.shape[0]
+    L = count.shape[0]
+    start = np.zeros(L + 1, dtype=np.int64)
+    for f in range(m):
+        start[labels[f] + 1] += 1
+    for lb in range(L):
+        start[lb + 1] += start[lb]
+    fill = start[:-1].copy()
+    faces = np.empty(m, dtype=np.int64)
+    ok = np.ones(L, dtype=np.bool_)
+    for f in range(m):
+        faces[fill[labels[f]]] = f
+        fill[labels[f]] += 1
+        if not movable[f]:
+            ok[labels[f]] = False
+    cnt = np.zeros(L, dtype=np.int64)
+    for u in range(L):
+        if count[u] == 0 or not ok[u]:
+            continue
+        n = start[u + 1] - start[u]
+        for idx in range(n):
+            f = faces[start[u] + idx]
+            alive = 0
+            for p in range(face_indptr[f], face_indptr[f + 1]):
+                lb = face_labels[p]
+                if cnt[lb] == idx:
+                    cnt[lb] = idx + 1
+                    alive += 1
+            if alive == 0:
+                break
+        f0 = faces[start[u]]
+        for p in range(face_indptr[f0], face_indptr[f0 + 1]):
+            lb = face_labels[p]
+            if cnt[lb] == n and lb != u:
+                out[lb] = True
+            cnt[lb] = 0
+
+
+def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarray | None) -> np.ndarray:
+    """(L,) bool: labels whose expansion move could be accepted.
+
+    When the label cost exceeds the whole current seam cost, a move to a
+    label not in use raises the finite energy by more than any seam it can
+    save, so it can only be accepted if it heals a violated seam edge (one of
+    the edge's faces takes alpha and the new pair is not a hard term) or if
+    it takes over every face of a piece (that label vanishes). Every other
+    move would be rejected: skipping it changes nothing but the time.
+
+    Parameters
+    ----------
+    problem : SegmentationProblem
+    state : _State
+    movable : (m,) bool or None
+        Faces the moves may change (the refinement band); None: all.
+    """
+    p = problem
+    lam = p.options.label_cost
+    worth = state.count > 0
+    if not lam > state.seam * (1 + 1e-9) + 1e-12:
+        worth[:] = True
+        return worth
+    labels = state.labels
+    # healing a violated seam edge
+    e = np.flatnonzero(labels[p.ei] != labels[p.ej])
+    e = e[p.pairwise_hard(e, labels[p.ei[e]], labels[p.ej[e]])]
+    if len(e):
+        f, g = p.ei[e], p.ej[e]
+        a, b = labels[f], labels[g]
+        for side in (0, 1):
+            x, other = (f, g) if side == 0 else (g, f)
+            if movable is not None:
+                keep = movable[x]
+                ex, xx, oth = e[keep], x[keep], other[keep]
+            else:
+                ex, xx, oth = e, x, other
+            lens = p.face_indptr[xx + 1] - p.face_indptr[xx]
+            alpha = _gather(p.face_indptr, p.face_labels, xx)
+            ee = np.repeat(ex, lens)
+            lo = labels[p.ei[ee]] if side == 1 else alpha
+            hi = alpha if side == 1 else labels[p.ej[ee]]
+            heal = ~p.pairwise_hard(ee, lo, hi)
+            # or alpha holds the other face too (movable): the edge stops being a seam
+            o = np.repeat(oth, lens)
+            member, _ = p.lookup(o, alpha)
+            if movable is not None:
+                member &= movable[o]
+            worth[alpha[heal | member]] = True
+        del a, b
+    # taking over a whole piece
+    _takeover_labels(labels, np.ones(p.m, dtype=np.bool_) if movable is None else movable, state.count,
+                     p.face_indptr, p.face_labels, worth)
+    return worth
+
+
 def run_expansion(
     problem: SegmentationProblem,
     labels0: np.ndarray,
@@ -367,16 +487,22 @@ def run_expansion(
     progress: Callable[[float, str], None] | None = None,
     restart: int = 0,
     band_rings: int | None = None,
+    screen: bool = True,
 ) -> RunResult:
     """One alpha-expansion run from ``labels0`` with random label orders per sweep.
 
     With ``band_rings`` set, every sweep only moves faces within that many
     rings of a seam of the labeling at the sweep's start (refinement).
+
+    Moves that cannot be accepted are not built (:func:`worth_trying`): with
+    a label cost above the whole seam cost, a label not in use pays off only
+    by healing a violated edge or by taking over a whole piece.
     """
     state = _State(problem, labels0)
     history = [state.key()]
     accepted = 0
     sweeps = 0
+    skipped = 0
     # Warm-up: while hard terms are violated, sweep with them softened to a
     # finite cost that grows tenfold per phase; then the exact energy.
     base = max(0.01 * problem.options.label_cost, 10.0 * float(np.median(problem.length)))
@@ -400,9 +526,15 @@ def run_expansion(
             changed = False
             order = rng.permutation(problem.L)
             cand = None
+            movable = None
             if band_rings is not None:
-                cand = _band_candidates(problem, seam_band(problem, state.labels, band_rings))
+                movable = seam_band(problem, state.labels, band_rings)
+                cand = _band_candidates(problem, movable)
+            worth = worth_trying(problem, state, movable) if screen else np.ones(problem.L, dtype=bool)
             for t, alpha in enumerate(order):
+                if not worth[alpha]:
+                    skipped += 1
+                    continue
                 if cand is not None:
                     faces = cand[1][cand[0][alpha] : cand[0][alpha + 1]]
                     if len(faces) == 0:
@@ -413,6 +545,8 @@ def run_expansion(
                 if moved:
                     accepted += 1
                     changed = True
+                    if screen:
+                        worth = worth_trying(problem, state, movable)
                     if soft is None:
                         history.append(state.key())
                 if progress is not None and t % 64 == 0:
@@ -465,17 +599,18 @@ def multilevel_run(
     elif labels0 is None:
         coarse = CoarseProblem(problem, cluster_faces(problem, options.cluster_size))
         init_c = greedy_labels(coarse, rng if restart > 0 else None, jitter)
-        rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart)
+        rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart, screen=options.screen)
         labels0 = coarse.expand(rc.labels)
         hist, sweeps, accepted = list(rc.history), rc.sweeps, rc.accepted
     labels0 = seed_no_seam(problem, labels0)
     span = 0.4 if options.polish_sweeps == 0 else 0.25
     rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 0.6 + span), restart,
-                       band_rings=options.band_rings)
+                       band_rings=options.band_rings, screen=options.screen)
     hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     if options.polish_sweeps:
         # full-resolution sweeps without the band: moves that need a seam to travel further
-        rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(0.85, 1.0), restart)
+        rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(0.85, 1.0), restart,
+                           screen=options.screen)
         hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, restart)
 
@@ -486,7 +621,7 @@ def _one_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
         return multilevel_run(problem, options, rng, r, progress, labels0)
     init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
     init = seed_no_seam(problem, init)
-    return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r)
+    return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r, screen=options.screen)
 
 
 def _restart_job(args):

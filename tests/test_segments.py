@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 import trimesh
-
 from conftest import data_path, unit
+
 from segment.directions import DirectionOptions
 from segment.energy import EnergyOptions, SegmentationProblem
 from segment.expansion import ExpansionOptions, greedy_labels, run_expansion
@@ -174,3 +174,28 @@ def test_coarse_energy_is_fine_energy_and_clusters_valid():
     r = run_expansion(cp, init, rng, max_sweeps=3)
     fine = cp.expand(r.labels)
     assert p.energy(fine) == r.energy  # coarse energies are exact fine energies
+
+
+@pytest.mark.parametrize("strategy", ["flat", "multilevel"])
+def test_screening_skips_only_rejected_moves(strategy):
+    """Skipping the moves worth_trying rules out (new labels that can neither
+    heal a violated edge nor take over a piece while the label cost exceeds
+    the seam cost) gives bit for bit the labeling of trying every move, on
+    spot with violations left, for both strategies; and it does skip."""
+    from app.meshio import load_mesh
+    from segment.expansion import _State, minimize, worth_trying
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=60)), rng=np.random.default_rng(2))
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    runs = {}
+    for screen in (True, False):
+        opts = ExpansionOptions(restarts=2, workers=1, seed=3, strategy=strategy, screen=screen, max_sweeps=4)
+        runs[screen] = minimize(p, opts)
+    for a, b in zip(runs[True].runs, runs[False].runs):
+        np.testing.assert_array_equal(a.labels, b.labels)
+        assert a.energy.key() == b.energy.key()
+    # the screen rules out most unused labels at the greedy start
+    worth = worth_trying(p, _State(p, greedy_labels(p)), None)
+    assert worth.sum() < 0.8 * p.L
