@@ -3,7 +3,7 @@
 
 Prints per mesh: time, energy (hard violations, finite part), pieces, and the
 multilevel/flat ratio of the finite energy. ``--big N`` adds a multilevel-only
-run on the bunny subdivided to about N faces (flat does not fit in minutes).
+run on the bunny Loop-subdivided and decimated to about N faces (flat does not fit in minutes).
 
 Usage: python bench/bench_expansion.py [--directions 100] [--restarts 2] [--big 400000 --big-directions 600]
 """
@@ -19,12 +19,12 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 
-from app.meshio import load_mesh  # noqa: E402
-from segment.directions import DirectionOptions  # noqa: E402
-from segment.energy import EnergyOptions, SegmentationProblem  # noqa: E402
-from segment.expansion import ExpansionOptions, minimize  # noqa: E402
-from segment.facesets import FaceSetOptions, compute_face_sets  # noqa: E402
-from segment.geometry import face_graph  # noqa: E402
+from app.meshio import load_mesh
+from segment.directions import DirectionOptions
+from segment.energy import EnergyOptions, SegmentationProblem
+from segment.expansion import ExpansionOptions, minimize
+from segment.facesets import FaceSetOptions, compute_face_sets
+from segment.geometry import face_graph
 
 
 def run(V, F, directions, restarts, strategies):
@@ -32,7 +32,7 @@ def run(V, F, directions, restarts, strategies):
     fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=directions)))
     t_fs = time.perf_counter() - t
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
-    out = {"faces": int(len(F)), "labels": int(p.L), "facesets_s": t_fs}
+    out = {"faces": len(F), "labels": int(p.L), "facesets_s": t_fs}
     for s in strategies:
         t = time.perf_counter()
         r = minimize(p, ExpansionOptions(restarts=restarts, workers=2, strategy=s))
@@ -60,9 +60,9 @@ def main():
         res[name] = run(m.V_unit, m.F, a.directions, a.restarts, ["multilevel", "flat"])
         print(json.dumps({name: res[name]}), flush=True)
     if a.big:
-        from bench_facesets import subdivided_bunny
+        from bench_facesets import bunny_mesh
 
-        V, F = subdivided_bunny(a.big)
+        V, F = bunny_mesh(a.big)
         res["bunny_big"] = run(V, F, a.big_directions, a.restarts, ["multilevel"])
         print(json.dumps({"bunny_big": res["bunny_big"]}), flush=True)
     print(json.dumps({"directions": a.directions, "restarts": a.restarts, "results": res}, indent=1))

@@ -58,6 +58,8 @@ from segment.geometry import (
 )
 
 ShellMode = Literal["mold", "mill", "c3", "print"]
+_EMPTY_BOOL = np.zeros(0, dtype=np.bool_)
+_EMPTY_F64 = np.zeros(0, dtype=np.float64)
 _SHELL_CODE = {"mill": 0, "mold": 1, "c3": 2, "print": 0}
 
 
@@ -129,6 +131,48 @@ def _pairwise_hard(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps,
                 y = D[lb, 0] * tj[ed, 0] + D[lb, 1] * tj[ed, 1] + D[lb, 2] * tj[ed, 2]
             hard = x < -eps or y < -eps
         out[k] = hard
+
+
+@nb.njit(cache=True)
+def _pairwise_full(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps, no_seam, edge_weight, length,
+                   edge_vec, print_mode, inf_cost, user_priority, out):
+    """E_ij(a, b) in one pass (see :meth:`SegmentationProblem.pairwise`);
+    ``no_seam`` / ``edge_weight`` are empty when unused."""
+    use_ns = no_seam.shape[0] > 0
+    use_w = edge_weight.shape[0] > 0
+    for k in range(len(e)):
+        la, lb = a[k], b[k]
+        if la == lb:
+            out[k] = 0.0
+            continue
+        ed = e[k]
+        i, j = ei[ed], ej[ed]
+        touches = use_ns and (no_seam[i] or no_seam[j])
+        hard = touches
+        if not hard and not print_mode:
+            for f in (i, j):
+                for lab in (la, lb):
+                    pos = _find(indptr, labs, f, lab)
+                    if pos >= 0 and marked[pos]:
+                        hard = True
+            if not hard and shell != 0:
+                if shell == 1:
+                    x = D[lb, 0] * ti[ed, 0] + D[lb, 1] * ti[ed, 1] + D[lb, 2] * ti[ed, 2]
+                    y = D[la, 0] * tj[ed, 0] + D[la, 1] * tj[ed, 1] + D[la, 2] * tj[ed, 2]
+                else:
+                    x = D[la, 0] * ti[ed, 0] + D[la, 1] * ti[ed, 1] + D[la, 2] * ti[ed, 2]
+                    y = D[lb, 0] * tj[ed, 0] + D[lb, 1] * tj[ed, 1] + D[lb, 2] * tj[ed, 2]
+                hard = x < -eps or y < -eps
+        if hard:
+            out[k] = inf_cost * (user_priority if touches else 1)
+            continue
+        if print_mode:
+            pa = edge_vec[ed, 0] * D[la, 0] + edge_vec[ed, 1] * D[la, 1] + edge_vec[ed, 2] * D[la, 2]
+            pb = edge_vec[ed, 0] * D[lb, 0] + edge_vec[ed, 1] * D[lb, 1] + edge_vec[ed, 2] * D[lb, 2]
+            c = pa * pa + pb * pb
+        else:
+            c = length[ed]
+        out[k] = c * edge_weight[ed] if use_w else c
 
 
 @dataclass(frozen=True)
@@ -333,12 +377,17 @@ class SegmentationProblem:
         -------
         (k,) float64
         """
-        cost = np.where(a != b, self.seam_cost(e, a, b), 0.0)
-        hard = self.pairwise_hard(e, a, b)
-        if not hard.any():
-            return cost
-        inf = (self.big if hard_cost is None else hard_cost) * self.hard_weight(e)
-        return np.where(hard, inf, cost)
+        out = np.empty(len(e))
+        _pairwise_full(
+            np.ascontiguousarray(e, dtype=np.int64), np.ascontiguousarray(a, dtype=np.int64),
+            np.ascontiguousarray(b, dtype=np.int64), self.ei, self.ej, self.ti, self.tj, self.D,
+            self.face_indptr, self.face_labels, self.face_label_marked, _SHELL_CODE[self.options.shell],
+            TOL.front_dot, _EMPTY_BOOL if self.no_seam is None else self.no_seam,
+            _EMPTY_F64 if self.edge_weight is None else self.edge_weight, self.length, self.edge_vec,
+            self.options.shell == "print", float(self.big if hard_cost is None else hard_cost),
+            float(USER_PRIORITY), out,
+        )
+        return out
 
     def energy(self, labels: np.ndarray) -> Energy:
         """Energy of a full labeling, recomputed from scratch.

@@ -86,6 +86,10 @@ class ExpansionOptions:
         Skip expansion moves that cannot be accepted (:func:`worth_trying`;
         default True). The result is the same either way (tests); off only
         to check that.
+    heal_limit : int or None
+        Per sweep, try at most this many labels not in use among those that
+        could heal a violated edge, the ones healing most first (default
+        None: all of them).
     """
 
     restarts: int = 4
@@ -98,6 +102,7 @@ class ExpansionOptions:
     polish_sweeps: int = 0
     auto_threshold: float = 3e7
     screen: bool = True
+    heal_limit: int | None = None
 
     def resolve(self, problem) -> str:
         """The strategy used on ``problem`` ("flat" or "multilevel")."""
@@ -369,16 +374,34 @@ def seam_band(problem: SegmentationProblem, labels: np.ndarray, rings: int) -> n
     return band
 
 
+@nb.njit(cache=True)
+def _band_candidates_kernel(band, face_indptr, face_labels, L):
+    n = 0
+    for f in range(band.shape[0]):
+        if band[f]:
+            n += face_indptr[f + 1] - face_indptr[f]
+    indptr = np.zeros(L + 1, dtype=np.int64)
+    for f in range(band.shape[0]):
+        if band[f]:
+            for p in range(face_indptr[f], face_indptr[f + 1]):
+                indptr[face_labels[p] + 1] += 1
+    for lb in range(L):
+        indptr[lb + 1] += indptr[lb]
+    fill = indptr[:-1].copy()
+    out = np.empty(n, dtype=np.int64)
+    for f in range(band.shape[0]):  # faces increasing within each label
+        if band[f]:
+            for p in range(face_indptr[f], face_indptr[f + 1]):
+                lb = face_labels[p]
+                out[fill[lb]] = f
+                fill[lb] += 1
+    return indptr, out
+
+
 def _band_candidates(problem: SegmentationProblem, band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """CSR (label -> band faces that may take it) from the per-face label lists."""
-    faces = np.flatnonzero(band)
-    lens = problem.face_indptr[faces + 1] - problem.face_indptr[faces]
-    labs = _gather(problem.face_indptr, problem.face_labels, faces)
-    owner = np.repeat(faces, lens)
-    o = np.argsort(labs, kind="stable")
-    indptr = np.zeros(problem.L + 1, dtype=np.int64)
-    np.cumsum(np.bincount(labs, minlength=problem.L), out=indptr[1:])
-    return indptr, owner[o]
+    """CSR (label -> band faces that may take it) from the per-face label
+    lists: a counting sort, O(band faces x labels per face)."""
+    return _band_candidates_kernel(np.ascontiguousarray(band), problem.face_indptr, problem.face_labels, problem.L)
 
 
 @nb.njit(cache=True)
@@ -423,7 +446,8 @@ def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
             cnt[lb] = 0
 
 
-def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarray | None) -> np.ndarray:
+def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarray | None,
+                 heal_limit: int | None = None) -> np.ndarray:
     """(L,) bool: labels whose expansion move could be accepted.
 
     When the label cost exceeds the whole current seam cost, a move to a
@@ -439,6 +463,10 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
     state : _State
     movable : (m,) bool or None
         Faces the moves may change (the refinement band); None: all.
+    heal_limit : int, optional
+        Of the labels not in use that could heal a violated edge, keep only
+        the ``heal_limit`` that could heal the most edges (a heuristic: the
+        result may differ from trying them all). Takeovers are always kept.
     """
     p = problem
     lam = p.options.label_cost
@@ -450,9 +478,9 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
     # healing a violated seam edge
     e = np.flatnonzero(labels[p.ei] != labels[p.ej])
     e = e[p.pairwise_hard(e, labels[p.ei[e]], labels[p.ej[e]])]
+    heals = np.zeros(p.L, dtype=np.int64)
     if len(e):
         f, g = p.ei[e], p.ej[e]
-        a, b = labels[f], labels[g]
         for side in (0, 1):
             x, other = (f, g) if side == 0 else (g, f)
             if movable is not None:
@@ -471,8 +499,11 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
             member, _ = p.lookup(o, alpha)
             if movable is not None:
                 member &= movable[o]
-            worth[alpha[heal | member]] = True
-        del a, b
+            heals += np.bincount(alpha[heal | member], minlength=p.L)
+    healers = np.flatnonzero((heals > 0) & ~worth)
+    if heal_limit is not None and len(healers) > heal_limit:
+        healers = healers[np.argsort(-heals[healers], kind="stable")[:heal_limit]]
+    worth[healers] = True
     # taking over a whole piece
     _takeover_labels(labels, np.ones(p.m, dtype=np.bool_) if movable is None else movable, state.count,
                      p.face_indptr, p.face_labels, worth)
@@ -488,6 +519,7 @@ def run_expansion(
     restart: int = 0,
     band_rings: int | None = None,
     screen: bool = True,
+    heal_limit: int | None = None,
 ) -> RunResult:
     """One alpha-expansion run from ``labels0`` with random label orders per sweep.
 
@@ -530,7 +562,7 @@ def run_expansion(
             if band_rings is not None:
                 movable = seam_band(problem, state.labels, band_rings)
                 cand = _band_candidates(problem, movable)
-            worth = worth_trying(problem, state, movable) if screen else np.ones(problem.L, dtype=bool)
+            worth = worth_trying(problem, state, movable, heal_limit) if screen else np.ones(problem.L, dtype=bool)
             for t, alpha in enumerate(order):
                 if not worth[alpha]:
                     skipped += 1
@@ -546,7 +578,7 @@ def run_expansion(
                     accepted += 1
                     changed = True
                     if screen:
-                        worth = worth_trying(problem, state, movable)
+                        worth = worth_trying(problem, state, movable, heal_limit)
                     if soft is None:
                         history.append(state.key())
                 if progress is not None and t % 64 == 0:
@@ -599,18 +631,18 @@ def multilevel_run(
     elif labels0 is None:
         coarse = CoarseProblem(problem, cluster_faces(problem, options.cluster_size))
         init_c = greedy_labels(coarse, rng if restart > 0 else None, jitter)
-        rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart, screen=options.screen)
+        rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart, screen=options.screen, heal_limit=options.heal_limit)
         labels0 = coarse.expand(rc.labels)
         hist, sweeps, accepted = list(rc.history), rc.sweeps, rc.accepted
     labels0 = seed_no_seam(problem, labels0)
     span = 0.4 if options.polish_sweeps == 0 else 0.25
     rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 0.6 + span), restart,
-                       band_rings=options.band_rings, screen=options.screen)
+                       band_rings=options.band_rings, screen=options.screen, heal_limit=options.heal_limit)
     hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     if options.polish_sweeps:
         # full-resolution sweeps without the band: moves that need a seam to travel further
         rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(0.85, 1.0), restart,
-                           screen=options.screen)
+                           screen=options.screen, heal_limit=options.heal_limit)
         hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, restart)
 
@@ -621,7 +653,7 @@ def _one_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
         return multilevel_run(problem, options, rng, r, progress, labels0)
     init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
     init = seed_no_seam(problem, init)
-    return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r, screen=options.screen)
+    return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r, screen=options.screen, heal_limit=options.heal_limit)
 
 
 def _restart_job(args):

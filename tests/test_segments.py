@@ -199,3 +199,29 @@ def test_screening_skips_only_rejected_moves(strategy):
     # the screen rules out most unused labels at the greedy start
     worth = worth_trying(p, _State(p, greedy_labels(p)), None)
     assert worth.sum() < 0.8 * p.L
+
+
+def test_heal_limit_caps_the_new_labels_tried():
+    """heal_limit keeps at most that many unused healers per screen (the
+    labels in use and takeovers always stay), and the run still returns a
+    valid labeling whose energy recomputes."""
+    from app.meshio import load_mesh
+    from segment.expansion import _State, _takeover_labels, minimize, worth_trying
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=60)), rng=np.random.default_rng(2))
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    st = _State(p, greedy_labels(p))
+    full = worth_trying(p, st, None)
+    capped = worth_trying(p, st, None, heal_limit=3)
+    used = st.count > 0
+    takeover = np.zeros(p.L, dtype=bool)
+    _takeover_labels(st.labels, np.ones(p.m, dtype=bool), st.count, p.face_indptr, p.face_labels, takeover)
+    assert (capped <= full).all() and capped[used].all() and capped[takeover].all()
+    assert (full & ~used & ~takeover).sum() > 3  # the cap binds here
+    assert (capped & ~used & ~takeover).sum() == 3
+    r = minimize(p, ExpansionOptions(restarts=1, workers=1, heal_limit=8, max_sweeps=3))
+    assert p.energy(r.best.labels).key() == pytest.approx(r.best.energy.key())
+    member, _ = p.lookup(np.arange(p.m), r.best.labels)
+    assert member.all()
