@@ -23,7 +23,7 @@ import numpy as np
 
 from segment.energy import Energy, SegmentationProblem, _transpose
 from segment.facesets import FaceSets
-from segment.geometry import incidence_csr
+from segment.geometry import group_by_key, incidence_csr
 
 
 @nb.njit(cache=True)
@@ -95,16 +95,7 @@ def _cluster_label_sets(of_face, ncl, face_indptr, face_labels, face_marked, L):
     the cluster is marked for it. O(nnz) with one counter per label.
     """
     m = of_face.shape[0]
-    start = np.zeros(ncl + 1, dtype=np.int64)
-    for f in range(m):
-        start[of_face[f] + 1] += 1
-    for c in range(ncl):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    faces = np.empty(m, dtype=np.int64)
-    for f in range(m):
-        faces[fill[of_face[f]]] = f
-        fill[of_face[f]] += 1
+    start, faces = group_by_key(ncl, of_face, np.arange(m))
     cnt = np.zeros(L, dtype=np.int64)
     mk = np.zeros(L, dtype=np.bool_)
     touched = np.empty(L, dtype=np.int64)
@@ -138,19 +129,10 @@ def _cluster_label_sets(of_face, ncl, face_indptr, face_labels, face_marked, L):
                 n += 1
             cnt[lb] = 0
             mk[lb] = False
-    indptr = np.zeros(L + 1, dtype=np.int64)
-    for t in range(n):
-        indptr[lab[t] + 1] += 1
-    for lb in range(L):
-        indptr[lb + 1] += indptr[lb]
-    fill = indptr[:-1].copy()
-    clusters = np.empty(n, dtype=np.int64)
-    marked = np.empty(n, dtype=np.bool_)
-    for t in range(n):  # clusters ascending within each label: t runs over c in order
-        q = fill[lab[t]]
-        clusters[q] = ck[t]
-        marked[q] = cm[t]
-        fill[lab[t]] += 1
+    # label-major, clusters ascending within each label (t runs over c in order)
+    indptr, order = group_by_key(L, lab[:n], np.arange(n))
+    clusters = ck[order]
+    marked = cm[order]
     return indptr, clusters, marked
 
 

@@ -54,6 +54,7 @@ from segment.geometry import (
     FaceGraph,
     edge_lengths,
     face_normals_areas,
+    group_by_key,
     incidence_csr,
 )
 
@@ -67,21 +68,11 @@ _SHELL_CODE = {"mill": 0, "mold": 1, "c3": 2, "print": 0}
 def _transpose(indptr, members, marked, m):
     """Face-major CSR of a label-major incidence (labels increasing per face)."""
     L = indptr.shape[0] - 1
-    fptr = np.zeros(m + 1, dtype=np.int64)
-    for q in range(members.shape[0]):
-        fptr[members[q] + 1] += 1
-    for f in range(m):
-        fptr[f + 1] += fptr[f]
-    fill = fptr[:-1].copy()
-    labels = np.empty(members.shape[0], dtype=np.int64)
-    mk = np.empty(members.shape[0], dtype=np.bool_)
+    lab = np.empty(members.shape[0], dtype=np.int64)
     for lb in range(L):
-        for q in range(indptr[lb], indptr[lb + 1]):
-            f = members[q]
-            labels[fill[f]] = lb
-            mk[fill[f]] = marked[q]
-            fill[f] += 1
-    return fptr, labels, mk
+        lab[indptr[lb] : indptr[lb + 1]] = lb
+    fptr, order = group_by_key(m, members, np.arange(members.shape[0]))
+    return fptr, lab[order], marked[order]
 
 
 @nb.njit(cache=True, inline="always")
@@ -107,30 +98,31 @@ def _lookup(indptr, labs, marked, faces, labels, member_out, marked_out):
         marked_out[k] = pos >= 0 and marked[pos]
 
 
+@nb.njit(cache=True, inline="always")
+def _hard_term(ed, la, lb, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps):
+    """C2/C3 (a marked face on the seam) or the shell constraint (Eq. 4) on
+    dual edge ``ed`` between different labels la (face ei) and lb (face ej)."""
+    i, j = ei[ed], ej[ed]
+    for f in (i, j):
+        for lab in (la, lb):
+            pos = _find(indptr, labs, f, lab)
+            if pos >= 0 and marked[pos]:
+                return True
+    if shell == 0:
+        return False
+    if shell == 1:
+        x = D[lb, 0] * ti[ed, 0] + D[lb, 1] * ti[ed, 1] + D[lb, 2] * ti[ed, 2]
+        y = D[la, 0] * tj[ed, 0] + D[la, 1] * tj[ed, 1] + D[la, 2] * tj[ed, 2]
+    else:
+        x = D[la, 0] * ti[ed, 0] + D[la, 1] * ti[ed, 1] + D[la, 2] * ti[ed, 2]
+        y = D[lb, 0] * tj[ed, 0] + D[lb, 1] * tj[ed, 1] + D[lb, 2] * tj[ed, 2]
+    return x < -eps or y < -eps
+
+
 @nb.njit(cache=True)
 def _pairwise_hard(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps, out):
     for k in range(len(e)):
-        la, lb = a[k], b[k]
-        if la == lb:
-            out[k] = False
-            continue
-        ed = e[k]
-        i, j = ei[ed], ej[ed]
-        hard = False
-        for f in (i, j):
-            for lab in (la, lb):
-                pos = _find(indptr, labs, f, lab)
-                if pos >= 0 and marked[pos]:
-                    hard = True
-        if not hard and shell != 0:
-            if shell == 1:
-                x = D[lb, 0] * ti[ed, 0] + D[lb, 1] * ti[ed, 1] + D[lb, 2] * ti[ed, 2]
-                y = D[la, 0] * tj[ed, 0] + D[la, 1] * tj[ed, 1] + D[la, 2] * tj[ed, 2]
-            else:
-                x = D[la, 0] * ti[ed, 0] + D[la, 1] * ti[ed, 1] + D[la, 2] * ti[ed, 2]
-                y = D[lb, 0] * tj[ed, 0] + D[lb, 1] * tj[ed, 1] + D[lb, 2] * tj[ed, 2]
-            hard = x < -eps or y < -eps
-        out[k] = hard
+        out[k] = a[k] != b[k] and _hard_term(e[k], a[k], b[k], ei, ej, ti, tj, D, indptr, labs, marked, shell, eps)
 
 
 @nb.njit(cache=True)
@@ -148,21 +140,9 @@ def _pairwise_full(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps,
         ed = e[k]
         i, j = ei[ed], ej[ed]
         touches = use_ns and (no_seam[i] or no_seam[j])
-        hard = touches
-        if not hard and not print_mode:
-            for f in (i, j):
-                for lab in (la, lb):
-                    pos = _find(indptr, labs, f, lab)
-                    if pos >= 0 and marked[pos]:
-                        hard = True
-            if not hard and shell != 0:
-                if shell == 1:
-                    x = D[lb, 0] * ti[ed, 0] + D[lb, 1] * ti[ed, 1] + D[lb, 2] * ti[ed, 2]
-                    y = D[la, 0] * tj[ed, 0] + D[la, 1] * tj[ed, 1] + D[la, 2] * tj[ed, 2]
-                else:
-                    x = D[la, 0] * ti[ed, 0] + D[la, 1] * ti[ed, 1] + D[la, 2] * ti[ed, 2]
-                    y = D[lb, 0] * tj[ed, 0] + D[lb, 1] * tj[ed, 1] + D[lb, 2] * tj[ed, 2]
-                hard = x < -eps or y < -eps
+        hard = touches or (
+            not print_mode and _hard_term(ed, la, lb, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps)
+        )
         if hard:
             out[k] = inf_cost * (user_priority if touches else 1)
             continue

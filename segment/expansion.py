@@ -48,6 +48,7 @@ import numpy as np
 
 from segment.constraints import seed_no_seam
 from segment.energy import Energy, SegmentationProblem
+from segment.geometry import group_by_key
 
 
 @dataclass(frozen=True)
@@ -380,22 +381,16 @@ def _band_candidates_kernel(band, face_indptr, face_labels, L):
     for f in range(band.shape[0]):
         if band[f]:
             n += face_indptr[f + 1] - face_indptr[f]
-    indptr = np.zeros(L + 1, dtype=np.int64)
-    for f in range(band.shape[0]):
-        if band[f]:
-            for p in range(face_indptr[f], face_indptr[f + 1]):
-                indptr[face_labels[p] + 1] += 1
-    for lb in range(L):
-        indptr[lb + 1] += indptr[lb]
-    fill = indptr[:-1].copy()
-    out = np.empty(n, dtype=np.int64)
+    labs = np.empty(n, dtype=np.int64)
+    faces = np.empty(n, dtype=np.int64)
+    t = 0
     for f in range(band.shape[0]):  # faces increasing within each label
         if band[f]:
             for p in range(face_indptr[f], face_indptr[f + 1]):
-                lb = face_labels[p]
-                out[fill[lb]] = f
-                fill[lb] += 1
-    return indptr, out
+                labs[t] = face_labels[p]
+                faces[t] = f
+                t += 1
+    return group_by_key(L, labs, faces)
 
 
 def _band_candidates(problem: SegmentationProblem, band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -410,17 +405,9 @@ def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
     whose faces are all movable (an expansion of l could make it vanish)."""
     m = labels.shape[0]
     L = count.shape[0]
-    start = np.zeros(L + 1, dtype=np.int64)
-    for f in range(m):
-        start[labels[f] + 1] += 1
-    for lb in range(L):
-        start[lb + 1] += start[lb]
-    fill = start[:-1].copy()
-    faces = np.empty(m, dtype=np.int64)
+    start, faces = group_by_key(L, labels, np.arange(m))
     ok = np.ones(L, dtype=np.bool_)
     for f in range(m):
-        faces[fill[labels[f]]] = f
-        fill[labels[f]] += 1
         if not movable[f]:
             ok[labels[f]] = False
     cnt = np.zeros(L, dtype=np.int64)

@@ -45,6 +45,7 @@ from segment.geometry import (
     face_graph,
     face_neighbours,
     face_normals_areas,
+    group_by_key,
     projection_frame,
 )
 from segment.occlusion import winding_marks
@@ -225,22 +226,6 @@ def _front_components(adj, front):
 
 
 @nb.njit(cache=True)
-def _csr(n, keys, vals):
-    """CSR rows ``keys`` -> ``vals`` (stable: values keep their order)."""
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    for k in keys:
-        indptr[k + 1] += 1
-    for i in range(n):
-        indptr[i + 1] += indptr[i]
-    fill = indptr[:-1].copy()
-    out = np.empty(keys.shape[0], dtype=np.int64)
-    for t in range(keys.shape[0]):
-        out[fill[keys[t]]] = vals[t]
-        fill[keys[t]] += 1
-    return indptr, out
-
-
-@nb.njit(cache=True)
 def _component_graph(ncomp, comp, cross):
     """Adjacency (CSR, no duplicates) of front and back components, from the
     face pairs across which ``front`` changes."""
@@ -257,7 +242,7 @@ def _component_graph(ncomp, comp, cross):
         a, b = key[t] // ncomp, key[t] % ncomp
         src[2 * t], dst[2 * t] = a, b
         src[2 * t + 1], dst[2 * t + 1] = b, a
-    return _csr(ncomp, src, dst)
+    return group_by_key(ncomp, src, dst)
 
 
 @nb.njit(cache=True)
@@ -487,7 +472,7 @@ def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks
     for f in range(m):
         pa[comp[f]] += A[f] * abs(s[f])
         is_front[comp[f]] = front[f]
-    c_ptr, c_faces = _csr(ncomp, comp, np.arange(m))
+    c_ptr, c_faces = group_by_key(ncomp, comp, np.arange(m))
     g_ptr, g_adj = _component_graph(ncomp, comp, cross)
     pre, low, size, subw, parent, by_pre, root = _dfs_forest(ncomp, g_ptr, g_adj, pa)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
@@ -301,3 +302,34 @@ def incidence_csr(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(both, minlength=n), out=indptr[1:])
     return indptr, eid[np.argsort(both, kind="stable")]
+
+
+@nb.njit(cache=True)
+def group_by_key(n, keys, vals):
+    """Stable counting sort: the values of each key, as CSR.
+
+    Parameters
+    ----------
+    n : int
+        Number of keys; ``keys`` are in [0, n).
+    keys : (k,) int
+    vals : (k,) int
+
+    Returns
+    -------
+    indptr : (n + 1,) int64
+    out : (k,) int64
+        ``out[indptr[r]:indptr[r + 1]]`` are the values with key r, in their
+        order in ``vals``. O(k + n).
+    """
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for k in keys:
+        indptr[k + 1] += 1
+    for i in range(n):
+        indptr[i + 1] += indptr[i]
+    fill = indptr[:-1].copy()
+    out = np.empty(keys.shape[0], dtype=np.int64)
+    for t in range(keys.shape[0]):
+        out[fill[keys[t]]] = vals[t]
+        fill[keys[t]] += 1
+    return indptr, out
