@@ -48,7 +48,7 @@ from segment.geometry import (
     group_by_key,
     projection_frame,
 )
-from segment.occlusion import winding_marks
+from segment.occlusion import subset_marks, winding_marks
 
 Progress = Callable[[str, float, str], None]
 
@@ -166,7 +166,7 @@ class DirectionSets:
         Surface area of each set.
     has_marks : (k,) bool
         False for slivers (area < ``min_area``) whose marks were not computed
-        (``marked`` holds zeros there; :func:`set_marks` computes them).
+        (``marked`` holds zeros there; :func:`segment.occlusion.subset_marks` computes them).
     """
 
     indptr: np.ndarray
@@ -536,15 +536,21 @@ def direction_face_sets(
     -------
     DirectionSets
     """
+    _, out, _ = _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, pair=False)
+    return DirectionSets(*out)
+
+
+def _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, pair):
+    """Call :func:`_direction_sets` with the arguments of :func:`direction_face_sets`."""
     nbr = face_neighbours(F, g) if nbr is None else nbr
+    d = np.asarray(d, dtype=np.float64)
     # projected in the kernel: a BLAS product here would wake BLAS threads
     # that spin on the core the other direction's thread is using
-    _, out, _ = _direction_sets(
-        V, F, N, A, nbr.across, nbr.consistent, projection_frame(d), np.asarray(d, dtype=np.float64), float(gamma),
+    return _direction_sets(
+        V, F, N, A, nbr.across, nbr.consistent, projection_frame(d), d, float(gamma),
         float(TOL.front_dot if front_dot is None else front_dot), float(TOL.overlap_area), bool(marks),
-        float(min_area), False,
+        float(min_area), bool(pair),
     )
-    return DirectionSets(*out)
 
 
 def antipodal_face_sets(
@@ -567,44 +573,11 @@ def antipodal_face_sets(
     on its own.
     """
     nbr = face_neighbours(F, g) if nbr is None else nbr
-    d = np.asarray(d, dtype=np.float64)
-    args = (float(gamma), float(TOL.front_dot if front_dot is None else front_dot), float(TOL.overlap_area),
-            bool(marks), float(min_area))
-    shared, out, out_m = _direction_sets(V, F, N, A, nbr.across, nbr.consistent, projection_frame(d), d,
-                                         *args[:4], args[4], True)
+    shared, out, out_m = _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, pair=True)
     if not shared:
-        _, out_m, _ = _direction_sets(V, F, N, A, nbr.across, nbr.consistent, projection_frame(-d), -d,
-                                      *args[:4], args[4], False)
+        _, out_m, _ = _kernel(V, F, N, A, g, -np.asarray(d, dtype=np.float64), gamma, marks, front_dot, nbr,
+                              min_area, pair=False)
     return DirectionSets(*out), DirectionSets(*out_m)
-
-
-def set_marks(V: np.ndarray, F: np.ndarray, N: np.ndarray, nbr: FaceNeighbours, d: np.ndarray,
-              faces: np.ndarray) -> np.ndarray:
-    """Marks of one face set of the whole mesh (as the kernel computes them).
-
-    Parameters
-    ----------
-    V : (n, 3) float64
-    F : (m, 3) int64
-    N : (m, 3) float64
-    nbr : FaceNeighbours
-    d : (3,) float64
-    faces : (k,) int32 or int64
-        The set's faces.
-
-    Returns
-    -------
-    (k,) bool
-    """
-    frame = projection_frame(d)
-    uv = np.ascontiguousarray(np.stack([V @ frame[0], V @ frame[1]], axis=1))
-    T = uv[F]
-    area2 = (T[:, 1, 0] - T[:, 0, 0]) * (T[:, 2, 1] - T[:, 0, 1]) - (T[:, 1, 1] - T[:, 0, 1]) * (T[:, 2, 0] - T[:, 0, 0])
-    flipped = N @ d < -TOL.front_dot
-    out = np.zeros(len(faces), dtype=np.bool_)
-    winding_marks(uv, F, nbr.consistent, area2, flipped, np.ascontiguousarray(faces), TOL.overlap_area,
-                  np.full(len(F), -1, dtype=np.int32), out)
-    return out
 
 
 def _antipodal_pairs(D: np.ndarray) -> list[tuple[int, int | None]]:
@@ -732,7 +705,7 @@ def compute_face_sets(
             cover[fs] += 1
             if not results[i].has_marks[j]:
                 r = results[i]
-                r.marked[r.indptr[j] : r.indptr[j + 1]] = set_marks(V, F, N, nbr, dirs[i], fs)
+                r.marked[r.indptr[j] : r.indptr[j + 1]] = subset_marks(V, F, N, nbr.consistent, dirs[i], fs)
     total = int(sizes[keep].sum())
     members = np.empty(total, dtype=np.int64)
     marked = np.empty(total, dtype=bool)

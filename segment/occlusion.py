@@ -503,14 +503,36 @@ def occlusion_marks(
     if method == "pairwise":
         return flipped | overlapped_faces(V, F, d, uv=uv)
     F = np.ascontiguousarray(F, dtype=np.int64)
+    return subset_marks(V, F, N, face_neighbours(F).consistent, d, np.arange(len(F)), uv)
+
+
+def subset_marks(V: np.ndarray, F: np.ndarray, N: np.ndarray, nbr: np.ndarray, d: np.ndarray,
+                 faces: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
+    """:func:`winding_marks` of the face set ``faces`` of a whole mesh.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    N : (m, 3) float64
+        Unit normals of all faces.
+    nbr : (m, 3) int32
+        ``face_neighbours(F).consistent``.
+    d : (3,) float64
+    faces : (k,) int32 or int64
+    uv : (n, 2) float64, optional
+        Projected vertices (see :func:`project_triangles`).
+
+    Returns
+    -------
+    (k,) bool
+    """
     if uv is None:
         uv = V @ projection_frame(d).T
     _, area2 = project_triangles(V, F, d, uv)
-    nbr = face_neighbours(F).consistent
-    out = np.zeros(len(F), dtype=np.bool_)
-    slot = np.full(len(F), -1, dtype=np.int32)
-    winding_marks(np.ascontiguousarray(uv), F, nbr, area2, flipped, np.arange(len(F), dtype=np.int64),
-                  TOL.overlap_area, slot, out)
+    out = np.zeros(len(faces), dtype=np.bool_)
+    winding_marks(np.ascontiguousarray(uv), F, nbr, area2, N @ d < -TOL.front_dot, np.ascontiguousarray(faces),
+                  TOL.overlap_area, np.full(len(F), -1, dtype=np.int32), out)
     return out
 
 
