@@ -99,15 +99,9 @@ def _lookup(indptr, labs, marked, faces, labels, member_out, marked_out):
 
 
 @nb.njit(cache=True, inline="always")
-def _hard_term(ed, la, lb, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps):
-    """C2/C3 (a marked face on the seam) or the shell constraint (Eq. 4) on
-    dual edge ``ed`` between different labels la (face ei) and lb (face ej)."""
-    i, j = ei[ed], ej[ed]
-    for f in (i, j):
-        for lab in (la, lb):
-            pos = _find(indptr, labs, f, lab)
-            if pos >= 0 and marked[pos]:
-                return True
+def _shell_fails(ed, la, lb, ti, tj, D, shell, eps):
+    """The shell constraint (Eq. 4; or the (C3) pairing) on dual edge ``ed``
+    with labels la (face ei) and lb (face ej); shell 0 (mill) never fails."""
     if shell == 0:
         return False
     if shell == 1:
@@ -117,6 +111,34 @@ def _hard_term(ed, la, lb, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps):
         x = D[la, 0] * ti[ed, 0] + D[la, 1] * ti[ed, 1] + D[la, 2] * ti[ed, 2]
         y = D[lb, 0] * tj[ed, 0] + D[lb, 1] * tj[ed, 1] + D[lb, 2] * tj[ed, 2]
     return x < -eps or y < -eps
+
+
+@nb.njit(cache=True, inline="always")
+def _finite_cost(ed, la, lb, length, edge_vec, D, edge_weight, print_mode):
+    """Finite seam cost of dual edge ``ed`` between labels la and lb: its
+    length (Eq. 6) or Eq. 18 in print mode, times its weight (if any)."""
+    if print_mode:
+        pa = edge_vec[ed, 0] * D[la, 0] + edge_vec[ed, 1] * D[la, 1] + edge_vec[ed, 2] * D[la, 2]
+        pb = edge_vec[ed, 0] * D[lb, 0] + edge_vec[ed, 1] * D[lb, 1] + edge_vec[ed, 2] * D[lb, 2]
+        c = pa * pa + pb * pb
+    else:
+        c = length[ed]
+    if edge_weight.shape[0] > 0:
+        c *= edge_weight[ed]
+    return c
+
+
+@nb.njit(cache=True, inline="always")
+def _hard_term(ed, la, lb, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps):
+    """C2/C3 (a marked face on the seam) or the shell constraint (Eq. 4) on
+    dual edge ``ed`` between different labels la (face ei) and lb (face ej)."""
+    i, j = ei[ed], ej[ed]
+    for f in (i, j):
+        for lab in (la, lb):
+            pos = _find(indptr, labs, f, lab)
+            if pos >= 0 and marked[pos]:
+                return True
+    return _shell_fails(ed, la, lb, ti, tj, D, shell, eps)
 
 
 @nb.njit(cache=True)
@@ -131,7 +153,6 @@ def _pairwise_full(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps,
     """E_ij(a, b) in one pass (see :meth:`SegmentationProblem.pairwise`);
     ``no_seam`` / ``edge_weight`` are empty when unused."""
     use_ns = no_seam.shape[0] > 0
-    use_w = edge_weight.shape[0] > 0
     for k in range(len(e)):
         la, lb = a[k], b[k]
         if la == lb:
@@ -146,13 +167,7 @@ def _pairwise_full(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps,
         if hard:
             out[k] = inf_cost * (user_priority if touches else 1)
             continue
-        if print_mode:
-            pa = edge_vec[ed, 0] * D[la, 0] + edge_vec[ed, 1] * D[la, 1] + edge_vec[ed, 2] * D[la, 2]
-            pb = edge_vec[ed, 0] * D[lb, 0] + edge_vec[ed, 1] * D[lb, 1] + edge_vec[ed, 2] * D[lb, 2]
-            c = pa * pa + pb * pb
-        else:
-            c = length[ed]
-        out[k] = c * edge_weight[ed] if use_w else c
+        out[k] = _finite_cost(ed, la, lb, length, edge_vec, D, edge_weight, print_mode)
 
 
 @dataclass(frozen=True)
@@ -269,6 +284,19 @@ class SegmentationProblem:
         # incident dual edges per face (CSR)
         self.fe_indptr, self.fe = incidence_csr(self.ei, self.ej, self.m)
         self.big = 10.0 * (float(self.length.sum()) + options.label_cost * max(1, min(self.L, self.m))) + 1.0
+        # the fine level of this problem and each edge's fine dual edge (the
+        # expansion kernels serve fine and coarse problems alike)
+        self.fine = self
+        self.fine_e = np.arange(len(self.ei), dtype=np.int64)
+
+    def edge_kernel_args(self) -> tuple:
+        """Fine-level arrays of the pairwise term, as the compiled kernels take them:
+        ``(ei, ej, ti, tj, D, shell code, eps, no_seam, edge_weight, length,
+        edge_vec, print mode, user priority)``; unused ones are empty."""
+        return (self.ei, self.ej, self.ti, self.tj, self.D, _SHELL_CODE[self.options.shell], TOL.front_dot,
+                _EMPTY_BOOL if self.no_seam is None else self.no_seam,
+                _EMPTY_F64 if self.edge_weight is None else self.edge_weight, self.length, self.edge_vec,
+                self.options.shell == "print", USER_PRIORITY)
 
     # -- lookups ---------------------------------------------------------
     def lookup(self, faces: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -47,7 +47,13 @@ import numba as nb
 import numpy as np
 
 from segment.constraints import seed_no_seam
-from segment.energy import Energy, SegmentationProblem
+from segment.energy import (
+    Energy,
+    SegmentationProblem,
+    _find,
+    _finite_cost,
+    _shell_fails,
+)
 from segment.geometry import group_by_key
 
 
@@ -199,15 +205,175 @@ def greedy_labels(problem: SegmentationProblem, rng: np.random.Generator | None 
     return labels
 
 
+# Mark codes of a dual edge (i, j) with fine faces (fi, fj), cached per edge
+# for the current labeling (la = label of i, lb = label of j): whether fi is
+# marked in la (1), fj in lb (2), fj in la (4), fi in lb (8). "Marked" means a
+# member of that face set that is flipped or occluded there. An expansion
+# move to alpha needs only these and each fine face's mark in alpha, which is
+# scattered from alpha's row of the face sets: no label-list search per move.
+_OWN_I, _OWN_J, _CROSS_J, _CROSS_I = 1, 2, 4, 8
+
+
+@nb.njit(cache=True)
+def _init_codes(ei, ej, labels, fine_e, fei, fej, indptr, labs, marked, code):
+    for e in range(ei.shape[0]):
+        la, lb = labels[ei[e]], labels[ej[e]]
+        fi, fj = fei[fine_e[e]], fej[fine_e[e]]
+        c = 0
+        for f, lab, bit in ((fi, la, _OWN_I), (fj, lb, _OWN_J), (fj, la, _CROSS_J), (fi, lb, _CROSS_I)):
+            pos = _find(indptr, labs, f, lab)
+            if pos >= 0 and marked[pos]:
+                c |= bit
+        code[e] = c
+
+
+@nb.njit(cache=True)
+def _scatter_alpha(indptr, members, marked, alpha, amark, on):
+    """amark[f] = 1 + marked for the fine members f of alpha (or back to 0)."""
+    for p in range(indptr[alpha], indptr[alpha + 1]):
+        amark[members[p]] = (1 + marked[p]) if on else 0
+
+
+@nb.njit(cache=True, inline="always")
+def _term(fe, la, lb, marks, touches, w, shell_args):
+    """(hard weight, finite cost) of fine edge ``fe`` between labels la and lb
+    given the four marks' union ``marks``; equal labels cost nothing."""
+    ti, tj, D, shell, eps, edge_weight, length, edge_vec, print_mode = shell_args
+    if la == lb:
+        return 0, 0.0
+    if touches or (not print_mode and (marks or _shell_fails(fe, la, lb, ti, tj, D, shell, eps))):
+        return w, 0.0
+    return 0, _finite_cost(fe, la, lb, length, edge_vec, D, edge_weight, print_mode)
+
+
+@nb.njit(cache=True)
+def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fine_e, fei, fej, ti, tj, D, shell, eps, no_seam,
+                edge_weight, length, edge_vec, print_mode, user_priority, hard_cost, k):
+    """Graph terms of one expansion move and the exact terms for its check.
+
+    For each dual edge of the move, with current labels (a, b) and alpha:
+    E00 = V(a, b), E10 = V(alpha, b) (i switches), E01 = V(a, alpha) (j
+    switches), as (hard weight, finite cost). Graph costs put ``hard_cost``
+    times the weight for hard terms. Returns unaries u0, u1 (k,), the pair
+    edges (pi, pj, cap) between movers (truncated where non-submodular), the
+    local node ids of each edge's ends (-1: fixed) and the exact terms.
+    """
+    n = e.shape[0]
+    sargs = (ti, tj, D, shell, eps, edge_weight, length, edge_vec, print_mode)
+    use_ns = no_seam.shape[0] > 0
+    u0 = np.zeros(k)
+    u1 = np.zeros(k)
+    lni = np.empty(n, dtype=np.int64)
+    lnj = np.empty(n, dtype=np.int64)
+    h00 = np.empty(n, dtype=np.int64)
+    h10 = np.empty(n, dtype=np.int64)
+    h01 = np.empty(n, dtype=np.int64)
+    c00 = np.empty(n)
+    c10 = np.empty(n)
+    c01 = np.empty(n)
+    pi = np.empty(n, dtype=np.int64)
+    pj = np.empty(n, dtype=np.int64)
+    cap = np.empty(n)
+    npair = 0
+    for t in range(n):
+        ed = e[t]
+        i, j = ei[ed], ej[ed]
+        ni, nj = node[i], node[j]
+        lni[t], lnj[t] = ni, nj
+        a, b = labels[i], labels[j]
+        fe = fine_e[ed]
+        fi, fj = fei[fe], fej[fe]
+        touches = use_ns and (no_seam[fi] or no_seam[fj])
+        w = user_priority if touches else 1
+        cd = code[ed]
+        ai, aj = amark[fi] == 2, amark[fj] == 2
+        h, c = _term(fe, a, b, cd != 0, touches, w, sargs)
+        h00[t], c00[t] = h, c
+        E00 = hard_cost * h + c
+        h, c = _term(fe, alpha, b, ai or aj or (cd & (_CROSS_I | _OWN_J)) != 0, touches, w, sargs)
+        h10[t], c10[t] = h, c
+        E10 = hard_cost * h + c
+        h, c = _term(fe, a, alpha, ai or aj or (cd & (_OWN_I | _CROSS_J)) != 0, touches, w, sargs)
+        h01[t], c01[t] = h, c
+        E01 = hard_cost * h + c
+        if ni >= 0 and nj >= 0:
+            # truncation of non-submodular terms (E00 > E01 + E10, only where
+            # the current labeling already pays a hard term): raise the smaller
+            # of E01, E10 so fixing the violated edge keeps its full incentive
+            excess = E00 - E01 - E10
+            if excess > 0:
+                if E01 <= E10:
+                    E01 += excess
+                else:
+                    E10 += excess
+            u1[ni] += E10 - E00
+            u1[nj] -= E10
+            pi[npair], pj[npair], cap[npair] = ni, nj, E01 + E10 - E00
+            npair += 1
+        elif ni >= 0:
+            u0[ni] += E00
+            u1[ni] += E10
+        else:
+            u0[nj] += E00
+            u1[nj] += E01
+    return u0, u1, pi[:npair], pj[:npair], cap[:npair], lni, lnj, h00, c00, h10, c10, h01, c01
+
+
+@nb.njit(cache=True)
+def _move_delta(switch, lni, lnj, h00, c00, h10, c10, h01, c01):
+    """Exact change (hard weight, finite cost) of the move's edges if the
+    movers with ``switch`` take alpha."""
+    dh = 0
+    dc = 0.0
+    for t in range(lni.shape[0]):
+        si = lni[t] >= 0 and switch[lni[t]]
+        sj = lnj[t] >= 0 and switch[lnj[t]]
+        if si and sj:
+            dh -= h00[t]
+            dc -= c00[t]
+        elif si:
+            dh += h10[t] - h00[t]
+            dc += c10[t] - c00[t]
+        elif sj:
+            dh += h01[t] - h00[t]
+            dc += c01[t] - c00[t]
+    return dh, dc
+
+
+@nb.njit(cache=True)
+def _apply_codes(e, switch, lni, lnj, code, amark, fine_e, fei, fej):
+    """Update the mark codes of the move's edges after the switch."""
+    for t in range(e.shape[0]):
+        si = lni[t] >= 0 and switch[lni[t]]
+        sj = lnj[t] >= 0 and switch[lnj[t]]
+        if not (si or sj):
+            continue
+        fe = fine_e[e[t]]
+        mi, mj = amark[fei[fe]] == 2, amark[fej[fe]] == 2
+        c = code[e[t]]
+        if si:  # label of i is alpha now
+            c = (c & ~(_OWN_I | _CROSS_J)) | (_OWN_I if mi else 0) | (_CROSS_J if mj else 0)
+        if sj:
+            c = (c & ~(_OWN_J | _CROSS_I)) | (_OWN_J if mj else 0) | (_CROSS_I if mi else 0)
+        code[e[t]] = c
+
+
 class _State:
-    """Labeling with per-label counts for O(move) energy deltas."""
+    """Labeling with per-label counts and per-edge mark codes for O(move)
+    energy deltas."""
 
     def __init__(self, problem: SegmentationProblem, labels: np.ndarray):
         self.p = problem
+        fine = problem.fine
         self.labels = labels.copy()
         self.node = np.full(problem.m, -1, dtype=np.int64)  # per-move scratch
         self.edge_seen = np.zeros(len(problem.ei), dtype=bool)  # per-move scratch
+        self.amark = np.zeros(fine.m, dtype=np.uint8)  # per-move scratch: fine faces' marks in alpha
         self.count = np.bincount(labels, minlength=problem.L)
+        self.kargs = fine.edge_kernel_args()
+        self.code = np.zeros(len(problem.ei), dtype=np.uint8)
+        _init_codes(problem.ei, problem.ej, self.labels, problem.fine_e, self.kargs[0], self.kargs[1],
+                    fine.face_indptr, fine.face_labels, fine.face_label_marked, self.code)
         en = problem.energy(self.labels)
         self.hard = problem.hard_score(self.labels)  # weighted: user constraints rank first
         self.seam = en.seam
@@ -218,12 +384,6 @@ class _State:
     def energy(self) -> Energy:
         """The exact energy, hard violations counted unweighted."""
         return self.p.energy(self.labels)
-
-    def edge_cost(self, e: np.ndarray, labels: np.ndarray) -> tuple[int, float]:
-        a, b = labels[self.p.ei[e]], labels[self.p.ej[e]]
-        s = a != b
-        hard = self.p.pairwise_hard(e[s], a[s], b[s])
-        return int(self.p.hard_weight(e[s][hard]).sum()), float(self.p.seam_cost(e[s], a[s], b[s])[~hard].sum())
 
 
 def _unique_edges(state: _State, e: np.ndarray) -> np.ndarray:
@@ -261,91 +421,62 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
     node = state.node  # scratch, -1 everywhere between moves: no O(m) work per move
     node[movers] = np.arange(k)
     e = _unique_edges(state, _gather(p.fe_indptr, p.fe, movers))
-    i, j = p.ei[e], p.ej[e]
-    ni, nj = node[i], node[j]
-    node[movers] = -1
-    a, b = labels[i], labels[j]
-    al = np.full(len(e), alpha, dtype=np.int64)
-    u0 = np.zeros(k)
-    u1 = np.zeros(k)
-    both = (ni >= 0) & (nj >= 0)
-    oi = (ni >= 0) & (nj < 0)
-    oj = (ni < 0) & (nj >= 0)
-    # edges with one mover: unary terms
-    if oi.any():
-        eb = e[oi]
-        u0 += np.bincount(ni[oi], weights=p.pairwise(eb, a[oi], b[oi], soft), minlength=k)
-        u1 += np.bincount(ni[oi], weights=p.pairwise(eb, al[oi], b[oi], soft), minlength=k)
-    if oj.any():
-        eb = e[oj]
-        u0 += np.bincount(nj[oj], weights=p.pairwise(eb, a[oj], b[oj], soft), minlength=k)
-        u1 += np.bincount(nj[oj], weights=p.pairwise(eb, a[oj], al[oj], soft), minlength=k)
-    g = maxflow.Graph[float](k + 16, int(both.sum()) + k)
-    g.add_nodes(k)
-    if both.any():
-        eb = e[both]
-        E00 = p.pairwise(eb, a[both], b[both], soft)
-        E01 = p.pairwise(eb, a[both], al[both], soft)
-        E10 = p.pairwise(eb, al[both], b[both], soft)
-        # Truncation of non-submodular terms (E00 > E01 + E10, only where the
-        # current labeling already pays a hard term): raise the smaller of
-        # E01, E10 so that fixing the violated edge keeps its full incentive.
-        excess = np.maximum(E00 - E01 - E10, 0.0)
-        raise01 = E01 <= E10
-        E01 = E01 + np.where(raise01, excess, 0.0)
-        E10 = E10 + np.where(raise01, 0.0, excess)
-        u1 += np.bincount(ni[both], weights=E10 - E00, minlength=k)
-        u1 -= np.bincount(nj[both], weights=E10, minlength=k)
-        C = E01 + E10 - E00
-        g.add_edges(ni[both], nj[both], C, np.zeros_like(C))
-    # label costs of labels that may vanish
-    lam = p.options.label_cost
-    if lam > 0:
+    fs = p.fine.facesets
+    _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, state.amark, True)
+    try:
+        u0, u1, pi, pj, cap, lni, lnj, h00, c00, h10, c10, h01, c01 = _move_terms(
+            e, node, labels, alpha, state.amark, state.code, p.ei, p.ej, p.fine_e, *state.kargs,
+            float(p.big if soft is None else soft), k)
+        node[movers] = -1
+        g = maxflow.Graph[float](k + 16, len(pi) + k)
+        g.add_nodes(k)
+        if len(pi):
+            g.add_edges(pi, pj, cap, np.zeros_like(cap))
+        # label costs of labels that may vanish
+        lam = p.options.label_cost
         mlab = labels[movers]
-        mcount = np.bincount(mlab, minlength=p.L)
-        vanish = np.flatnonzero((mcount == state.count) & (state.count > 0))
-        vanish = vanish[vanish != alpha]
-        if len(vanish):
-            z = g.add_nodes(len(vanish))
-            zi = np.full(p.L, -1, dtype=np.int64)
-            zi[vanish] = z
-            g.add_grid_tedges(np.asarray(z), np.zeros(len(vanish)), np.full(len(vanish), lam))
-            src = np.flatnonzero(zi[mlab] >= 0)
-            g.add_edges(src, zi[mlab[src]], np.full(len(src), p.big), np.zeros(len(src)))
-    lo = np.minimum(u0, u1)
-    g.add_grid_tedges(np.arange(k), u1 - lo, u0 - lo)
-    g.maxflow()
-    switch = g.get_grid_segments(np.arange(k))
-    if not switch.any():
+        if lam > 0:
+            mcount = np.bincount(mlab, minlength=p.L)
+            vanish = np.flatnonzero((mcount == state.count) & (state.count > 0))
+            vanish = vanish[vanish != alpha]
+            if len(vanish):
+                z = g.add_nodes(len(vanish))
+                zi = np.full(p.L, -1, dtype=np.int64)
+                zi[vanish] = z
+                g.add_grid_tedges(np.asarray(z), np.zeros(len(vanish)), np.full(len(vanish), lam))
+                src = np.flatnonzero(zi[mlab] >= 0)
+                g.add_edges(src, zi[mlab[src]], np.full(len(src), p.big), np.zeros(len(src)))
+        lo = np.minimum(u0, u1)
+        g.add_grid_tedges(np.arange(k), u1 - lo, u0 - lo)
+        g.maxflow()
+        switch = g.get_grid_segments(np.arange(k))
+        if not switch.any():
+            return False
+        # exact energy change on the move's edges (every edge of a switching face is one)
+        dh, ds = _move_delta(switch, lni, lnj, h00, c00, h10, c10, h01, c01)
+        count1 = state.count - np.bincount(mlab[switch], minlength=p.L)
+        count1[alpha] += int(switch.sum())
+        old_key = state.key()
+        new_key = (state.hard + dh, state.seam + ds + lam * int((count1 > 0).sum()))
+        if soft is not None:
+            old_e = old_key[1] + soft * old_key[0]
+            new_e = new_key[1] + soft * new_key[0]
+            better = new_e < old_e - 1e-12 * max(1.0, abs(old_e))
+        else:
+            better = new_key[0] < old_key[0] or (
+                new_key[0] == old_key[0] and new_key[1] < old_key[1] - 1e-12 * max(1.0, abs(old_key[1]))
+            )
+        if better:
+            _apply_codes(e, switch, lni, lnj, state.code, state.amark, p.fine_e, state.kargs[0], state.kargs[1])
+            labels[movers[switch]] = alpha
+            state.count = count1
+            state.hard = new_key[0]
+            state.seam = state.seam + ds
+            return True
         return False
-    changed = movers[switch]
-    # exact energy delta on the affected edges
-    ec = _unique_edges(state, _gather(p.fe_indptr, p.fe, changed))
-    h0, s0 = state.edge_cost(ec, labels)
-    before = labels[changed].copy()
-    labels[changed] = alpha  # in place; undone below if the move is rejected
-    h1, s1 = state.edge_cost(ec, labels)
-    labels[changed] = before
-    count1 = state.count.copy()
-    np.subtract.at(count1, labels[changed], 1)
-    count1[alpha] += len(changed)
-    old_key = state.key()
-    new_key = (state.hard - h0 + h1, state.seam - s0 + s1 + lam * int((count1 > 0).sum()))
-    if soft is not None:
-        old_e = old_key[1] + soft * old_key[0]
-        new_e = new_key[1] + soft * new_key[0]
-        better = new_e < old_e - 1e-12 * max(1.0, abs(old_e))
-    else:
-        better = new_key[0] < old_key[0] or (
-            new_key[0] == old_key[0] and new_key[1] < old_key[1] - 1e-12 * max(1.0, abs(old_key[1]))
-        )
-    if better:
-        labels[changed] = alpha
-        state.count = count1
-        state.hard = new_key[0]
-        state.seam = state.seam - s0 + s1
-        return True
-    return False
+    finally:
+        node[movers] = -1
+        _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, state.amark, False)
 
 
 def _grow_band(problem, band: np.ndarray, rings: int) -> np.ndarray:
