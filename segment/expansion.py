@@ -565,7 +565,7 @@ def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
 
 
 def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarray | None,
-                 heal_limit: int | None = None) -> np.ndarray:
+                 heal_limit: int | None = None, soft: float | None = None) -> np.ndarray:
     """(L,) bool: labels whose expansion move could be accepted.
 
     When the label cost exceeds the whole current seam cost, a move to a
@@ -585,6 +585,12 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
         Of the labels not in use that could heal a violated edge, keep only
         the ``heal_limit`` that could heal the most edges (a heuristic: the
         result may differ from trying them all). Takeovers are always kept.
+    soft : float, optional
+        The cost of a hard term in a warm-up phase. Then a new label must
+        heal violations worth more than the label cost minus the whole seam:
+        the energy after the move is at least lambda - seam - soft x (the
+        weighted violated edges it could heal) above the current one, so
+        labels that could heal too few are skipped too.
     """
     p = problem
     lam = p.options.label_cost
@@ -617,8 +623,10 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
             member, _ = p.lookup(o, alpha)
             if movable is not None:
                 member &= movable[o]
-            heals += np.bincount(alpha[heal | member], minlength=p.L)
-    healers = np.flatnonzero((heals > 0) & ~worth)
+            ok = heal | member
+            heals += np.bincount(alpha[ok], weights=p.hard_weight(ee[ok]), minlength=p.L).astype(np.int64)
+    need = 0.0 if soft is None else (lam - state.seam) / soft * (1 - 1e-9)
+    healers = np.flatnonzero((heals > need) & (heals > 0) & ~worth)
     if heal_limit is not None and len(healers) > heal_limit:
         healers = healers[np.argsort(-heals[healers], kind="stable")[:heal_limit]]
     worth[healers] = True
@@ -680,7 +688,7 @@ def run_expansion(
             if band_rings is not None:
                 movable = seam_band(problem, state.labels, band_rings)
                 cand = _band_candidates(problem, movable)
-            worth = worth_trying(problem, state, movable, heal_limit) if screen else np.ones(problem.L, dtype=bool)
+            worth = worth_trying(problem, state, movable, heal_limit, soft) if screen else np.ones(problem.L, dtype=bool)
             for t, alpha in enumerate(order):
                 if not worth[alpha]:
                     skipped += 1
@@ -696,7 +704,7 @@ def run_expansion(
                     accepted += 1
                     changed = True
                     if screen:
-                        worth = worth_trying(problem, state, movable, heal_limit)
+                        worth = worth_trying(problem, state, movable, heal_limit, soft)
                     if soft is None:
                         history.append(state.key())
                 if progress is not None and t % 64 == 0:
