@@ -201,6 +201,16 @@ class CoarseProblem:
             **{k: getattr(fs, k) for k in _extra_fields(fs)},
         )
 
+    def edge_kernel_args(self) -> tuple:
+        """The fine pairwise data of :meth:`SegmentationProblem.edge_kernel_args`,
+        gathered to this problem's edges (each coarse edge is one fine edge;
+        ``ei, ej`` there are its fine faces)."""
+        fe = self.fine_e
+        (ei, ej, ti, tj, D, shell, eps, no_seam, weight, length, edge_vec, print_mode,
+         prio) = self.fine.edge_kernel_args()
+        return (ei[fe], ej[fe], ti[fe], tj[fe], D, shell, eps, no_seam, weight[fe] if len(weight) else weight,
+                length[fe], edge_vec[fe], print_mode, prio)
+
     lookup = SegmentationProblem.lookup  # on the cluster-major label lists (marked: any face marked)
 
     def pairwise_hard(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -215,10 +215,10 @@ _OWN_I, _OWN_J, _CROSS_J, _CROSS_I = 1, 2, 4, 8
 
 
 @nb.njit(cache=True)
-def _init_codes(ei, ej, labels, fine_e, fei, fej, indptr, labs, marked, code):
+def _init_codes(ei, ej, labels, fei, fej, indptr, labs, marked, code):
     for e in range(ei.shape[0]):
         la, lb = labels[ei[e]], labels[ej[e]]
-        fi, fj = fei[fine_e[e]], fej[fine_e[e]]
+        fi, fj = fei[e], fej[e]
         c = 0
         for f, lab, bit in ((fi, la, _OWN_I), (fj, lb, _OWN_J), (fj, la, _CROSS_J), (fi, lb, _CROSS_I)):
             pos = _find(indptr, labs, f, lab)
@@ -235,19 +235,19 @@ def _scatter_alpha(indptr, members, marked, alpha, amark, on):
 
 
 @nb.njit(cache=True, inline="always")
-def _term(fe, la, lb, marks, touches, w, shell_args):
-    """(hard weight, finite cost) of fine edge ``fe`` between labels la and lb
+def _term(ed, la, lb, marks, touches, w, shell_args):
+    """(hard weight, finite cost) of edge ``ed`` between labels la and lb
     given the four marks' union ``marks``; equal labels cost nothing."""
     ti, tj, D, shell, eps, edge_weight, length, edge_vec, print_mode = shell_args
     if la == lb:
         return 0, 0.0
-    if touches or (not print_mode and (marks or _shell_fails(fe, la, lb, ti, tj, D, shell, eps))):
+    if touches or (not print_mode and (marks or _shell_fails(ed, la, lb, ti, tj, D, shell, eps))):
         return w, 0.0
-    return 0, _finite_cost(fe, la, lb, length, edge_vec, D, edge_weight, print_mode)
+    return 0, _finite_cost(ed, la, lb, length, edge_vec, D, edge_weight, print_mode)
 
 
 @nb.njit(cache=True)
-def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fine_e, fei, fej, ti, tj, D, shell, eps, no_seam,
+def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D, shell, eps, no_seam,
                 edge_weight, length, edge_vec, print_mode, user_priority, hard_cost, k):
     """Graph terms of one expansion move and the exact terms for its check.
 
@@ -281,19 +281,18 @@ def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fine_e, fei, fej, t
         ni, nj = node[i], node[j]
         lni[t], lnj[t] = ni, nj
         a, b = labels[i], labels[j]
-        fe = fine_e[ed]
-        fi, fj = fei[fe], fej[fe]
+        fi, fj = fei[ed], fej[ed]
         touches = use_ns and (no_seam[fi] or no_seam[fj])
         w = user_priority if touches else 1
         cd = code[ed]
         ai, aj = amark[fi] == 2, amark[fj] == 2
-        h, c = _term(fe, a, b, cd != 0, touches, w, sargs)
+        h, c = _term(ed, a, b, cd != 0, touches, w, sargs)
         h00[t], c00[t] = h, c
         E00 = hard_cost * h + c
-        h, c = _term(fe, alpha, b, ai or aj or (cd & (_CROSS_I | _OWN_J)) != 0, touches, w, sargs)
+        h, c = _term(ed, alpha, b, ai or aj or (cd & (_CROSS_I | _OWN_J)) != 0, touches, w, sargs)
         h10[t], c10[t] = h, c
         E10 = hard_cost * h + c
-        h, c = _term(fe, a, alpha, ai or aj or (cd & (_OWN_I | _CROSS_J)) != 0, touches, w, sargs)
+        h, c = _term(ed, a, alpha, ai or aj or (cd & (_OWN_I | _CROSS_J)) != 0, touches, w, sargs)
         h01[t], c01[t] = h, c
         E01 = hard_cost * h + c
         if ni >= 0 and nj >= 0:
@@ -341,15 +340,14 @@ def _move_delta(switch, lni, lnj, h00, c00, h10, c10, h01, c01):
 
 
 @nb.njit(cache=True)
-def _apply_codes(e, switch, lni, lnj, code, amark, fine_e, fei, fej):
+def _apply_codes(e, switch, lni, lnj, code, amark, fei, fej):
     """Update the mark codes of the move's edges after the switch."""
     for t in range(e.shape[0]):
         si = lni[t] >= 0 and switch[lni[t]]
         sj = lnj[t] >= 0 and switch[lnj[t]]
         if not (si or sj):
             continue
-        fe = fine_e[e[t]]
-        mi, mj = amark[fei[fe]] == 2, amark[fej[fe]] == 2
+        mi, mj = amark[fei[e[t]]] == 2, amark[fej[e[t]]] == 2
         c = code[e[t]]
         if si:  # label of i is alpha now
             c = (c & ~(_OWN_I | _CROSS_J)) | (_OWN_I if mi else 0) | (_CROSS_J if mj else 0)
@@ -370,9 +368,9 @@ class _State:
         self.edge_seen = np.zeros(len(problem.ei), dtype=bool)  # per-move scratch
         self.amark = np.zeros(fine.m, dtype=np.uint8)  # per-move scratch: fine faces' marks in alpha
         self.count = np.bincount(labels, minlength=problem.L)
-        self.kargs = fine.edge_kernel_args()
+        self.kargs = problem.edge_kernel_args()  # aligned with the problem's edges
         self.code = np.zeros(len(problem.ei), dtype=np.uint8)
-        _init_codes(problem.ei, problem.ej, self.labels, problem.fine_e, self.kargs[0], self.kargs[1],
+        _init_codes(problem.ei, problem.ej, self.labels, self.kargs[0], self.kargs[1],
                     fine.face_indptr, fine.face_labels, fine.face_label_marked, self.code)
         en = problem.energy(self.labels)
         self.hard = problem.hard_score(self.labels)  # weighted: user constraints rank first
@@ -425,7 +423,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
     _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, state.amark, True)
     try:
         u0, u1, pi, pj, cap, lni, lnj, h00, c00, h10, c10, h01, c01 = _move_terms(
-            e, node, labels, alpha, state.amark, state.code, p.ei, p.ej, p.fine_e, *state.kargs,
+            e, node, labels, alpha, state.amark, state.code, p.ei, p.ej, *state.kargs,
             float(p.big if soft is None else soft), k)
         node[movers] = -1
         g = maxflow.Graph[float](k + 16, len(pi) + k)
@@ -467,7 +465,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
                 new_key[0] == old_key[0] and new_key[1] < old_key[1] - 1e-12 * max(1.0, abs(old_key[1]))
             )
         if better:
-            _apply_codes(e, switch, lni, lnj, state.code, state.amark, p.fine_e, state.kargs[0], state.kargs[1])
+            _apply_codes(e, switch, lni, lnj, state.code, state.amark, state.kargs[0], state.kargs[1])
             labels[movers[switch]] = alpha
             state.count = count1
             state.hard = new_key[0]
