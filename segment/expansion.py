@@ -97,6 +97,12 @@ class ExpansionOptions:
         Per sweep, try at most this many labels not in use among those that
         could heal a violated edge, the ones healing most first (default
         None: all of them).
+    coarse_heal_limit : int or None
+        The same on the coarse cluster graph (default 0: none). Clusters
+        cannot follow the narrow valid seams that heal a violation: on the
+        bunny at 400k faces, 2 of 4,996 such coarse moves were accepted, and
+        they took 80% of the coarse time; the band refinement at full
+        resolution tries them all.
     """
 
     restarts: int = 4
@@ -110,6 +116,7 @@ class ExpansionOptions:
     auto_threshold: float = 3e7
     screen: bool = True
     heal_limit: int | None = None
+    coarse_heal_limit: int | None = 0
 
     def resolve(self, problem) -> str:
         """The strategy used on ``problem`` ("flat" or "multilevel")."""
@@ -601,7 +608,7 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
     e = np.flatnonzero(labels[p.ei] != labels[p.ej])
     e = e[p.pairwise_hard(e, labels[p.ei[e]], labels[p.ej[e]])]
     heals = np.zeros(p.L, dtype=np.int64)
-    if len(e):
+    if len(e) and heal_limit != 0:
         f, g = p.ei[e], p.ej[e]
         for side in (0, 1):
             x, other = (f, g) if side == 0 else (g, f)
@@ -625,7 +632,9 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
             heals += np.bincount(alpha[ok], weights=p.hard_weight(ee[ok]), minlength=p.L).astype(np.int64)
     need = 0.0 if soft is None else (lam - state.seam) / soft * (1 - 1e-9)
     healers = np.flatnonzero((heals > need) & (heals > 0) & ~worth)
-    if heal_limit is not None and len(healers) > heal_limit:
+    if heal_limit == 0:
+        healers = healers[:0]
+    elif heal_limit is not None and len(healers) > heal_limit:
         healers = healers[np.argsort(-heals[healers], kind="stable")[:heal_limit]]
     worth[healers] = True
     # taking over a whole piece
@@ -755,7 +764,8 @@ def multilevel_run(
     elif labels0 is None:
         coarse = CoarseProblem(problem, cluster_faces(problem, options.cluster_size))
         init_c = greedy_labels(coarse, rng if restart > 0 else None, jitter)
-        rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart, screen=options.screen, heal_limit=options.heal_limit)
+        rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart, screen=options.screen,
+                           heal_limit=options.coarse_heal_limit)
         labels0 = coarse.expand(rc.labels)
         hist, sweeps, accepted = list(rc.history), rc.sweeps, rc.accepted
     labels0 = seed_no_seam(problem, labels0)

@@ -191,7 +191,8 @@ def test_screening_skips_only_rejected_moves(strategy):
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
     runs = {}
     for screen in (True, False):
-        opts = ExpansionOptions(restarts=2, workers=1, seed=3, strategy=strategy, screen=screen, max_sweeps=4)
+        opts = ExpansionOptions(restarts=2, workers=1, seed=3, strategy=strategy, screen=screen, max_sweeps=4,
+                                coarse_heal_limit=None)
         runs[screen] = minimize(p, opts)
     for a, b in zip(runs[True].runs, runs[False].runs):
         np.testing.assert_array_equal(a.labels, b.labels)
@@ -225,3 +226,53 @@ def test_heal_limit_caps_the_new_labels_tried():
     assert p.energy(r.best.labels).key() == pytest.approx(r.best.energy.key())
     member, _ = p.lookup(np.arange(p.m), r.best.labels)
     assert member.all()
+
+
+@pytest.mark.parametrize("level", ["fine", "coarse"])
+def test_move_caches_stay_exact(level):
+    """The per-edge mark codes, hard count and seam cost that expansion moves
+    update incrementally equal a fresh computation after every accepted move
+    (soft and exact moves, with violations present), on spot's faces and on
+    its clusters."""
+    from app.meshio import load_mesh
+    from segment.coarse import CoarseProblem, cluster_faces
+    from segment.expansion import _State, expansion_move
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(1))
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    if level == "coarse":
+        p = CoarseProblem(p, cluster_faces(p, 24))
+    st = _State(p, greedy_labels(p))
+    assert st.hard > 0
+    rng = np.random.default_rng(0)
+    accepted = 0
+    for t, alpha in enumerate(rng.permutation(p.L)[:60]):
+        if expansion_move(st, int(alpha), soft=10.0 if t < 30 else None):
+            accepted += 1
+            fresh = _State(p, st.labels)
+            np.testing.assert_array_equal(st.code, fresh.code)
+            assert st.hard == fresh.hard
+            assert st.seam == pytest.approx(fresh.seam, rel=1e-9, abs=1e-12)
+        assert (st.amark == 0).all() and (st.node == -1).all()  # scratch restored
+    assert accepted >= 2
+
+
+def test_transpose_matches_sorted_pairs():
+    """The blocked counting-sort transpose equals sorting the (face, label)
+    pairs, with marks carried along."""
+    from segment.energy import _transpose
+
+    rng = np.random.default_rng(5)
+    m, L = 5000, 37
+    rows = [np.sort(rng.choice(m, size=rng.integers(0, m), replace=False)) for _ in range(L)]
+    indptr = np.r_[0, np.cumsum([len(r) for r in rows])].astype(np.int64)
+    members = np.concatenate(rows).astype(np.int64)
+    marked = rng.random(len(members)) < 0.3
+    fptr, labs, mk = _transpose(indptr, members, marked, m)
+    lab_of = np.repeat(np.arange(L), np.diff(indptr))
+    order = np.lexsort((lab_of, members))
+    np.testing.assert_array_equal(fptr, np.r_[0, np.cumsum(np.bincount(members, minlength=m))])
+    np.testing.assert_array_equal(labs, lab_of[order])
+    np.testing.assert_array_equal(mk, marked[order])
