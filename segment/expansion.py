@@ -103,6 +103,11 @@ class ExpansionOptions:
         bunny at 400k faces, 2 of 4,996 such coarse moves were accepted, and
         they took 80% of the coarse time; the band refinement at full
         resolution tries them all.
+    heal_rings : int or None
+        Full resolution: a label tried only because it may heal violated
+        edges is offered to the faces of its set within this many face rings
+        of those edges (a local move), instead of its whole set within the
+        band (default None: the whole set).
     """
 
     restarts: int = 4
@@ -117,6 +122,7 @@ class ExpansionOptions:
     screen: bool = True
     heal_limit: int | None = None
     coarse_heal_limit: int | None = 0
+    heal_rings: int | None = None
 
     def resolve(self, problem) -> str:
         """The strategy used on ``problem`` ("flat" or "multilevel")."""
@@ -219,6 +225,7 @@ def greedy_labels(problem: SegmentationProblem, rng: np.random.Generator | None 
 # move to alpha needs only these and each fine face's mark in alpha, which is
 # scattered from alpha's row of the face sets: no label-list search per move.
 _OWN_I, _OWN_J, _CROSS_J, _CROSS_I = 1, 2, 4, 8
+_EMPTY_MASK = np.zeros(0, dtype=np.bool_)
 
 
 @nb.njit(cache=True)
@@ -363,6 +370,47 @@ def _apply_codes(e, switch, lni, lnj, code, amark, fei, fej):
         code[e[t]] = c
 
 
+@nb.njit(cache=True)
+def _local_region(seeds, rings, fe_indptr, fe, ei, ej, amark, movable, labels, alpha, seen):
+    """Faces of alpha's set within ``rings`` dual rings of ``seeds``, walking
+    only through members of alpha (``amark > 0``) that may move (``movable``,
+    empty: all); returns those not labelled alpha yet, increasing."""
+    use_mv = movable.shape[0] > 0
+    queue = np.empty(16, dtype=np.int64)
+    n = 0
+    for f in seeds:
+        if not seen[f] and amark[f] > 0 and (not use_mv or movable[f]):
+            seen[f] = True
+            if n == queue.shape[0]:
+                queue = np.concatenate((queue, np.empty(n, dtype=np.int64)))
+            queue[n] = f
+            n += 1
+    head = 0
+    for _ in range(rings):
+        tail = n
+        while head < tail:
+            f = queue[head]
+            head += 1
+            for q in range(fe_indptr[f], fe_indptr[f + 1]):
+                g = ej[fe[q]] if ei[fe[q]] == f else ei[fe[q]]
+                if seen[g] or amark[g] == 0 or (use_mv and not movable[g]):
+                    continue
+                seen[g] = True
+                if n == queue.shape[0]:
+                    queue = np.concatenate((queue, np.empty(n, dtype=np.int64)))
+                queue[n] = g
+                n += 1
+    out = np.empty(n, dtype=np.int64)
+    k = 0
+    for t in range(n):
+        f = queue[t]
+        seen[f] = False
+        if labels[f] != alpha:
+            out[k] = f
+            k += 1
+    return np.sort(out[:k])
+
+
 class _State:
     """Labeling with per-label counts and per-edge mark codes for O(move)
     energy deltas."""
@@ -373,6 +421,7 @@ class _State:
         self.labels = labels.copy()
         self.node = np.full(problem.m, -1, dtype=np.int64)  # per-move scratch
         self.edge_seen = np.zeros(len(problem.ei), dtype=bool)  # per-move scratch
+        self.seen = np.zeros(problem.m, dtype=bool)  # per-move scratch (local regions)
         self.amark = np.zeros(fine.m, dtype=np.uint8)  # per-move scratch: fine faces' marks in alpha
         self.count = np.bincount(labels, minlength=problem.L)
         self.kargs = problem.edge_kernel_args()  # aligned with the problem's edges
@@ -403,13 +452,17 @@ def _unique_edges(state: _State, e: np.ndarray) -> np.ndarray:
     return out
 
 
-def expansion_move(state: _State, alpha: int, soft: float | None = None, candidates: np.ndarray | None = None) -> bool:
+def expansion_move(state: _State, alpha: int, soft: float | None = None, candidates: np.ndarray | None = None,
+                   seeds: np.ndarray | None = None, rings: int = 0, movable: np.ndarray | None = None) -> bool:
     """Try one alpha-expansion; apply it if it lowers the exact energy.
 
     With ``soft`` set, hard terms cost ``soft`` each instead of infinity
     (the warm-up phases) and acceptance compares that softened energy.
     ``candidates`` (faces of alpha's set) restricts the move to those faces
-    (refinement near seams); default all of alpha's face set.
+    (refinement near seams); default all of alpha's face set. With ``seeds``
+    (fine problems only) the move is local: the faces of alpha's set within
+    ``rings`` rings of the seeds, through faces of the set that are
+    ``movable`` (default all).
 
     Returns
     -------
@@ -418,17 +471,22 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
     """
     p = state.p
     labels = state.labels
-    fa = p.facesets.faces_of(alpha) if candidates is None else candidates
-    movers = fa[labels[fa] != alpha]
-    if len(movers) == 0:
-        return False
-    k = len(movers)
     node = state.node  # scratch, -1 everywhere between moves: no O(m) work per move
-    node[movers] = np.arange(k)
-    e = _unique_edges(state, _gather(p.fe_indptr, p.fe, movers))
     fs = p.fine.facesets
     _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, state.amark, True)
+    movers = np.zeros(0, dtype=np.int64)
     try:
+        if seeds is not None:
+            movers = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, state.amark,
+                                   _EMPTY_MASK if movable is None else movable, labels, alpha, state.seen)
+        else:
+            fa = p.facesets.faces_of(alpha) if candidates is None else candidates
+            movers = fa[labels[fa] != alpha]
+        if len(movers) == 0:
+            return False
+        k = len(movers)
+        node[movers] = np.arange(k)
+        e = _unique_edges(state, _gather(p.fe_indptr, p.fe, movers))
         u0, u1, pi, pj, cap, lni, lnj, h00, c00, h10, c10, h01, c01 = _move_terms(
             e, node, labels, alpha, state.amark, state.code, p.ei, p.ej, *state.kargs,
             float(p.big if soft is None else soft), k)
@@ -569,8 +627,27 @@ def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
             cnt[lb] = 0
 
 
+@dataclass
+class _Screen:
+    """Per-label screen of a sweep: ``worth`` (L,) bool, and for the labels
+    tried only because they may heal violated edges (not in use, no
+    takeover) the faces of those edges as CSR ``seed_indptr (L + 1,)``,
+    ``seed_faces``; ``local`` (L,) bool marks them."""
+
+    worth: np.ndarray
+    local: np.ndarray
+    seed_indptr: np.ndarray
+    seed_faces: np.ndarray
+
+
 def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarray | None,
                  heal_limit: int | None = None, soft: float | None = None) -> np.ndarray:
+    """(L,) bool: labels whose expansion move could be accepted (see :func:`screen_moves`)."""
+    return screen_moves(problem, state, movable, heal_limit, soft).worth
+
+
+def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarray | None,
+                 heal_limit: int | None = None, soft: float | None = None) -> _Screen:
     """(L,) bool: labels whose expansion move could be accepted.
 
     When the label cost exceeds the whole current seam cost, a move to a
@@ -600,14 +677,16 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
     p = problem
     lam = p.options.label_cost
     worth = state.count > 0
+    no_local = np.zeros(p.L, dtype=bool)
     if not lam > state.seam * (1 + 1e-9) + 1e-12:
         worth[:] = True
-        return worth
+        return _Screen(worth, no_local, np.zeros(p.L + 1, dtype=np.int64), np.zeros(0, dtype=np.int64))
     labels = state.labels
     # healing a violated seam edge
     e = np.flatnonzero(labels[p.ei] != labels[p.ej])
     e = e[p.pairwise_hard(e, labels[p.ei[e]], labels[p.ej[e]])]
     heals = np.zeros(p.L, dtype=np.int64)
+    pair_l, pair_f = [], []
     if len(e) and heal_limit != 0:
         f, g = p.ei[e], p.ej[e]
         for side in (0, 1):
@@ -630,6 +709,8 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
                 member &= movable[o]
             ok = heal | member
             heals += np.bincount(alpha[ok], weights=p.hard_weight(ee[ok]), minlength=p.L).astype(np.int64)
+            pair_l += [alpha[ok], alpha[ok]]
+            pair_f += [p.ei[ee[ok]], p.ej[ee[ok]]]
     need = 0.0 if soft is None else (lam - state.seam) / soft * (1 - 1e-9)
     healers = np.flatnonzero((heals > need) & (heals > 0) & ~worth)
     if heal_limit == 0:
@@ -638,9 +719,18 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
         healers = healers[np.argsort(-heals[healers], kind="stable")[:heal_limit]]
     worth[healers] = True
     # taking over a whole piece
+    take = np.zeros(p.L, dtype=bool)
     _takeover_labels(labels, np.ones(p.m, dtype=np.bool_) if movable is None else movable, state.count,
-                     p.face_indptr, p.face_labels, worth)
-    return worth
+                     p.face_indptr, p.face_labels, take)
+    local = worth & ~take & (state.count == 0)
+    worth |= take
+    if pair_l:
+        pl, pf = np.concatenate(pair_l), np.concatenate(pair_f)
+        keep = local[pl]
+        indptr, faces = group_by_key(p.L, pl[keep], pf[keep])
+    else:
+        indptr, faces = np.zeros(p.L + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    return _Screen(worth, local, indptr, faces)
 
 
 def run_expansion(
@@ -653,6 +743,7 @@ def run_expansion(
     band_rings: int | None = None,
     screen: bool = True,
     heal_limit: int | None = None,
+    heal_rings: int | None = None,
 ) -> RunResult:
     """One alpha-expansion run from ``labels0`` with random label orders per sweep.
 
@@ -661,9 +752,13 @@ def run_expansion(
 
     Moves that cannot be accepted are not built (:func:`worth_trying`): with
     a label cost above the whole seam cost, a label not in use pays off only
-    by healing a violated edge or by taking over a whole piece.
+    by healing a violated edge or by taking over a whole piece. With
+    ``heal_rings`` set (fine problems), such a healing move is local: it only
+    offers alpha to the faces of its set within that many rings of the
+    violated edges it may heal.
     """
     state = _State(problem, labels0)
+    local = screen and heal_rings is not None and problem.fine is problem
     history = [state.key()]
     accepted = 0
     sweeps = 0
@@ -695,12 +790,16 @@ def run_expansion(
             if band_rings is not None:
                 movable = seam_band(problem, state.labels, band_rings)
                 cand = _band_candidates(problem, movable)
-            worth = worth_trying(problem, state, movable, heal_limit, soft) if screen else np.ones(problem.L, dtype=bool)
+            scr = screen_moves(problem, state, movable, heal_limit, soft) if screen else None
+            worth = scr.worth if screen else np.ones(problem.L, dtype=bool)
             for t, alpha in enumerate(order):
                 if not worth[alpha]:
                     skipped += 1
                     continue
-                if cand is not None:
+                if local and scr.local[alpha]:
+                    seeds = scr.seed_faces[scr.seed_indptr[alpha] : scr.seed_indptr[alpha + 1]]
+                    moved = expansion_move(state, int(alpha), soft, seeds=seeds, rings=heal_rings, movable=movable)
+                elif cand is not None:
                     faces = cand[1][cand[0][alpha] : cand[0][alpha + 1]]
                     if len(faces) == 0:
                         continue
@@ -711,7 +810,8 @@ def run_expansion(
                     accepted += 1
                     changed = True
                     if screen:
-                        worth = worth_trying(problem, state, movable, heal_limit, soft)
+                        scr = screen_moves(problem, state, movable, heal_limit, soft)
+                        worth = scr.worth
                     if soft is None:
                         history.append(state.key())
                 if progress is not None and t % 64 == 0:
@@ -771,12 +871,13 @@ def multilevel_run(
     labels0 = seed_no_seam(problem, labels0)
     span = 0.4 if options.polish_sweeps == 0 else 0.25
     rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 0.6 + span), restart,
-                       band_rings=options.band_rings, screen=options.screen, heal_limit=options.heal_limit)
+                       band_rings=options.band_rings, screen=options.screen, heal_limit=options.heal_limit,
+                       heal_rings=options.heal_rings)
     hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     if options.polish_sweeps:
         # full-resolution sweeps without the band: moves that need a seam to travel further
         rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(0.85, 1.0), restart,
-                           screen=options.screen, heal_limit=options.heal_limit)
+                           screen=options.screen, heal_limit=options.heal_limit, heal_rings=options.heal_rings)
         hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, restart)
 
@@ -787,7 +888,8 @@ def _one_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
         return multilevel_run(problem, options, rng, r, progress, labels0)
     init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
     init = seed_no_seam(problem, init)
-    return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r, screen=options.screen, heal_limit=options.heal_limit)
+    return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r, screen=options.screen,
+                         heal_limit=options.heal_limit, heal_rings=options.heal_rings)
 
 
 def _restart_job(args):
