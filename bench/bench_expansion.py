@@ -4,8 +4,10 @@
 Prints per mesh: time, energy (hard violations, finite part), pieces, and the
 multilevel/flat ratio of the finite energy. ``--big N`` adds a multilevel-only
 run on the bunny Loop-subdivided and decimated to about N faces (flat does not fit in minutes).
+``--big N --coarse-only`` times just the stages up to the coarse level there (problem
+build, clustering, coarse expansion with and without new-label healing moves).
 
-Usage: python bench/bench_expansion.py [--directions 100] [--restarts 2] [--big 400000 --big-directions 600]
+Usage: python bench/bench_expansion.py [--directions 100] [--restarts 2] [--big 400000 --big-directions 600 [--coarse-only]]
 """
 
 from __future__ import annotations
@@ -46,6 +48,33 @@ def run(V, F, directions, restarts, strategies):
     return out
 
 
+def coarse_stages(V, F, directions, seed=1):
+    """Seconds per stage up to the coarse level, one restart's coarse run with
+    the default coarse_heal_limit (0) and with every healing move (None)."""
+    import numpy as np
+
+    from segment.coarse import CoarseProblem, cluster_faces
+    from segment.expansion import greedy_labels, run_expansion
+
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=directions)))
+    out = {"faces": len(F), "labels": int(fs.n_labels)}
+    t = time.perf_counter()
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    out["problem_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    c = CoarseProblem(p, cluster_faces(p, ExpansionOptions().cluster_size))
+    out["clusters"], out["cluster_s"] = int(c.m), time.perf_counter() - t
+    init = greedy_labels(c)
+    for limit in (0, None):
+        t = time.perf_counter()
+        r = run_expansion(c, init, np.random.default_rng(seed), ExpansionOptions().max_sweeps, heal_limit=limit)
+        e = r.energy
+        out[f"coarse_heal_limit_{limit}"] = {"seconds": time.perf_counter() - t, "sweeps": r.sweeps,
+                                             "hard_violations": e.hard_violations, "finite_energy": e.seam + e.label_cost}
+        print(json.dumps(out), flush=True)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--directions", type=int, default=100)
@@ -53,8 +82,15 @@ def main():
     ap.add_argument("--meshes", nargs="*", default=["spot.obj", "stanford-bunny.obj"])
     ap.add_argument("--big", type=int, default=0)
     ap.add_argument("--big-directions", type=int, default=600)
+    ap.add_argument("--coarse-only", action="store_true")
     a = ap.parse_args()
     res = {}
+    if a.big and a.coarse_only:
+        from bench_facesets import bunny_mesh
+
+        V, F = bunny_mesh(a.big)
+        print(json.dumps({"bunny_big_coarse": coarse_stages(V, F, a.big_directions)}, indent=1))
+        return
     for name in a.meshes:
         m = load_mesh(os.path.join(HERE, "..", "tests", "data", name))
         res[name] = run(m.V_unit, m.F, a.directions, a.restarts, ["multilevel", "flat"])
