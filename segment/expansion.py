@@ -25,6 +25,17 @@ Every candidate move is checked against the exact energy, compared
 lexicographically as (hard violations, finite energy); a move that would
 raise it is rejected, so the energy never rises between accepted moves.
 
+A move's terms come from one compiled pass over its edges that reads, per
+edge, four cached mark bits of the current labeling (is each face marked in
+each end's label) and each fine face's mark in alpha, scattered from alpha's
+row of the face sets; accepted moves update the bits from the same scatter.
+No per-face label list is searched during the moves.
+
+Most moves to labels not in use are screened out exactly before they are
+built (:func:`screen_moves`): with the label cost above the whole seam cost
+such a move can only be accepted by healing violated edges worth more than a
+label (a softened phase) or any (exact phase), or by taking over a piece.
+
 A start with violated hard terms (a greedy cover rarely is feasible) is
 first improved in warm-up phases where the hard terms cost a finite amount
 that grows tenfold per phase, up to ten label costs (notes: "run the first sweep with the hard

@@ -276,3 +276,38 @@ def test_transpose_matches_sorted_pairs():
     np.testing.assert_array_equal(fptr, np.r_[0, np.cumsum(np.bincount(members, minlength=m))])
     np.testing.assert_array_equal(labs, lab_of[order])
     np.testing.assert_array_equal(mk, marked[order])
+
+
+def test_local_region_is_rings_within_the_set():
+    """A local healing move offers alpha to exactly the faces of alpha's set
+    within k dual rings of the seeds, walking only through the set (checked
+    against ring growth with scipy on the set's induced graph), minus those
+    already labelled alpha."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    from app.meshio import load_mesh
+    from segment.expansion import _local_region, _scatter_alpha, _State
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=20)), rng=np.random.default_rng(0))
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    st = _State(p, greedy_labels(p))
+    alpha = int(np.argmax(np.diff(fs.members_indptr)))
+    members = fs.faces_of(alpha)
+    rng = np.random.default_rng(4)
+    seeds = rng.choice(members, size=3, replace=False)
+    _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, st.amark, True)
+    inset = np.zeros(p.m, dtype=bool)
+    inset[members] = True
+    keep = inset[p.ei] & inset[p.ej]
+    A = sp.coo_matrix((np.ones(keep.sum()), (p.ei[keep], p.ej[keep])), shape=(p.m, p.m)).tocsr()
+    hops = dijkstra(A, directed=False, unweighted=True, indices=seeds).min(axis=0)
+    for rings in (0, 3, 10):
+        got = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, st.amark, np.zeros(0, dtype=bool),
+                            st.labels, alpha, st.seen)
+        want = np.flatnonzero((hops <= rings) & (st.labels != alpha))
+        np.testing.assert_array_equal(got, want)
+        assert not st.seen.any()
+    assert len(want) > 20
