@@ -433,6 +433,12 @@ class _State:
         self.node = np.full(problem.m, -1, dtype=np.int64)  # per-move scratch
         self.edge_seen = np.zeros(len(problem.ei), dtype=bool)  # per-move scratch
         self.seen = np.zeros(problem.m, dtype=bool)  # per-move scratch (local regions)
+        # rejected-move memo: a move whose movers, their neighbourhood's labels,
+        # the counts of the labels involved and the phase are all unchanged
+        # since it was rejected gives the same cut and is rejected again
+        self.version = 0  # accepted moves so far
+        self.changed_at = np.zeros(problem.m, dtype=np.int64)  # version that last changed each face
+        self.rejected: dict[int, tuple] = {}
         self.amark = np.zeros(fine.m, dtype=np.uint8)  # per-move scratch: fine faces' marks in alpha
         self.count = np.bincount(labels, minlength=problem.L)
         self.kargs = problem.edge_kernel_args()  # aligned with the problem's edges
@@ -461,6 +467,19 @@ def _unique_edges(state: _State, e: np.ndarray) -> np.ndarray:
     out = np.flatnonzero(seen)
     seen[out] = False
     return out
+
+
+def _memo_key(state: _State, alpha: int, soft: float | None, movers: np.ndarray, mlab: np.ndarray) -> tuple:
+    """What a move's outcome depends on besides its neighbourhood's labels:
+    the phase, the movers (a 128-bit digest) and the counts of the labels
+    that could vanish or appear."""
+    import hashlib
+
+    present = np.unique(mlab)
+    h = hashlib.blake2b(movers.tobytes(), digest_size=16)
+    h.update(present.tobytes())
+    h.update(state.count[present].tobytes())
+    return (soft, len(movers), h.digest(), bool(state.count[alpha] > 0))
 
 
 def expansion_move(state: _State, alpha: int, soft: float | None = None, candidates: np.ndarray | None = None,
@@ -498,6 +517,12 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         k = len(movers)
         node[movers] = np.arange(k)
         e = _unique_edges(state, _gather(p.fe_indptr, p.fe, movers))
+        mlab = labels[movers]
+        memo = _memo_key(state, alpha, soft, movers, mlab)
+        last = state.rejected.get(alpha)
+        if last is not None and last[0] == memo and len(e) and max(
+                state.changed_at[p.ei[e]].max(), state.changed_at[p.ej[e]].max()) <= last[1]:
+            return False
         u0, u1, pi, pj, cap, lni, lnj, h00, c00, h10, c10, h01, c01 = _move_terms(
             e, node, labels, alpha, state.amark, state.code, p.ei, p.ej, *state.kargs,
             float(p.big if soft is None else soft), k)
@@ -508,7 +533,6 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
             g.add_edges(pi, pj, cap, np.zeros_like(cap))
         # label costs of labels that may vanish
         lam = p.options.label_cost
-        mlab = labels[movers]
         if lam > 0:
             mcount = np.bincount(mlab, minlength=p.L)
             vanish = np.flatnonzero((mcount == state.count) & (state.count > 0))
@@ -525,6 +549,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         g.maxflow()
         switch = g.get_grid_segments(np.arange(k))
         if not switch.any():
+            state.rejected[alpha] = (memo, state.version)
             return False
         # exact energy change on the move's edges (every edge of a switching face is one)
         dh, ds = _move_delta(switch, lni, lnj, h00, c00, h10, c10, h01, c01)
@@ -543,10 +568,14 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         if better:
             _apply_codes(e, switch, lni, lnj, state.code, state.amark, state.kargs[0], state.kargs[1])
             labels[movers[switch]] = alpha
+            state.version += 1
+            state.changed_at[movers[switch]] = state.version
             state.count = count1
             state.hard = new_key[0]
             state.seam = state.seam + ds
+            state.rejected.pop(alpha, None)
             return True
+        state.rejected[alpha] = (memo, state.version)
         return False
     finally:
         node[movers] = -1

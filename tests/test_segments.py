@@ -311,3 +311,33 @@ def test_local_region_is_rings_within_the_set():
         np.testing.assert_array_equal(got, want)
         assert not st.seen.any()
     assert len(want) > 20
+
+
+def test_rejected_move_memo_changes_nothing(monkeypatch):
+    """Skipping a move whose movers, neighbourhood labels, label counts and
+    phase are unchanged since it was rejected gives bit for bit the result
+    of building it again (flat, spot with violations, soft and exact phases)."""
+    import segment.expansion as ex
+    from app.meshio import load_mesh
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(3))
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    init = greedy_labels(p)
+    repeats = []
+    orig = ex._memo_key
+
+    def counting(state, alpha, soft, movers, mlab):
+        key = orig(state, alpha, soft, movers, mlab)
+        last = state.rejected.get(alpha)
+        repeats.append(last is not None and last[0] == key)
+        return key
+
+    monkeypatch.setattr(ex, "_memo_key", counting)
+    a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
+    monkeypatch.setattr(ex, "_memo_key", lambda *args: object())  # never equal: every move is built
+    b = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    assert a.history == b.history
+    assert sum(repeats) > 10  # moves came back with an unchanged key
