@@ -314,6 +314,17 @@ class SegmentationProblem:
         self.fine = self
         self.fine_e = np.arange(len(self.ei), dtype=np.int64)
 
+    def with_options(self, **changes) -> SegmentationProblem:
+        """The same problem with some :class:`EnergyOptions` changed (a shallow
+        copy sharing every array; the options only select kernel modes)."""
+        import copy
+        import dataclasses
+
+        q = copy.copy(self)
+        q.options = dataclasses.replace(self.options, **changes)
+        q.fine = q
+        return q
+
     def edge_kernel_args(self) -> tuple:
         """Fine-level arrays of the pairwise term, as the compiled kernels take them:
         ``(ei, ej, ti, tj, D, shell code, eps, no_seam, edge_weight, length,

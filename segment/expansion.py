@@ -119,6 +119,15 @@ class ExpansionOptions:
         edges is offered to the faces of its set within this many face rings
         of those edges (a local move), instead of its whole set within the
         band (default None: the whole set).
+    coarse_shell : {"mill", "same"}
+        Shell constraint of the coarse level. "mill" (default) drops Eq. 4
+        there and keeps the marks: the fine edges along cluster boundaries
+        zigzag, so their outward tangents fail Eq. 4 for almost any pair of
+        directions, and a coarse level that counts those violations settles
+        for fewer labels with hundreds of them, which the refinement cannot
+        undo (bunny, 60k faces, 600 directions, restarts 1 and 3: 65 and 70
+        violations after refinement with "same", 63 and 17 with "mill").
+        The refinement always uses the problem's own constraint.
     """
 
     restarts: int = 4
@@ -134,6 +143,7 @@ class ExpansionOptions:
     heal_limit: int | None = None
     coarse_heal_limit: int | None = 0
     heal_rings: int | None = None
+    coarse_shell: Literal["same", "mill"] = "mill"
 
     def resolve(self, problem) -> str:
         """The strategy used on ``problem`` ("flat" or "multilevel")."""
@@ -886,9 +896,11 @@ def multilevel_run(
     finds the ideal decompositions of simple shapes (two hemispheres of a
     sphere) that clusters straddling their boundary cannot express, the
     coarse level explores globally at a fraction of the cost. The coarse
-    energies are exact fine energies (see :mod:`segment.coarse`), so the
-    concatenated history is monotone like a flat run's. With ``labels0`` (a
-    previous labeling) refinement starts from it.
+    energies are exact fine energies (see :mod:`segment.coarse`) of the
+    coarse level's constraint (``coarse_shell``); when that is the problem's
+    own, the concatenated history is monotone like a flat run's, otherwise
+    the history starts with the refinement. With ``labels0`` (a previous
+    labeling) refinement starts from it.
     """
     from segment.coarse import CoarseProblem, cluster_faces
 
@@ -902,12 +914,16 @@ def multilevel_run(
     if labels0 is None and restart % 2 == 0:
         labels0 = greedy_labels(problem, rng if restart > 0 else None, jitter)
     elif labels0 is None:
-        coarse = CoarseProblem(problem, cluster_faces(problem, options.cluster_size))
+        relax = options.coarse_shell == "mill" and problem.options.shell in ("mold", "c3")
+        base = problem.with_options(shell="mill") if relax else problem
+        coarse = CoarseProblem(base, cluster_faces(problem, options.cluster_size))
         init_c = greedy_labels(coarse, rng if restart > 0 else None, jitter)
         rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart, screen=options.screen,
                            heal_limit=options.coarse_heal_limit)
         labels0 = coarse.expand(rc.labels)
-        hist, sweeps, accepted = list(rc.history), rc.sweeps, rc.accepted
+        # a relaxed coarse energy is not the problem's: only the refinement's history counts then
+        hist = [] if relax else list(rc.history)
+        sweeps, accepted = rc.sweeps, rc.accepted
     labels0 = seed_no_seam(problem, labels0)
     span = 0.4 if options.polish_sweeps == 0 else 0.25
     rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 0.6 + span), restart,
