@@ -216,9 +216,6 @@ class CoarseProblem:
     def pairwise_hard(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return self.fine.pairwise_hard(self.fine_e[e], a, b)
 
-    def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray, hard_cost: float | None = None) -> np.ndarray:
-        return self.fine.pairwise(self.fine_e[e], a, b, hard_cost)
-
     def seam_cost(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return self.fine.seam_cost(self.fine_e[e], a, b)
 

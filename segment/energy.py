@@ -54,7 +54,6 @@ from segment.geometry import (
     FaceGraph,
     edge_lengths,
     face_normals_areas,
-    group_by_key,
     incidence_csr,
 )
 
@@ -170,29 +169,6 @@ def _hard_term(ed, la, lb, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps):
 def _pairwise_hard(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps, out):
     for k in range(len(e)):
         out[k] = a[k] != b[k] and _hard_term(e[k], a[k], b[k], ei, ej, ti, tj, D, indptr, labs, marked, shell, eps)
-
-
-@nb.njit(cache=True)
-def _pairwise_full(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps, no_seam, edge_weight, length,
-                   edge_vec, print_mode, inf_cost, user_priority, out):
-    """E_ij(a, b) in one pass (see :meth:`SegmentationProblem.pairwise`);
-    ``no_seam`` / ``edge_weight`` are empty when unused."""
-    use_ns = no_seam.shape[0] > 0
-    for k in range(len(e)):
-        la, lb = a[k], b[k]
-        if la == lb:
-            out[k] = 0.0
-            continue
-        ed = e[k]
-        i, j = ei[ed], ej[ed]
-        touches = use_ns and (no_seam[i] or no_seam[j])
-        hard = touches or (
-            not print_mode and _hard_term(ed, la, lb, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps)
-        )
-        if hard:
-            out[k] = inf_cost * (user_priority if touches else 1)
-            continue
-        out[k] = _finite_cost(ed, la, lb, length, edge_vec, D, edge_weight, print_mode)
 
 
 @dataclass(frozen=True)
@@ -412,26 +388,6 @@ class SegmentationProblem:
         hard = self.pairwise_hard(e, labels[self.ei[e]], labels[self.ej[e]])
         member, _ = self.lookup(np.arange(self.m), labels)
         return int(self.hard_weight(e[hard]).sum() + (~member).sum())
-
-    def pairwise(self, e: np.ndarray, a: np.ndarray, b: np.ndarray, hard_cost: float | None = None) -> np.ndarray:
-        """E_ij(a, b) for dual edges e, with ``big`` (or ``hard_cost`` when
-        softening) times :meth:`hard_weight` standing in for infinity.
-
-        Returns
-        -------
-        (k,) float64
-        """
-        out = np.empty(len(e))
-        _pairwise_full(
-            np.ascontiguousarray(e, dtype=np.int64), np.ascontiguousarray(a, dtype=np.int64),
-            np.ascontiguousarray(b, dtype=np.int64), self.ei, self.ej, self.ti, self.tj, self.D,
-            self.face_indptr, self.face_labels, self.face_label_marked, _SHELL_CODE[self.options.shell],
-            TOL.front_dot, _EMPTY_BOOL if self.no_seam is None else self.no_seam,
-            _EMPTY_F64 if self.edge_weight is None else self.edge_weight, self.length, self.edge_vec,
-            self.options.shell == "print", float(self.big if hard_cost is None else hard_cost),
-            float(USER_PRIORITY), out,
-        )
-        return out
 
     def energy(self, labels: np.ndarray) -> Energy:
         """Energy of a full labeling, recomputed from scratch.

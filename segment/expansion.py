@@ -46,6 +46,7 @@ after every accepted exact move.
 
 from __future__ import annotations
 
+import hashlib
 import multiprocessing as mp
 import os
 from collections.abc import Callable
@@ -483,8 +484,6 @@ def _memo_key(state: _State, alpha: int, soft: float | None, movers: np.ndarray,
     """What a move's outcome depends on besides its neighbourhood's labels:
     the phase, the movers (a 128-bit digest) and the counts of the labels
     that could vanish or appear."""
-    import hashlib
-
     present = np.unique(mlab)
     h = hashlib.blake2b(movers.tobytes(), digest_size=16)
     h.update(present.tobytes())
