@@ -696,7 +696,7 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
 
 
 def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarray | None,
-                 heal_limit: int | None = None, soft: float | None = None) -> _Screen:
+                 heal_limit: int | None = None, soft: float | None = None, seeds: bool = False) -> _Screen:
     """(L,) bool: labels whose expansion move could be accepted.
 
     When the label cost exceeds the whole current seam cost, a move to a
@@ -722,6 +722,9 @@ def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarra
         the energy after the move is at least lambda - seam - soft x (the
         weighted violated edges it could heal) above the current one, so
         labels that could heal too few are skipped too.
+    seeds : bool
+        Also list the faces of the edges each local (healing-only) label may
+        heal, for local moves (default False: the CSR is empty).
     """
     p = problem
     lam = p.options.label_cost
@@ -758,8 +761,9 @@ def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarra
                 member &= movable[o]
             ok = heal | member
             heals += np.bincount(alpha[ok], weights=p.hard_weight(ee[ok]), minlength=p.L).astype(np.int64)
-            pair_l += [alpha[ok], alpha[ok]]
-            pair_f += [p.ei[ee[ok]], p.ej[ee[ok]]]
+            if seeds:
+                pair_l += [alpha[ok], alpha[ok]]
+                pair_f += [p.ei[ee[ok]], p.ej[ee[ok]]]
     need = 0.0 if soft is None else (lam - state.seam) / soft * (1 - 1e-9)
     healers = np.flatnonzero((heals > need) & (heals > 0) & ~worth)
     if heal_limit == 0:
@@ -839,7 +843,7 @@ def run_expansion(
             if band_rings is not None:
                 movable = seam_band(problem, state.labels, band_rings)
                 cand = _band_candidates(problem, movable)
-            scr = screen_moves(problem, state, movable, heal_limit, soft) if screen else None
+            scr = screen_moves(problem, state, movable, heal_limit, soft, local) if screen else None
             worth = scr.worth if screen else np.ones(problem.L, dtype=bool)
             for t, alpha in enumerate(order):
                 if not worth[alpha]:
@@ -859,7 +863,7 @@ def run_expansion(
                     accepted += 1
                     changed = True
                     if screen:
-                        scr = screen_moves(problem, state, movable, heal_limit, soft)
+                        scr = screen_moves(problem, state, movable, heal_limit, soft, local)
                         worth = scr.worth
                     if soft is None:
                         history.append(state.key())

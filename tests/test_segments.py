@@ -325,19 +325,18 @@ def test_rejected_move_memo_changes_nothing(monkeypatch):
     fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(3))
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
     init = greedy_labels(p)
-    repeats = []
-    orig = ex._memo_key
+    built = []
+    terms = ex._move_terms
 
-    def counting(state, alpha, soft, movers, mlab):
-        key = orig(state, alpha, soft, movers, mlab)
-        last = state.rejected.get(alpha)
-        repeats.append(last is not None and last[0] == key)
-        return key
+    def counting(*args):
+        built.append(1)
+        return terms(*args)
 
-    monkeypatch.setattr(ex, "_memo_key", counting)
+    monkeypatch.setattr(ex, "_move_terms", counting)
     a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
+    n_memo = len(built)
     monkeypatch.setattr(ex, "_memo_key", lambda *args: object())  # never equal: every move is built
     b = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
     np.testing.assert_array_equal(a.labels, b.labels)
     assert a.history == b.history
-    assert sum(repeats) > 10  # moves came back with an unchanged key
+    assert n_memo < len(built) - n_memo  # the memo skipped building some moves
