@@ -144,6 +144,7 @@ class ExpansionOptions:
     heal_limit: int | None = None
     coarse_heal_limit: int | None = 0
     heal_rings: int | None = None
+    heal_per_site: int | None = None
     coarse_shell: Literal["same", "mill"] = "mill"
 
     def resolve(self, problem) -> str:
@@ -282,6 +283,32 @@ def _term(ed, la, lb, marks, touches, w, shell_args):
     return 0, _finite_cost(ed, la, lb, length, edge_vec, D, edge_weight, print_mode)
 
 
+@nb.njit(cache=True, inline="always")
+def _split_pair(E00, E01, E10):
+    """Graph form of a submodular pair term with E11 = 0 (E00 <= E01 + E10).
+
+    E(x_i, x_j) = E00 + a x_i + b x_j + p (1 - x_i) x_j + q x_i (1 - x_j)
+    with a + b = -E00 and p, q >= 0 (p: edge i -> j, q: edge j -> i). E00
+    is split evenly between the ends where it can be, so a pair that is hard
+    to cut either way (E00 = 0, E01 = E10 = h) gets no unaries at all. The
+    textbook split a = E10 - E00, b = -E10, q = 0 puts +h and -h on the
+    ends, flow the cut must route: with most pairs hard that made BK about
+    fifty times slower in the soft phases.
+
+    Returns
+    -------
+    a, b, p, q : float
+    """
+    half = 0.5 * E00
+    if E01 >= half and E10 >= half:
+        a, b = -half, -half
+    elif E01 < half:
+        a, b = -E01, E01 - E00
+    else:
+        a, b = E10 - E00, -E10
+    return a, b, E01 - E00 - b, E10 - E00 - a
+
+
 @nb.njit(cache=True)
 def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D, shell, eps, no_seam,
                 edge_weight, length, edge_vec, print_mode, user_priority, hard_cost, k):
@@ -291,7 +318,8 @@ def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D
     E00 = V(a, b), E10 = V(alpha, b) (i switches), E01 = V(a, alpha) (j
     switches), as (hard weight, finite cost). Graph costs put ``hard_cost``
     times the weight for hard terms. Returns unaries u0, u1 (k,), the pair
-    edges (pi, pj, cap) between movers (truncated where non-submodular), the
+    edges (pi, pj, cap i->j, rcap j->i) between movers (truncated where
+    non-submodular, E00 split evenly between the ends where it can be), the
     local node ids of each edge's ends (-1: fixed) and the exact terms.
     """
     n = e.shape[0]
@@ -310,6 +338,7 @@ def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D
     pi = np.empty(n, dtype=np.int64)
     pj = np.empty(n, dtype=np.int64)
     cap = np.empty(n)
+    rcap = np.empty(n)
     npair = 0
     for t in range(n):
         ed = e[t]
@@ -341,9 +370,10 @@ def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D
                     E01 += excess
                 else:
                     E10 += excess
-            u1[ni] += E10 - E00
-            u1[nj] -= E10
-            pi[npair], pj[npair], cap[npair] = ni, nj, E01 + E10 - E00
+            a, b, pc, qc = _split_pair(E00, E01, E10)
+            u1[ni] += a
+            u1[nj] += b
+            pi[npair], pj[npair], cap[npair], rcap[npair] = ni, nj, pc, qc
             npair += 1
         elif ni >= 0:
             u0[ni] += E00
@@ -351,7 +381,7 @@ def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D
         else:
             u0[nj] += E00
             u1[nj] += E01
-    return u0, u1, pi[:npair], pj[:npair], cap[:npair], lni, lnj, h00, c00, h10, c10, h01, c01
+    return u0, u1, pi[:npair], pj[:npair], cap[:npair], rcap[:npair], lni, lnj, h00, c00, h10, c10, h01, c01
 
 
 @nb.njit(cache=True)
@@ -532,14 +562,14 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         if last is not None and last[0] == memo and len(e) and max(
                 state.changed_at[p.ei[e]].max(), state.changed_at[p.ej[e]].max()) <= last[1]:
             return False
-        u0, u1, pi, pj, cap, lni, lnj, h00, c00, h10, c10, h01, c01 = _move_terms(
+        u0, u1, pi, pj, cap, rcap, lni, lnj, h00, c00, h10, c10, h01, c01 = _move_terms(
             e, node, labels, alpha, state.amark, state.code, p.ei, p.ej, *state.kargs,
             float(p.big if soft is None else soft), k)
         node[movers] = -1
         g = maxflow.Graph[float](k + 16, len(pi) + k)
         g.add_nodes(k)
         if len(pi):
-            g.add_edges(pi, pj, cap, np.zeros_like(cap))
+            g.add_edges(pi, pj, np.maximum(cap, 0.0), np.maximum(rcap, 0.0))
         # label costs of labels that may vanish
         lam = p.options.label_cost
         if lam > 0:
@@ -696,7 +726,8 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
 
 
 def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarray | None,
-                 heal_limit: int | None = None, soft: float | None = None, seeds: bool = False) -> _Screen:
+                 heal_limit: int | None = None, soft: float | None = None, seeds: bool = False,
+                 per_site: int | None = None) -> _Screen:
     """(L,) bool: labels whose expansion move could be accepted.
 
     When the label cost exceeds the whole current seam cost, a move to a
@@ -725,6 +756,12 @@ def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarra
     seeds : bool
         Also list the faces of the edges each local (healing-only) label may
         heal, for local moves (default False: the CSR is empty).
+    per_site : int, optional
+        Group the violated edges into sites (connected within two face
+        rings) and keep, per site, only the ``per_site`` healers that could
+        heal the most of its edges (a heuristic, applied after
+        ``heal_limit``); the seeds of a label are then the edges of the sites
+        that picked it.
     """
     p = problem
     lam = p.options.label_cost
@@ -738,7 +775,7 @@ def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarra
     e = np.flatnonzero(labels[p.ei] != labels[p.ej])
     e = e[p.pairwise_hard(e, labels[p.ei[e]], labels[p.ej[e]])]
     heals = np.zeros(p.L, dtype=np.int64)
-    pair_l, pair_f = [], []
+    pair_l, pair_e, pair_w = [], [], []
     if len(e) and heal_limit != 0:
         f, g = p.ei[e], p.ej[e]
         for side in (0, 1):
@@ -760,16 +797,23 @@ def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarra
             if movable is not None:
                 member &= movable[o]
             ok = heal | member
-            heals += np.bincount(alpha[ok], weights=p.hard_weight(ee[ok]), minlength=p.L).astype(np.int64)
-            if seeds:
-                pair_l += [alpha[ok], alpha[ok]]
-                pair_f += [p.ei[ee[ok]], p.ej[ee[ok]]]
+            w = p.hard_weight(ee[ok])
+            heals += np.bincount(alpha[ok], weights=w, minlength=p.L).astype(np.int64)
+            if seeds or per_site is not None:
+                pair_l.append(alpha[ok])
+                pair_e.append(ee[ok])
+                pair_w.append(w)
     need = 0.0 if soft is None else (lam - state.seam) / soft * (1 - 1e-9)
     healers = np.flatnonzero((heals > need) & (heals > 0) & ~worth)
     if heal_limit == 0:
         healers = healers[:0]
     elif heal_limit is not None and len(healers) > heal_limit:
         healers = healers[np.argsort(-heals[healers], kind="stable")[:heal_limit]]
+    site_pick = None
+    if per_site is not None and len(healers) and pair_l:
+        site_pick = _per_site_healers(p, e, np.concatenate(pair_l), np.concatenate(pair_e),
+                                      np.concatenate(pair_w), healers, per_site)
+        healers = np.unique(site_pick[0])
     worth[healers] = True
     # taking over a whole piece
     take = np.zeros(p.L, dtype=bool)
@@ -777,13 +821,71 @@ def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarra
                      p.face_indptr, p.face_labels, take)
     local = worth & ~take & (state.count == 0)
     worth |= take
-    if pair_l:
-        pl, pf = np.concatenate(pair_l), np.concatenate(pair_f)
+    if seeds and pair_l:
+        if site_pick is not None:  # seeds: the healed edges of the sites that picked the label
+            pl, pe = site_pick
+        else:
+            pl, pe = np.concatenate(pair_l), np.concatenate(pair_e)
         keep = local[pl]
-        indptr, faces = group_by_key(p.L, pl[keep], pf[keep])
+        pl, pe = pl[keep], pe[keep]
+        indptr, faces = group_by_key(p.L, np.concatenate((pl, pl)), np.concatenate((p.ei[pe], p.ej[pe])))
     else:
         indptr, faces = np.zeros(p.L + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
     return _Screen(worth, local, indptr, faces)
+
+
+def violation_sites(problem: SegmentationProblem, e: np.ndarray, rings: int = 2) -> np.ndarray:
+    """Site id per violated edge: edges whose faces lie within ``rings``
+    dual rings of each other share one.
+
+    Parameters
+    ----------
+    problem : SegmentationProblem
+    e : (k,) int64
+        Edge ids (violated seam edges).
+    rings : int
+        Growth of the edges' faces before taking connected components.
+
+    Returns
+    -------
+    (k,) int64
+        Site of each edge, 0 .. n_sites - 1.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    p = problem
+    mask = np.zeros(p.m, dtype=bool)
+    mask[p.ei[e]] = True
+    mask[p.ej[e]] = True
+    mask = _grow_band(p, mask, rings)
+    inside = np.flatnonzero(mask[p.ei] & mask[p.ej])
+    g = coo_matrix((np.ones(len(inside)), (p.ei[inside], p.ej[inside])), shape=(p.m, p.m))
+    _, comp = connected_components(g, directed=False)
+    _, site = np.unique(comp[p.ei[e]], return_inverse=True)
+    return site.astype(np.int64)
+
+
+def _per_site_healers(p, e, pl, pe, pw, healers, k):
+    """(labels, edges) of the healing pairs whose (site, label) is among the
+    site's ``k`` best healers (most weighted heals; ties: lower label)."""
+    site_of = np.zeros(len(p.ei), dtype=np.int64)
+    site_of[e] = violation_sites(p, e)
+    cand = np.zeros(p.L, dtype=bool)
+    cand[healers] = True
+    keep = cand[pl]
+    pl, pe, pw = pl[keep], pe[keep], pw[keep]
+    key = site_of[pe] * p.L + pl
+    uk, inv = np.unique(key, return_inverse=True)
+    score = np.bincount(inv, weights=pw)
+    site, lab = uk // p.L, uk % p.L
+    order = np.lexsort((lab, -score, site))
+    rank = np.empty(len(uk), dtype=np.int64)
+    first = np.r_[0, np.flatnonzero(np.diff(site[order])) + 1]
+    run = np.repeat(first, np.diff(np.r_[first, len(uk)]))
+    rank[order] = np.arange(len(uk)) - run
+    chosen = rank[inv] < k
+    return pl[chosen], pe[chosen]
 
 
 def run_expansion(
@@ -797,6 +899,8 @@ def run_expansion(
     screen: bool = True,
     heal_limit: int | None = None,
     heal_rings: int | None = None,
+    heal_per_site: int | None = None,
+    warmup_start: float = 0.01,
 ) -> RunResult:
     """One alpha-expansion run from ``labels0`` with random label orders per sweep.
 
@@ -818,7 +922,7 @@ def run_expansion(
     skipped = 0
     # Warm-up: while hard terms are violated, sweep with them softened to a
     # finite cost that grows tenfold per phase; then the exact energy.
-    base = max(0.01 * problem.options.label_cost, 10.0 * float(np.median(problem.length)))
+    base = max(warmup_start * problem.options.label_cost, 10.0 * float(np.median(problem.length)))
     # the last soft phase makes a violation dearer than a label, so the exact
     # phase does not start from a labeling that saved labels by breaking seams
     top = max(1000 * base, 10 * problem.options.label_cost)
@@ -843,7 +947,7 @@ def run_expansion(
             if band_rings is not None:
                 movable = seam_band(problem, state.labels, band_rings)
                 cand = _band_candidates(problem, movable)
-            scr = screen_moves(problem, state, movable, heal_limit, soft, local) if screen else None
+            scr = screen_moves(problem, state, movable, heal_limit, soft, local, heal_per_site) if screen else None
             worth = scr.worth if screen else np.ones(problem.L, dtype=bool)
             for t, alpha in enumerate(order):
                 if not worth[alpha]:
@@ -863,7 +967,7 @@ def run_expansion(
                     accepted += 1
                     changed = True
                     if screen:
-                        scr = screen_moves(problem, state, movable, heal_limit, soft, local)
+                        scr = screen_moves(problem, state, movable, heal_limit, soft, local, heal_per_site)
                         worth = scr.worth
                     if soft is None:
                         history.append(state.key())
@@ -931,12 +1035,13 @@ def multilevel_run(
     span = 0.4 if options.polish_sweeps == 0 else 0.25
     rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 0.6 + span), restart,
                        band_rings=options.band_rings, screen=options.screen, heal_limit=options.heal_limit,
-                       heal_rings=options.heal_rings)
+                       heal_rings=options.heal_rings, heal_per_site=options.heal_per_site)
     hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     if options.polish_sweeps:
         # full-resolution sweeps without the band: moves that need a seam to travel further
         rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(0.85, 1.0), restart,
-                           screen=options.screen, heal_limit=options.heal_limit, heal_rings=options.heal_rings)
+                           screen=options.screen, heal_limit=options.heal_limit, heal_rings=options.heal_rings,
+                           heal_per_site=options.heal_per_site)
         hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, restart)
 
@@ -948,7 +1053,8 @@ def _one_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
     init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
     init = seed_no_seam(problem, init)
     return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r, screen=options.screen,
-                         heal_limit=options.heal_limit, heal_rings=options.heal_rings)
+                         heal_limit=options.heal_limit, heal_rings=options.heal_rings,
+                         heal_per_site=options.heal_per_site)
 
 
 def _restart_job(args):

@@ -259,6 +259,28 @@ def test_move_caches_stay_exact(level):
     assert accepted >= 2
 
 
+def test_pair_split_reproduces_the_pair_term():
+    """The graph form of a move's pair term gives E00, E01, E10, 0 on the four
+    assignments with non-negative edge capacities, and a pair that is equally
+    hard to cut either way gets no unaries (nothing for the cut to route)."""
+    from segment.expansion import _split_pair
+
+    rng = np.random.default_rng(3)
+    cases = [(0.0, 7.0, 7.0), (10.0, 1.0, 12.0), (10.0, 12.0, 1.0), (4.0, 2.0, 2.0), (0.0, 0.0, 0.0), (3.0, 0.0, 3.0)]
+    for _ in range(500):
+        e01, e10 = rng.exponential(5.0, 2) * (rng.random(2) < 0.8)
+        cases.append((rng.random() * (e01 + e10), e01, e10))
+    for e00, e01, e10 in cases:
+        a, b, p, q = _split_pair(e00, e01, e10)
+        assert p >= -1e-9 and q >= -1e-9
+        for xi in (0, 1):
+            for xj in (0, 1):
+                got = e00 + a * xi + b * xj + p * (1 - xi) * xj + q * xi * (1 - xj)
+                want = {(0, 0): e00, (0, 1): e01, (1, 0): e10, (1, 1): 0.0}[xi, xj]
+                assert got == pytest.approx(want, abs=1e-9)
+    assert _split_pair(0.0, 7.0, 7.0) == (0.0, 0.0, 7.0, 7.0)
+
+
 def test_transpose_matches_sorted_pairs():
     """The blocked counting-sort transpose equals sorting the (face, label)
     pairs, with marks carried along."""
