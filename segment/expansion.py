@@ -115,11 +115,17 @@ class ExpansionOptions:
         bunny at 400k faces, 2 of 4,996 such coarse moves were accepted, and
         they took 80% of the coarse time; the band refinement at full
         resolution tries them all.
-    heal_rings : int or None
-        Full resolution: a label tried only because it may heal violated
-        edges is offered to the faces of its set within this many face rings
-        of those edges (a local move), instead of its whole set within the
-        band (default None: the whole set).
+    local_rings : int or None
+        Multilevel refinement: a label not in use is tried as a local move,
+        offered only to the faces of its set within this many face rings of
+        the violated edges it may heal and of the pieces it may take over
+        (every face of those pieces included), instead of its whole set
+        within the band (default 16; None: whole sets). Flat runs always use
+        whole sets. A trade-off, measured: on the bunny at 400k faces x 600
+        directions one coarse-start refinement took 34 s instead of 494 s
+        with 53 violations either way; at 60k, restarts 0-3 took 95 s
+        instead of about 400 s and the best reached 27 violations instead of
+        25.
     coarse_shell : {"mill", "same"}
         Shell constraint of the coarse level. "mill" (default) drops Eq. 4
         there and keeps the marks: the fine edges along cluster boundaries
@@ -143,8 +149,7 @@ class ExpansionOptions:
     screen: bool = True
     heal_limit: int | None = None
     coarse_heal_limit: int | None = 0
-    heal_rings: int | None = None
-    heal_per_site: int | None = None
+    local_rings: int | None = 16
     coarse_shell: Literal["same", "mill"] = "mill"
 
     def resolve(self, problem) -> str:
@@ -481,6 +486,7 @@ class _State:
         self.changed_at = np.zeros(problem.m, dtype=np.int64)  # version that last changed each face
         self.rejected: dict[int, tuple] = {}
         self.amark = np.zeros(fine.m, dtype=np.uint8)  # per-move scratch: fine faces' marks in alpha
+        self.cmark = np.zeros(problem.m if fine is not problem else 0, dtype=np.uint8)  # coarse members of alpha
         self.count = np.bincount(labels, minlength=problem.L)
         self.kargs = problem.edge_kernel_args()  # aligned with the problem's edges
         self.code = np.zeros(len(problem.ei), dtype=np.uint8)
@@ -546,8 +552,15 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
     movers = np.zeros(0, dtype=np.int64)
     try:
         if seeds is not None:
-            movers = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, state.amark,
+            if p.fine is p:
+                member = state.amark
+            else:  # clusters of alpha's set
+                member = state.cmark
+                member[p.facesets.faces_of(alpha)] = 1
+            movers = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, member,
                                    _EMPTY_MASK if movable is None else movable, labels, alpha, state.seen)
+            if member is state.cmark:
+                member[p.facesets.faces_of(alpha)] = 0
         else:
             fa = p.facesets.faces_of(alpha) if candidates is None else candidates
             movers = fa[labels[fa] != alpha]
@@ -673,9 +686,10 @@ def _band_candidates(problem: SegmentationProblem, band: np.ndarray) -> tuple[np
 
 
 @nb.njit(cache=True)
-def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
-    """out[l] = True where label l's set holds every face of some used label
-    whose faces are all movable (an expansion of l could make it vanish)."""
+def _takeover_pairs(labels, movable, count, face_indptr, face_labels):
+    """(label, piece) pairs, label != piece: label's set holds every face of
+    the used label ``piece``, whose faces are all movable (an expansion of
+    label could make piece vanish). Sorted by piece, then label."""
     m = labels.shape[0]
     L = count.shape[0]
     start, faces = group_by_key(L, labels, np.arange(m))
@@ -684,6 +698,9 @@ def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
         if not movable[f]:
             ok[labels[f]] = False
     cnt = np.zeros(L, dtype=np.int64)
+    out_l = np.empty(16, dtype=np.int64)
+    out_u = np.empty(16, dtype=np.int64)
+    n_out = 0
     for u in range(L):
         if count[u] == 0 or not ok[u]:
             continue
@@ -702,21 +719,49 @@ def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
         for p in range(face_indptr[f0], face_indptr[f0 + 1]):
             lb = face_labels[p]
             if cnt[lb] == n and lb != u:
-                out[lb] = True
+                if n_out == out_l.shape[0]:
+                    out_l = np.concatenate((out_l, np.empty(n_out, dtype=np.int64)))
+                    out_u = np.concatenate((out_u, np.empty(n_out, dtype=np.int64)))
+                out_l[n_out] = lb
+                out_u[n_out] = u
+                n_out += 1
             cnt[lb] = 0
+    return out_l[:n_out], out_u[:n_out]
+
+
+def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
+    """out[l] = True where label l's set holds every face of some used label
+    whose faces are all movable (an expansion of l could make it vanish)."""
+    lab, _ = _takeover_pairs(labels, movable, count, face_indptr, face_labels)
+    out[lab] = True
 
 
 @dataclass
 class _Screen:
-    """Per-label screen of a sweep: ``worth`` (L,) bool, and for the labels
-    tried only because they may heal violated edges (not in use, no
-    takeover) the faces of those edges as CSR ``seed_indptr (L + 1,)``,
-    ``seed_faces``; ``local`` (L,) bool marks them."""
+    """Per-label screen of a sweep: ``worth`` (L,) bool; with local moves,
+    ``local`` (L,) bool marks the labels not in use that are worth trying,
+    whose seeds (:meth:`seeds_of`) are the faces of the violated edges they
+    may heal (CSR ``seed_indptr (L + 1,)``, ``seed_faces``) and of the pieces
+    they may take over (CSR label -> pieces ``take_indptr``, ``take_pieces``;
+    pieces' faces ``piece_start``, ``piece_faces``)."""
 
     worth: np.ndarray
     local: np.ndarray
     seed_indptr: np.ndarray
     seed_faces: np.ndarray
+    take_indptr: np.ndarray | None = None
+    take_pieces: np.ndarray | None = None
+    piece_start: np.ndarray | None = None
+    piece_faces: np.ndarray | None = None
+
+    def seeds_of(self, alpha: int) -> np.ndarray:
+        """Seed faces of alpha's local move: the faces of the violated edges
+        it may heal and of the pieces it may take over."""
+        out = self.seed_faces[self.seed_indptr[alpha] : self.seed_indptr[alpha + 1]]
+        if self.take_indptr is not None and self.take_indptr[alpha + 1] > self.take_indptr[alpha]:
+            ps = self.take_pieces[self.take_indptr[alpha] : self.take_indptr[alpha + 1]]
+            out = np.concatenate([out] + [self.piece_faces[self.piece_start[u] : self.piece_start[u + 1]] for u in ps])
+        return out
 
 
 def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarray | None,
@@ -726,8 +771,7 @@ def worth_trying(problem: SegmentationProblem, state: _State, movable: np.ndarra
 
 
 def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarray | None,
-                 heal_limit: int | None = None, soft: float | None = None, seeds: bool = False,
-                 per_site: int | None = None) -> _Screen:
+                 heal_limit: int | None = None, soft: float | None = None, seeds: bool = False) -> _Screen:
     """(L,) bool: labels whose expansion move could be accepted.
 
     When the label cost exceeds the whole current seam cost, a move to a
@@ -754,14 +798,9 @@ def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarra
         weighted violated edges it could heal) above the current one, so
         labels that could heal too few are skipped too.
     seeds : bool
-        Also list the faces of the edges each local (healing-only) label may
-        heal, for local moves (default False: the CSR is empty).
-    per_site : int, optional
-        Group the violated edges into sites (connected within two face
-        rings) and keep, per site, only the ``per_site`` healers that could
-        heal the most of its edges (a heuristic, applied after
-        ``heal_limit``); the seeds of a label are then the edges of the sites
-        that picked it.
+        Mark the labels not in use as local moves and list their seeds: the
+        faces of the violated edges each may heal and the pieces each may
+        take over (default False: no local moves).
     """
     p = problem
     lam = p.options.label_cost
@@ -775,7 +814,7 @@ def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarra
     e = np.flatnonzero(labels[p.ei] != labels[p.ej])
     e = e[p.pairwise_hard(e, labels[p.ei[e]], labels[p.ej[e]])]
     heals = np.zeros(p.L, dtype=np.int64)
-    pair_l, pair_e, pair_w = [], [], []
+    pair_l, pair_e = [], []
     if len(e) and heal_limit != 0:
         f, g = p.ei[e], p.ej[e]
         for side in (0, 1):
@@ -799,93 +838,41 @@ def screen_moves(problem: SegmentationProblem, state: _State, movable: np.ndarra
             ok = heal | member
             w = p.hard_weight(ee[ok])
             heals += np.bincount(alpha[ok], weights=w, minlength=p.L).astype(np.int64)
-            if seeds or per_site is not None:
+            if seeds:
                 pair_l.append(alpha[ok])
                 pair_e.append(ee[ok])
-                pair_w.append(w)
     need = 0.0 if soft is None else (lam - state.seam) / soft * (1 - 1e-9)
     healers = np.flatnonzero((heals > need) & (heals > 0) & ~worth)
     if heal_limit == 0:
         healers = healers[:0]
     elif heal_limit is not None and len(healers) > heal_limit:
         healers = healers[np.argsort(-heals[healers], kind="stable")[:heal_limit]]
-    site_pick = None
-    if per_site is not None and len(healers) and pair_l:
-        site_pick = _per_site_healers(p, e, np.concatenate(pair_l), np.concatenate(pair_e),
-                                      np.concatenate(pair_w), healers, per_site)
-        healers = np.unique(site_pick[0])
     worth[healers] = True
     # taking over a whole piece
     take = np.zeros(p.L, dtype=bool)
-    _takeover_labels(labels, np.ones(p.m, dtype=np.bool_) if movable is None else movable, state.count,
-                     p.face_indptr, p.face_labels, take)
-    local = worth & ~take & (state.count == 0)
+    t_lab, t_piece = _takeover_pairs(labels, np.ones(p.m, dtype=np.bool_) if movable is None else movable,
+                                     state.count, p.face_indptr, p.face_labels)
+    take[t_lab] = True
     worth |= take
+    local = worth & (state.count == 0) if seeds else np.zeros(p.L, dtype=bool)
+    sl, sf = [], []
     if seeds and pair_l:
-        if site_pick is not None:  # seeds: the healed edges of the sites that picked the label
-            pl, pe = site_pick
-        else:
-            pl, pe = np.concatenate(pair_l), np.concatenate(pair_e)
+        pl, pe = np.concatenate(pair_l), np.concatenate(pair_e)
         keep = local[pl]
         pl, pe = pl[keep], pe[keep]
-        indptr, faces = group_by_key(p.L, np.concatenate((pl, pl)), np.concatenate((p.ei[pe], p.ej[pe])))
+        sl += [pl, pl]
+        sf += [p.ei[pe], p.ej[pe]]
+    if sl:
+        indptr, faces = group_by_key(p.L, np.concatenate(sl), np.concatenate(sf))
     else:
         indptr, faces = np.zeros(p.L + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    return _Screen(worth, local, indptr, faces)
-
-
-def violation_sites(problem: SegmentationProblem, e: np.ndarray, rings: int = 2) -> np.ndarray:
-    """Site id per violated edge: edges whose faces lie within ``rings``
-    dual rings of each other share one.
-
-    Parameters
-    ----------
-    problem : SegmentationProblem
-    e : (k,) int64
-        Edge ids (violated seam edges).
-    rings : int
-        Growth of the edges' faces before taking connected components.
-
-    Returns
-    -------
-    (k,) int64
-        Site of each edge, 0 .. n_sites - 1.
-    """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    p = problem
-    mask = np.zeros(p.m, dtype=bool)
-    mask[p.ei[e]] = True
-    mask[p.ej[e]] = True
-    mask = _grow_band(p, mask, rings)
-    inside = np.flatnonzero(mask[p.ei] & mask[p.ej])
-    g = coo_matrix((np.ones(len(inside)), (p.ei[inside], p.ej[inside])), shape=(p.m, p.m))
-    _, comp = connected_components(g, directed=False)
-    _, site = np.unique(comp[p.ei[e]], return_inverse=True)
-    return site.astype(np.int64)
-
-
-def _per_site_healers(p, e, pl, pe, pw, healers, k):
-    """(labels, edges) of the healing pairs whose (site, label) is among the
-    site's ``k`` best healers (most weighted heals; ties: lower label)."""
-    site_of = np.zeros(len(p.ei), dtype=np.int64)
-    site_of[e] = violation_sites(p, e)
-    cand = np.zeros(p.L, dtype=bool)
-    cand[healers] = True
-    keep = cand[pl]
-    pl, pe, pw = pl[keep], pe[keep], pw[keep]
-    key = site_of[pe] * p.L + pl
-    uk, inv = np.unique(key, return_inverse=True)
-    score = np.bincount(inv, weights=pw)
-    site, lab = uk // p.L, uk % p.L
-    order = np.lexsort((lab, -score, site))
-    rank = np.empty(len(uk), dtype=np.int64)
-    first = np.r_[0, np.flatnonzero(np.diff(site[order])) + 1]
-    run = np.repeat(first, np.diff(np.r_[first, len(uk)]))
-    rank[order] = np.arange(len(uk)) - run
-    chosen = rank[inv] < k
-    return pl[chosen], pe[chosen]
+    scr = _Screen(worth, local, indptr, faces)
+    if seeds:
+        # a local takeover grows from every face of the pieces it may take over
+        keep = local[t_lab]
+        scr.take_indptr, scr.take_pieces = group_by_key(p.L, t_lab[keep], t_piece[keep])
+        scr.piece_start, scr.piece_faces = group_by_key(p.L, labels, np.arange(p.m))
+    return scr
 
 
 def run_expansion(
@@ -898,9 +885,7 @@ def run_expansion(
     band_rings: int | None = None,
     screen: bool = True,
     heal_limit: int | None = None,
-    heal_rings: int | None = None,
-    heal_per_site: int | None = None,
-    warmup_start: float = 0.01,
+    local_rings: int | None = None,
 ) -> RunResult:
     """One alpha-expansion run from ``labels0`` with random label orders per sweep.
 
@@ -910,19 +895,19 @@ def run_expansion(
     Moves that cannot be accepted are not built (:func:`worth_trying`): with
     a label cost above the whole seam cost, a label not in use pays off only
     by healing a violated edge or by taking over a whole piece. With
-    ``heal_rings`` set (fine problems), such a healing move is local: it only
-    offers alpha to the faces of its set within that many rings of the
-    violated edges it may heal.
+    ``local_rings`` set, such a move is local: it only offers alpha to the
+    faces of its set within that many rings (of the problem's graph) of the
+    violated edges it may heal and of the pieces it may take over.
     """
     state = _State(problem, labels0)
-    local = screen and heal_rings is not None and problem.fine is problem
+    local = screen and local_rings is not None
     history = [state.key()]
     accepted = 0
     sweeps = 0
     skipped = 0
     # Warm-up: while hard terms are violated, sweep with them softened to a
     # finite cost that grows tenfold per phase; then the exact energy.
-    base = max(warmup_start * problem.options.label_cost, 10.0 * float(np.median(problem.length)))
+    base = max(0.01 * problem.options.label_cost, 10.0 * float(np.median(problem.length)))
     # the last soft phase makes a violation dearer than a label, so the exact
     # phase does not start from a labeling that saved labels by breaking seams
     top = max(1000 * base, 10 * problem.options.label_cost)
@@ -947,15 +932,15 @@ def run_expansion(
             if band_rings is not None:
                 movable = seam_band(problem, state.labels, band_rings)
                 cand = _band_candidates(problem, movable)
-            scr = screen_moves(problem, state, movable, heal_limit, soft, local, heal_per_site) if screen else None
+            scr = screen_moves(problem, state, movable, heal_limit, soft, local) if screen else None
             worth = scr.worth if screen else np.ones(problem.L, dtype=bool)
             for t, alpha in enumerate(order):
                 if not worth[alpha]:
                     skipped += 1
                     continue
                 if local and scr.local[alpha]:
-                    seeds = scr.seed_faces[scr.seed_indptr[alpha] : scr.seed_indptr[alpha + 1]]
-                    moved = expansion_move(state, int(alpha), soft, seeds=seeds, rings=heal_rings, movable=movable)
+                    moved = expansion_move(state, int(alpha), soft, seeds=scr.seeds_of(int(alpha)), rings=local_rings,
+                                           movable=movable)
                 elif cand is not None:
                     faces = cand[1][cand[0][alpha] : cand[0][alpha + 1]]
                     if len(faces) == 0:
@@ -967,7 +952,7 @@ def run_expansion(
                     accepted += 1
                     changed = True
                     if screen:
-                        scr = screen_moves(problem, state, movable, heal_limit, soft, local, heal_per_site)
+                        scr = screen_moves(problem, state, movable, heal_limit, soft, local)
                         worth = scr.worth
                     if soft is None:
                         history.append(state.key())
@@ -1035,13 +1020,12 @@ def multilevel_run(
     span = 0.4 if options.polish_sweeps == 0 else 0.25
     rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 0.6 + span), restart,
                        band_rings=options.band_rings, screen=options.screen, heal_limit=options.heal_limit,
-                       heal_rings=options.heal_rings, heal_per_site=options.heal_per_site)
+                       local_rings=options.local_rings)
     hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     if options.polish_sweeps:
         # full-resolution sweeps without the band: moves that need a seam to travel further
         rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(0.85, 1.0), restart,
-                           screen=options.screen, heal_limit=options.heal_limit, heal_rings=options.heal_rings,
-                           heal_per_site=options.heal_per_site)
+                           screen=options.screen, heal_limit=options.heal_limit, local_rings=options.local_rings)
         hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, restart)
 
@@ -1053,8 +1037,7 @@ def _one_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
     init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
     init = seed_no_seam(problem, init)
     return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r, screen=options.screen,
-                         heal_limit=options.heal_limit, heal_rings=options.heal_rings,
-                         heal_per_site=options.heal_per_site)
+                         heal_limit=options.heal_limit)
 
 
 def _restart_job(args):

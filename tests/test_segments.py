@@ -191,8 +191,9 @@ def test_screening_skips_only_rejected_moves(strategy):
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
     runs = {}
     for screen in (True, False):
+        # whole-set moves: local moves exist only with the screen
         opts = ExpansionOptions(restarts=2, workers=1, seed=3, strategy=strategy, screen=screen, max_sweeps=4,
-                                coarse_heal_limit=None)
+                                coarse_heal_limit=None, local_rings=None)
         runs[screen] = minimize(p, opts)
     for a, b in zip(runs[True].runs, runs[False].runs):
         np.testing.assert_array_equal(a.labels, b.labels)
@@ -333,6 +334,67 @@ def test_local_region_is_rings_within_the_set():
         np.testing.assert_array_equal(got, want)
         assert not st.seen.any()
     assert len(want) > 20
+
+
+def test_takeover_pairs_match_brute_force():
+    """(label, piece) takeover pairs are exactly the pairs where the label's
+    set holds every face of a used piece whose faces are all movable."""
+    from app.meshio import load_mesh
+    from segment.expansion import _State, _takeover_pairs
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(2))
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    st = _State(p, greedy_labels(p))
+    rng = np.random.default_rng(0)
+    for movable in (np.ones(p.m, dtype=bool), rng.random(p.m) < 0.97):
+        lab, piece = _takeover_pairs(st.labels, movable, st.count, p.face_indptr, p.face_labels)
+        want = set()
+        for u in np.flatnonzero(st.count):
+            faces = np.flatnonzero(st.labels == u)
+            if not movable[faces].all():
+                continue
+            for lb in range(p.L):
+                if lb != u and np.isin(faces, fs.faces_of(lb)).all():
+                    want.add((lb, int(u)))
+        assert set(zip(lab.tolist(), piece.tolist())) == want
+        assert len(want) > 0
+
+
+@pytest.mark.parametrize("level", ["fine", "coarse"])
+def test_local_moves_seed_whole_pieces_and_keep_energy_monotone(level):
+    """With local moves, a label not in use that may take over a piece is
+    seeded with every face of that piece, its move offers alpha no face
+    outside alpha's set, and a run stays monotone with an energy that
+    recomputes (on faces and on clusters)."""
+    from app.meshio import load_mesh
+    from segment.coarse import CoarseProblem, cluster_faces
+    from segment.expansion import _State, screen_moves
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(2))
+    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    if level == "coarse":
+        p = CoarseProblem(p, cluster_faces(p, 24))
+    init = greedy_labels(p)
+    st = _State(p, init)
+    scr = screen_moves(p, st, None, None, None, seeds=True)
+    takers = np.flatnonzero(np.diff(scr.take_indptr) > 0)
+    assert len(takers) > 0 and scr.local[takers].all() and not scr.local[st.count > 0].any()
+    for lb in takers[:20]:
+        seeds = set(scr.seeds_of(int(lb)).tolist())
+        for u in scr.take_pieces[scr.take_indptr[lb] : scr.take_indptr[lb + 1]]:
+            assert set(np.flatnonzero(st.labels == u).tolist()) <= seeds
+    r = run_expansion(p, init, np.random.default_rng(1), max_sweeps=4, local_rings=2)
+    assert len(r.history) > 2
+    for k0, k1 in zip(r.history, r.history[1:], strict=False):
+        assert k1 <= k0  # lexicographic (violations, energy): never rises
+    assert r.history[-1] < r.history[0]
+    assert p.energy(r.labels).key() == pytest.approx(r.energy.key())
+    member, _ = p.lookup(np.arange(p.m), r.labels)
+    assert member.all()
 
 
 def test_rejected_move_memo_changes_nothing(monkeypatch):
