@@ -200,6 +200,17 @@ def _gather(indptr: np.ndarray, data: np.ndarray, rows: np.ndarray) -> np.ndarra
     return data[np.arange(lens.sum()) + offs]
 
 
+@nb.njit(cache=True)
+def _uncover(take, indptr, labs, w, A, score, count):
+    """Remove the faces ``take`` from every label's uncovered area and count."""
+    for f in take:
+        for p in range(indptr[f], indptr[f + 1]):
+            lab = labs[p]
+            count[lab] -= 1.0
+            # exactly 0 once nothing is left, whatever the rounding
+            score[lab] = score[lab] - w[p] * A[f] if count[lab] > 0 else 0.0
+
+
 def greedy_labels(problem: SegmentationProblem, rng: np.random.Generator | None = None, jitter: float = 0.0) -> np.ndarray:
     """Initial labeling by greedy set cover.
 
@@ -221,28 +232,29 @@ def greedy_labels(problem: SegmentationProblem, rng: np.random.Generator | None 
     -------
     (m,) int64
     """
-    import scipy.sparse as sp
-
     fsets = problem.facesets
     A = problem.face_area
-    cols = np.repeat(np.arange(problem.L), np.diff(fsets.members_indptr))
-    w = np.where(fsets.marked, 0.1, 1.0)
-    inc = sp.csc_matrix((w, (fsets.members, cols)), shape=(problem.m, problem.L))
-    member = sp.csc_matrix((np.ones_like(w), (fsets.members, cols)), shape=(problem.m, problem.L))
+    # per label: marked-discounted uncovered area and uncovered face count,
+    # decremented as faces get covered (each face's label list is read once)
+    w = np.where(problem.face_label_marked, 0.1, 1.0)
+    score = np.bincount(problem.face_labels, weights=w * np.repeat(A, np.diff(problem.face_indptr)),
+                        minlength=problem.L)
+    count = np.bincount(problem.face_labels, minlength=problem.L).astype(np.float64)
     labels = np.full(problem.m, -1, dtype=np.int64)
     remaining = np.ones(problem.m, dtype=bool)
     while remaining.any():
-        score = inc.T @ (A * remaining)
+        s = score
         if rng is not None and jitter > 0:
-            score = score * rng.uniform(1 - jitter, 1 + jitter, size=len(score))
-        best = int(np.argmax(score))
-        if score[best] <= 0:
+            s = score * rng.uniform(1 - jitter, 1 + jitter, size=len(score))
+        best = int(np.argmax(s))
+        if s[best] <= 0:
             # zero-area leftovers: any set containing them
-            best = int(np.argmax(member.T @ remaining.astype(float)))
+            best = int(np.argmax(count))
         faces = fsets.faces_of(best)
         take = faces[remaining[faces]]
         labels[take] = best
         remaining[take] = False
+        _uncover(take, problem.face_indptr, problem.face_labels, w, A, score, count)
     return labels
 
 
