@@ -120,12 +120,17 @@ class ExpansionOptions:
         offered only to the faces of its set within this many face rings of
         the violated edges it may heal and of the pieces it may take over
         (every face of those pieces included), instead of its whole set
-        within the band (default 16; None: whole sets). Flat runs always use
-        whole sets. A trade-off, measured: on the bunny at 400k faces x 600
-        directions one coarse-start refinement took 34 s instead of 494 s
-        with 53 violations either way; at 60k, restarts 0-3 took 95 s
-        instead of about 400 s and the best reached 27 violations instead of
-        25.
+        within the band (default 16; None: whole sets), when that whole set
+        has more than ``local_min`` faces (default 20,000; smaller moves are
+        cheap anyway). Flat runs always use whole sets. A trade-off,
+        measured: on the bunny at 400k faces x 600 directions one
+        coarse-start refinement took 34 s instead of 494 s with 53
+        violations either way; at 60k, restarts 0-3 took 95 s instead of
+        about 400 s and the best reached 27 violations instead of 25; on the
+        69k-face bunny with 40 directions (2 restarts) 30 violations instead
+        of 26 (35 with ``local_min=0``).
+    local_min : int
+        See ``local_rings``.
     coarse_shell : {"mill", "same"}
         Shell constraint of the coarse level. "mill" (default) drops Eq. 4
         there and keeps the marks: the fine edges along cluster boundaries
@@ -150,6 +155,7 @@ class ExpansionOptions:
     heal_limit: int | None = None
     coarse_heal_limit: int | None = 0
     local_rings: int | None = 16
+    local_min: int = 20000
     coarse_shell: Literal["same", "mill"] = "mill"
 
     def resolve(self, problem) -> str:
@@ -442,7 +448,8 @@ def _apply_codes(e, switch, lni, lnj, code, amark, fei, fej):
 @nb.njit(cache=True)
 def _local_region(seeds, rings, fe_indptr, fe, ei, ej, amark, movable, labels, alpha, seen):
     """Faces of alpha's set within ``rings`` dual rings of ``seeds``, walking
-    only through members of alpha (``amark > 0``) that may move (``movable``,
+    only through members of alpha (``amark > 0``: the fine faces' marks in
+    alpha, or a 0/1 mask of alpha's clusters) that may move (``movable``,
     empty: all); returns those not labelled alpha yet, increasing."""
     use_mv = movable.shape[0] > 0
     queue = np.empty(16, dtype=np.int64)
@@ -898,6 +905,7 @@ def run_expansion(
     screen: bool = True,
     heal_limit: int | None = None,
     local_rings: int | None = None,
+    local_min: int = 0,
 ) -> RunResult:
     """One alpha-expansion run from ``labels0`` with random label orders per sweep.
 
@@ -907,7 +915,8 @@ def run_expansion(
     Moves that cannot be accepted are not built (:func:`worth_trying`): with
     a label cost above the whole seam cost, a label not in use pays off only
     by healing a violated edge or by taking over a whole piece. With
-    ``local_rings`` set, such a move is local: it only offers alpha to the
+    ``local_rings`` set, such a move is local when alpha's whole set (within
+    the band) has more than ``local_min`` faces: it only offers alpha to the
     faces of its set within that many rings (of the problem's graph) of the
     violated edges it may heal and of the pieces it may take over.
     """
@@ -950,7 +959,9 @@ def run_expansion(
                 if not worth[alpha]:
                     skipped += 1
                     continue
-                if local and scr.local[alpha]:
+                whole = (cand[0][alpha + 1] - cand[0][alpha] if cand is not None
+                         else problem.facesets.members_indptr[alpha + 1] - problem.facesets.members_indptr[alpha])
+                if local and scr.local[alpha] and whole > local_min:
                     moved = expansion_move(state, int(alpha), soft, seeds=scr.seeds_of(int(alpha)), rings=local_rings,
                                            movable=movable)
                 elif cand is not None:
@@ -1032,12 +1043,14 @@ def multilevel_run(
     span = 0.4 if options.polish_sweeps == 0 else 0.25
     rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 0.6 + span), restart,
                        band_rings=options.band_rings, screen=options.screen, heal_limit=options.heal_limit,
-                       local_rings=options.local_rings)
+                       local_rings=options.local_rings,
+                       local_min=options.local_min)
     hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     if options.polish_sweeps:
         # full-resolution sweeps without the band: moves that need a seam to travel further
         rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(0.85, 1.0), restart,
-                           screen=options.screen, heal_limit=options.heal_limit, local_rings=options.local_rings)
+                           screen=options.screen, heal_limit=options.heal_limit, local_rings=options.local_rings,
+                       local_min=options.local_min)
         hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, restart)
 
