@@ -92,8 +92,9 @@ class ExpansionOptions:
         within ``band_rings`` rings of a seam; flat: plain full-resolution
         expansion; auto (default): flat while faces x labels is at most
         ``auto_threshold``, else multilevel. Flat reaches fewer hard
-        violations on small problems; multilevel is about ten times faster
-        (bench/bench_expansion.py).
+        violations on small problems; multilevel is faster (bunny, 69k faces,
+        40 directions, 2 restarts: 5-12 s vs 17 s; bench/bench_expansion.py)
+        and the only one that fits at 400k faces.
     cluster_size : int
         Faces per cluster at most (default 48).
     band_rings : int
@@ -746,13 +747,6 @@ def _takeover_pairs(labels, movable, count, face_indptr, face_labels):
                 n_out += 1
             cnt[lb] = 0
     return out_l[:n_out], out_u[:n_out]
-
-
-def _takeover_labels(labels, movable, count, face_indptr, face_labels, out):
-    """out[l] = True where label l's set holds every face of some used label
-    whose faces are all movable (an expansion of l could make it vanish)."""
-    lab, _ = _takeover_pairs(labels, movable, count, face_indptr, face_labels)
-    out[lab] = True
 
 
 @dataclass

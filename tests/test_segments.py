@@ -208,7 +208,7 @@ def test_heal_limit_caps_the_new_labels_tried():
     labels in use and takeovers always stay), and the run still returns a
     valid labeling whose energy recomputes."""
     from app.meshio import load_mesh
-    from segment.expansion import _State, _takeover_labels, minimize, worth_trying
+    from segment.expansion import _State, _takeover_pairs, minimize, worth_trying
 
     m = load_mesh(data_path("spot.obj"))
     V, F = m.V_unit, m.F
@@ -219,7 +219,7 @@ def test_heal_limit_caps_the_new_labels_tried():
     capped = worth_trying(p, st, None, heal_limit=3)
     used = st.count > 0
     takeover = np.zeros(p.L, dtype=bool)
-    _takeover_labels(st.labels, np.ones(p.m, dtype=bool), st.count, p.face_indptr, p.face_labels, takeover)
+    takeover[_takeover_pairs(st.labels, np.ones(p.m, dtype=bool), st.count, p.face_indptr, p.face_labels)[0]] = True
     assert (capped <= full).all() and capped[used].all() and capped[takeover].all()
     assert (full & ~used & ~takeover).sum() > 3  # the cap binds here
     assert (capped & ~used & ~takeover).sum() == 3
