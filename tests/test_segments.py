@@ -17,6 +17,16 @@ def _segment(V, F, budget=60, gamma=0.05, lam=1000.0, shell="mold", restarts=2, 
     return fs, seg
 
 
+def _spot_problem(budget, seed):
+    """Spot's face sets for ``budget`` directions (seeded) and its segmentation problem."""
+    from app.meshio import load_mesh
+
+    m = load_mesh(data_path("spot.obj"))
+    fs = compute_face_sets(m.V_unit, m.F, FaceSetOptions(directions=DirectionOptions(budget=budget)),
+                           rng=np.random.default_rng(seed))
+    return fs, SegmentationProblem(m.V_unit, m.F, face_graph(m.F), fs, EnergyOptions())
+
+
 def _assert_valid(F, fs, seg):
     g = face_graph(F)
     for s in range(seg.n_segments):
@@ -182,13 +192,9 @@ def test_screening_skips_only_rejected_moves(strategy):
     heal a violated edge nor take over a piece while the label cost exceeds
     the seam cost) gives bit for bit the labeling of trying every move, on
     spot with violations left, for both strategies; and it does skip."""
-    from app.meshio import load_mesh
     from segment.expansion import _State, minimize, worth_trying
 
-    m = load_mesh(data_path("spot.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=60)), rng=np.random.default_rng(2))
-    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    fs, p = _spot_problem(60, 2)
     runs = {}
     for screen in (True, False):
         # whole-set moves: local moves exist only with the screen
@@ -207,13 +213,9 @@ def test_heal_limit_caps_the_new_labels_tried():
     """heal_limit keeps at most that many unused healers per screen (the
     labels in use and takeovers always stay), and the run still returns a
     valid labeling whose energy recomputes."""
-    from app.meshio import load_mesh
     from segment.expansion import _State, _takeover_pairs, minimize, worth_trying
 
-    m = load_mesh(data_path("spot.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=60)), rng=np.random.default_rng(2))
-    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    fs, p = _spot_problem(60, 2)
     st = _State(p, greedy_labels(p))
     full = worth_trying(p, st, None)
     capped = worth_trying(p, st, None, heal_limit=3)
@@ -235,14 +237,10 @@ def test_move_caches_stay_exact(level):
     update incrementally equal a fresh computation after every accepted move
     (soft and exact moves, with violations present), on spot's faces and on
     its clusters."""
-    from app.meshio import load_mesh
     from segment.coarse import CoarseProblem, cluster_faces
     from segment.expansion import _State, expansion_move
 
-    m = load_mesh(data_path("spot.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(1))
-    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    fs, p = _spot_problem(40, 1)
     if level == "coarse":
         p = CoarseProblem(p, cluster_faces(p, 24))
     st = _State(p, greedy_labels(p))
@@ -309,13 +307,9 @@ def test_local_region_is_rings_within_the_set():
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
 
-    from app.meshio import load_mesh
     from segment.expansion import _local_region, _scatter_alpha, _State
 
-    m = load_mesh(data_path("spot.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=20)), rng=np.random.default_rng(0))
-    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    fs, p = _spot_problem(20, 0)
     st = _State(p, greedy_labels(p))
     alpha = int(np.argmax(np.diff(fs.members_indptr)))
     members = fs.faces_of(alpha)
@@ -339,13 +333,9 @@ def test_local_region_is_rings_within_the_set():
 def test_takeover_pairs_match_brute_force():
     """(label, piece) takeover pairs are exactly the pairs where the label's
     set holds every face of a used piece whose faces are all movable."""
-    from app.meshio import load_mesh
     from segment.expansion import _State, _takeover_pairs
 
-    m = load_mesh(data_path("spot.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(2))
-    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    fs, p = _spot_problem(40, 2)
     st = _State(p, greedy_labels(p))
     rng = np.random.default_rng(0)
     for movable in (np.ones(p.m, dtype=bool), rng.random(p.m) < 0.97):
@@ -365,17 +355,13 @@ def test_takeover_pairs_match_brute_force():
 @pytest.mark.parametrize("level", ["fine", "coarse"])
 def test_local_moves_seed_whole_pieces_and_keep_energy_monotone(level):
     """With local moves, a label not in use that may take over a piece is
-    seeded with every face of that piece, its move offers alpha no face
-    outside alpha's set, and a run stays monotone with an energy that
-    recomputes (on faces and on clusters)."""
-    from app.meshio import load_mesh
+    seeded with every face of that piece, and a run stays monotone with an
+    energy that recomputes and every label in its set (on faces and on
+    clusters)."""
     from segment.coarse import CoarseProblem, cluster_faces
     from segment.expansion import _State, screen_moves
 
-    m = load_mesh(data_path("spot.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(2))
-    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    fs, p = _spot_problem(40, 2)
     if level == "coarse":
         p = CoarseProblem(p, cluster_faces(p, 24))
     init = greedy_labels(p)
@@ -402,12 +388,8 @@ def test_rejected_move_memo_changes_nothing(monkeypatch):
     phase are unchanged since it was rejected gives bit for bit the result
     of building it again (flat, spot with violations, soft and exact phases)."""
     import segment.expansion as ex
-    from app.meshio import load_mesh
 
-    m = load_mesh(data_path("spot.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(3))
-    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
+    fs, p = _spot_problem(40, 3)
     init = greedy_labels(p)
     built = []
     terms = ex._move_terms
