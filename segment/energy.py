@@ -123,33 +123,35 @@ def _lookup(indptr, labs, marked, faces, labels, member_out, marked_out):
 
 
 @nb.njit(cache=True, inline="always")
-def _shell_fails(ed, la, lb, ti, tj, D, shell, eps):
-    """The shell constraint (Eq. 4; or the (C3) pairing) on dual edge ``ed``
-    with labels la (face ei) and lb (face ej); shell 0 (mill) never fails."""
+def _dot3(u, v):
+    """Dot product of two 3-tuples."""
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+@nb.njit(cache=True, inline="always")
+def _shell_fails_dots(shell, eps, dla, dlb, tie, tje):
+    """The shell constraint (Eq. 4; or the (C3) pairing) from 3-tuples: the
+    directions of labels la (face i) and lb (face j) and the outward
+    tangents ``tie`` of face i and ``tje`` of face j; shell 0 (mill) never
+    fails. Mold (1): d_b . t_i >= 0 and d_a . t_j >= 0; c3 (2): the own
+    tangents."""
     if shell == 0:
         return False
     if shell == 1:
-        x = D[lb, 0] * ti[ed, 0] + D[lb, 1] * ti[ed, 1] + D[lb, 2] * ti[ed, 2]
-        y = D[la, 0] * tj[ed, 0] + D[la, 1] * tj[ed, 1] + D[la, 2] * tj[ed, 2]
+        x, y = _dot3(dlb, tie), _dot3(dla, tje)
     else:
-        x = D[la, 0] * ti[ed, 0] + D[la, 1] * ti[ed, 1] + D[la, 2] * ti[ed, 2]
-        y = D[lb, 0] * tj[ed, 0] + D[lb, 1] * tj[ed, 1] + D[lb, 2] * tj[ed, 2]
+        x, y = _dot3(dla, tie), _dot3(dlb, tje)
     return x < -eps or y < -eps
 
 
 @nb.njit(cache=True, inline="always")
-def _finite_cost(ed, la, lb, length, edge_vec, D, edge_weight, print_mode):
-    """Finite seam cost of dual edge ``ed`` between labels la and lb: its
-    length (Eq. 6) or Eq. 18 in print mode, times its weight (if any)."""
-    if print_mode:
-        pa = edge_vec[ed, 0] * D[la, 0] + edge_vec[ed, 1] * D[la, 1] + edge_vec[ed, 2] * D[la, 2]
-        pb = edge_vec[ed, 0] * D[lb, 0] + edge_vec[ed, 1] * D[lb, 1] + edge_vec[ed, 2] * D[lb, 2]
-        c = pa * pa + pb * pb
-    else:
-        c = length[ed]
-    if edge_weight.shape[0] > 0:
-        c *= edge_weight[ed]
-    return c
+def _shell_fails(ed, la, lb, ti, tj, D, shell, eps):
+    """:func:`_shell_fails_dots` on dual edge ``ed`` with labels la (face ei)
+    and lb (face ej)."""
+    if shell == 0:
+        return False
+    return _shell_fails_dots(shell, eps, (D[la, 0], D[la, 1], D[la, 2]), (D[lb, 0], D[lb, 1], D[lb, 2]),
+                             (ti[ed, 0], ti[ed, 1], ti[ed, 2]), (tj[ed, 0], tj[ed, 1], tj[ed, 2]))
 
 
 @nb.njit(cache=True, inline="always")

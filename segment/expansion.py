@@ -62,9 +62,9 @@ from segment.constraints import seed_no_seam
 from segment.energy import (
     Energy,
     SegmentationProblem,
+    _dot3,
     _find,
-    _finite_cost,
-    _shell_fails,
+    _shell_fails_dots,
 )
 from segment.geometry import group_by_key
 
@@ -296,15 +296,26 @@ def _scatter_alpha(indptr, members, marked, alpha, amark, on):
 
 
 @nb.njit(cache=True, inline="always")
-def _term(ed, la, lb, marks, touches, w, shell_args):
-    """(hard weight, finite cost) of edge ``ed`` between labels la and lb
-    given the four marks' union ``marks``; equal labels cost nothing."""
-    ti, tj, D, shell, eps, edge_weight, length, edge_vec, print_mode = shell_args
+def _term(la, lb, marks, touches, w, shell, eps, print_mode, dla, dlb, tie, tje, ev, cost, wgt):
+    """(hard weight, finite cost) of one dual edge between labels la and lb
+    given the four marks' union ``marks``; equal labels cost nothing.
+
+    Scalars only: ``dla, dlb`` (the labels' directions), ``tie, tje`` (the
+    outward tangents of the edge's faces, Eq. 4) and ``ev`` (the edge
+    vector, print mode) are 3-tuples, ``cost`` the edge's length times its
+    weight ``wgt``. A helper that takes the problem's arrays costs reference
+    counting per call, which made the move kernel ten times slower.
+    """
     if la == lb:
         return 0, 0.0
-    if touches or (not print_mode and (marks or _shell_fails(ed, la, lb, ti, tj, D, shell, eps))):
+    if touches:
         return w, 0.0
-    return 0, _finite_cost(ed, la, lb, length, edge_vec, D, edge_weight, print_mode)
+    if print_mode:
+        pa, pb = _dot3(ev, dla), _dot3(ev, dlb)
+        return 0, (pa * pa + pb * pb) * wgt
+    if marks or _shell_fails_dots(shell, eps, dla, dlb, tie, tje):
+        return w, 0.0
+    return 0, cost
 
 
 @nb.njit(cache=True, inline="always")
@@ -347,8 +358,10 @@ def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D
     local node ids of each edge's ends (-1: fixed) and the exact terms.
     """
     n = e.shape[0]
-    sargs = (ti, tj, D, shell, eps, edge_weight, length, edge_vec, print_mode)
     use_ns = no_seam.shape[0] > 0
+    use_w = edge_weight.shape[0] > 0
+    z3 = (0.0, 0.0, 0.0)
+    dal = (D[alpha, 0], D[alpha, 1], D[alpha, 2])
     u0 = np.zeros(k)
     u1 = np.zeros(k)
     lni = np.empty(n, dtype=np.int64)
@@ -375,13 +388,22 @@ def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D
         w = user_priority if touches else 1
         cd = code[ed]
         ai, aj = amark[fi] == 2, amark[fj] == 2
-        h, c = _term(ed, a, b, cd != 0, touches, w, sargs)
+        tie = (ti[ed, 0], ti[ed, 1], ti[ed, 2]) if shell != 0 else z3
+        tje = (tj[ed, 0], tj[ed, 1], tj[ed, 2]) if shell != 0 else z3
+        ev = (edge_vec[ed, 0], edge_vec[ed, 1], edge_vec[ed, 2]) if print_mode else z3
+        wgt = edge_weight[ed] if use_w else 1.0
+        cost = length[ed] * wgt
+        da = (D[a, 0], D[a, 1], D[a, 2])
+        db = (D[b, 0], D[b, 1], D[b, 2])
+        h, c = _term(a, b, cd != 0, touches, w, shell, eps, print_mode, da, db, tie, tje, ev, cost, wgt)
         h00[t], c00[t] = h, c
         E00 = hard_cost * h + c
-        h, c = _term(ed, alpha, b, ai or aj or (cd & (_CROSS_I | _OWN_J)) != 0, touches, w, sargs)
+        h, c = _term(alpha, b, ai or aj or (cd & (_CROSS_I | _OWN_J)) != 0, touches, w, shell, eps, print_mode,
+                     dal, db, tie, tje, ev, cost, wgt)
         h10[t], c10[t] = h, c
         E10 = hard_cost * h + c
-        h, c = _term(ed, a, alpha, ai or aj or (cd & (_OWN_I | _CROSS_J)) != 0, touches, w, sargs)
+        h, c = _term(a, alpha, ai or aj or (cd & (_OWN_I | _CROSS_J)) != 0, touches, w, shell, eps, print_mode,
+                     da, dal, tie, tje, ev, cost, wgt)
         h01[t], c01[t] = h, c
         E01 = hard_cost * h + c
         if ni >= 0 and nj >= 0:
