@@ -183,8 +183,11 @@ class CoarseProblem:
         self.fine, self.clusters = fine, clusters
         self.options, self.L, self.D, self.big = fine.options, fine.L, fine.D, fine.big
         self.m = clusters.n
-        cross = c[fine.ei] != c[fine.ej]
-        self.fine_e = np.flatnonzero(cross)
+        # the fine edges between clusters, those between the same two
+        # clusters consecutive (a move merges them into one graph edge)
+        cross = np.flatnonzero(c[fine.ei] != c[fine.ej])
+        ci, cj = c[fine.ei[cross]], c[fine.ej[cross]]
+        self.fine_e = cross[np.lexsort((np.maximum(ci, cj), np.minimum(ci, cj)))]
         self.ei, self.ej = c[fine.ei[self.fine_e]], c[fine.ej[self.fine_e]]
         self.length = fine.length[self.fine_e]
         self.face_area = np.bincount(c, weights=fine.face_area, minlength=self.m)

@@ -419,8 +419,17 @@ def _move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D
             a, b, pc, qc = _split_pair(E00, E01, E10)
             u1[ni] += a
             u1[nj] += b
-            pi[npair], pj[npair], cap[npair], rcap[npair] = ni, nj, pc, qc
-            npair += 1
+            # parallel edges (a coarse problem's fine edges between two
+            # clusters, consecutive by construction) become one graph edge
+            if npair > 0 and pi[npair - 1] == ni and pj[npair - 1] == nj:
+                cap[npair - 1] += pc
+                rcap[npair - 1] += qc
+            elif npair > 0 and pi[npair - 1] == nj and pj[npair - 1] == ni:
+                cap[npair - 1] += qc
+                rcap[npair - 1] += pc
+            else:
+                pi[npair], pj[npair], cap[npair], rcap[npair] = ni, nj, pc, qc
+                npair += 1
         elif ni >= 0:
             u0[ni] += E00
             u1[ni] += E10
@@ -546,16 +555,35 @@ class _State:
         return self.p.energy(self.labels)
 
 
-def _unique_edges(state: _State, e: np.ndarray) -> np.ndarray:
-    """Sorted distinct ids of ``e``: a scan of a scratch mask when ``e`` is a
-    large part of all edges, a sort otherwise."""
-    if len(e) * 16 < len(state.edge_seen):
-        return np.unique(e)
-    seen = state.edge_seen
-    seen[e] = True
-    out = np.flatnonzero(seen)
-    seen[out] = False
-    return out
+@nb.njit(cache=True)
+def _incident_edges(movers, fe_indptr, fe, seen):
+    """Sorted distinct ids of the edges incident to ``movers``; ``seen`` is
+    an all-False scratch mask over the edges and is left so. Sorts the ids
+    when they are few, else scans the mask."""
+    total = 0
+    for f in movers:
+        total += fe_indptr[f + 1] - fe_indptr[f]
+    out = np.empty(total, dtype=np.int64)
+    n = 0
+    for f in movers:
+        for q in range(fe_indptr[f], fe_indptr[f + 1]):
+            e = fe[q]
+            if not seen[e]:
+                seen[e] = True
+                out[n] = e
+                n += 1
+    if n * 16 < seen.shape[0]:
+        out = np.sort(out[:n])
+        for t in range(n):
+            seen[out[t]] = False
+        return out
+    k = 0
+    for e in range(seen.shape[0]):
+        if seen[e]:
+            seen[e] = False
+            out[k] = e
+            k += 1
+    return out[:n]
 
 
 def _memo_key(state: _State, alpha: int, soft: float | None, movers: np.ndarray, mlab: np.ndarray) -> tuple:
@@ -610,7 +638,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
             return False
         k = len(movers)
         node[movers] = np.arange(k)
-        e = _unique_edges(state, _gather(p.fe_indptr, p.fe, movers))
+        e = _incident_edges(movers, p.fe_indptr, p.fe, state.edge_seen)
         mlab = labels[movers]
         memo = _memo_key(state, alpha, soft, movers, mlab)
         last = state.rejected.get(alpha)
@@ -701,30 +729,6 @@ def seam_band(problem: SegmentationProblem, labels: np.ndarray, rings: int) -> n
         hb[problem.ej[hard]] = True
         band |= _grow_band(problem, hb, 16 * rings)
     return band
-
-
-@nb.njit(cache=True)
-def _band_candidates_kernel(band, face_indptr, face_labels, L):
-    n = 0
-    for f in range(band.shape[0]):
-        if band[f]:
-            n += face_indptr[f + 1] - face_indptr[f]
-    labs = np.empty(n, dtype=np.int64)
-    faces = np.empty(n, dtype=np.int64)
-    t = 0
-    for f in range(band.shape[0]):  # faces increasing within each label
-        if band[f]:
-            for p in range(face_indptr[f], face_indptr[f + 1]):
-                labs[t] = face_labels[p]
-                faces[t] = f
-                t += 1
-    return group_by_key(L, labs, faces)
-
-
-def _band_candidates(problem: SegmentationProblem, band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """CSR (label -> band faces that may take it) from the per-face label
-    lists: a counting sort, O(band faces x labels per face)."""
-    return _band_candidates_kernel(np.ascontiguousarray(band), problem.face_indptr, problem.face_labels, problem.L)
 
 
 @nb.njit(cache=True)
@@ -964,29 +968,25 @@ def run_expansion(
             sweeps += 1
             changed = False
             order = rng.permutation(problem.L)
-            cand = None
             movable = None
             if band_rings is not None:
                 movable = seam_band(problem, state.labels, band_rings)
-                cand = _band_candidates(problem, movable)
             scr = screen_moves(problem, state, movable, heal_limit, soft, local) if screen else None
             worth = scr.worth if screen else np.ones(problem.L, dtype=bool)
             for t, alpha in enumerate(order):
                 if not worth[alpha]:
                     skipped += 1
                     continue
-                whole = (cand[0][alpha + 1] - cand[0][alpha] if cand is not None
-                         else problem.facesets.members_indptr[alpha + 1] - problem.facesets.members_indptr[alpha])
-                if local and scr.local[alpha] and whole > local_min:
-                    moved = expansion_move(state, int(alpha), soft, seeds=scr.seeds_of(int(alpha)), rings=local_rings,
-                                           movable=movable)
-                elif cand is not None:
-                    faces = cand[1][cand[0][alpha] : cand[0][alpha + 1]]
+                faces = problem.facesets.faces_of(alpha)
+                if movable is not None:  # alpha's set within the band
+                    faces = faces[movable[faces]]
                     if len(faces) == 0:
                         continue
-                    moved = expansion_move(state, int(alpha), soft, faces)
+                if local and scr.local[alpha] and len(faces) > local_min:
+                    moved = expansion_move(state, int(alpha), soft, seeds=scr.seeds_of(int(alpha)), rings=local_rings,
+                                           movable=movable)
                 else:
-                    moved = expansion_move(state, int(alpha), soft)
+                    moved = expansion_move(state, int(alpha), soft, faces)
                 if moved:
                     accepted += 1
                     changed = True
