@@ -256,6 +256,9 @@ class SegmentationProblem:
         Outward tangents of faces ei, ej at the shared edge.
     D : (L, 3) float64
         Label directions.
+    marked_indptr : (L + 1,) int64
+    marked_members : (k,) int64
+        The flipped or occluded members of each face set (CSR, increasing).
     big : float
         The finite stand-in for infinity in graph cuts; larger than any
         finite energy this problem can have.
@@ -284,6 +287,12 @@ class SegmentationProblem:
         self.face_indptr, self.face_labels, self.face_label_marked = _transpose(
             facesets.members_indptr, facesets.members, facesets.marked, self.m)
         self.D = np.ascontiguousarray(self.D)
+        # the marked members of each face set (CSR like the members): a move
+        # that needs only the marks scatters these, a few per cent of the members
+        nmarked = np.add.reduceat(facesets.marked, facesets.members_indptr[:-1]) if len(facesets.marked) else 0
+        nmarked = np.where(np.diff(facesets.members_indptr) > 0, nmarked, 0)
+        self.marked_indptr = np.r_[0, np.cumsum(nmarked)].astype(np.int64)
+        self.marked_members = facesets.members[facesets.marked].astype(np.int64)
         # incident dual edges per face (CSR)
         self.fe_indptr, self.fe = incidence_csr(self.ei, self.ej, self.m)
         self.big = 10.0 * (float(self.length.sum()) + options.label_cost * max(1, min(self.L, self.m))) + 1.0

@@ -86,15 +86,22 @@ class ExpansionOptions:
     seed : int
         Base seed; restart r uses ``default_rng([seed, r])``.
     strategy : {"auto", "multilevel", "flat"}
-        multilevel: alternate restarts start from the fine greedy cover or
+        multilevel: restart 0 starts from the fine greedy cover, the others
         from expansion on clusters of about ``cluster_size`` faces
-        (:mod:`segment.coarse`), then refinement sweeps restricted to faces
-        within ``band_rings`` rings of a seam; flat: plain full-resolution
-        expansion; auto (default): flat while faces x labels is at most
-        ``auto_threshold``, else multilevel. Flat reaches fewer hard
-        violations on small problems; multilevel is faster (bunny, 69k faces,
-        40 directions, 2 restarts: 5-12 s vs 17 s; bench/bench_expansion.py)
-        and the only one that fits at 400k faces.
+        (:mod:`segment.coarse`); the ``refine`` starts of lowest exact
+        energy are then refined by sweeps restricted to faces within
+        ``band_rings`` rings of a seam. flat: plain full-resolution
+        expansion from greedy covers. auto (default): flat while faces x
+        labels is at most ``auto_threshold``, else multilevel. Flat reaches
+        fewer hard violations on small problems; multilevel is faster
+        (bunny, 69k faces, 40 directions, 2 restarts: 4 s vs 8 s;
+        bench/bench_expansion.py) and the only one that fits at 400k faces.
+    refine : int or None
+        multilevel: how many of the restarts' starts are refined, those of
+        lowest exact energy (default 2; None: all). The others are returned
+        unrefined. Measured on the bunny at 400k faces and 600 directions,
+        seven coarse starts: refinement takes about 30 s per start, the
+        coarse level about 12 s.
     cluster_size : int
         Faces per cluster at most (default 48).
     band_rings : int
@@ -148,6 +155,7 @@ class ExpansionOptions:
     workers: int = 2
     seed: int = 0
     strategy: Literal["auto", "multilevel", "flat"] = "auto"
+    refine: int | None = 2
     cluster_size: int = 48
     band_rings: int = 4
     polish_sweeps: int = 0
@@ -179,6 +187,10 @@ class RunResult:
         labeling and after every accepted move.
     sweeps : int
     accepted : int
+    restart : int
+    refined : bool
+        False for a multilevel start that was not among the ``refine`` best
+        (its labels and energy are the start's).
     """
 
     labels: np.ndarray
@@ -187,6 +199,7 @@ class RunResult:
     sweeps: int = 0
     accepted: int = 0
     restart: int = 0
+    refined: bool = True
 
 
 @dataclass
@@ -293,6 +306,13 @@ def _scatter_alpha(indptr, members, marked, alpha, amark, on):
     """amark[f] = 1 + marked for the fine members f of alpha (or back to 0)."""
     for p in range(indptr[alpha], indptr[alpha + 1]):
         amark[members[p]] = (1 + marked[p]) if on else 0
+
+
+@nb.njit(cache=True)
+def _scatter_marks(marked_indptr, marked_members, alpha, amark, on):
+    """amark[f] = 2 for the marked fine members f of alpha (or back to 0)."""
+    for p in range(marked_indptr[alpha], marked_indptr[alpha + 1]):
+        amark[marked_members[p]] = 2 if on else 0
 
 
 @nb.njit(cache=True, inline="always")
@@ -618,7 +638,13 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
     labels = state.labels
     node = state.node  # scratch, -1 everywhere between moves: no O(m) work per move
     fs = p.fine.facesets
-    _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, state.amark, True)
+    # the fine faces' marks in alpha (2: marked); a local move on faces also
+    # walks alpha's members (1: unmarked member)
+    full = seeds is not None and p.fine is p
+    if full:
+        _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, state.amark, True)
+    else:
+        _scatter_marks(p.fine.marked_indptr, p.fine.marked_members, alpha, state.amark, True)
     movers = np.zeros(0, dtype=np.int64)
     try:
         if seeds is not None:
@@ -701,7 +727,10 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         return False
     finally:
         node[movers] = -1
-        _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, state.amark, False)
+        if full:
+            _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, state.amark, False)
+        else:
+            _scatter_marks(p.fine.marked_indptr, p.fine.marked_members, alpha, state.amark, False)
 
 
 def _grow_band(problem, band: np.ndarray, rings: int) -> np.ndarray:
@@ -1005,11 +1034,108 @@ def run_expansion(
 
 
 _SHARED_PROGRESS = None  # per-restart fractions, shared with forked workers
+_WORKER_DATA = None  # (problem, coarse problem or None), inherited by forked workers
 
 
-def _init_worker(shared) -> None:
-    global _SHARED_PROGRESS
+def _init_worker(shared, problem, coarse) -> None:
+    global _SHARED_PROGRESS, _WORKER_DATA
     _SHARED_PROGRESS = shared
+    _WORKER_DATA = (problem, coarse)
+
+
+@dataclass
+class _Start:
+    """A multilevel restart's start labeling, before refinement."""
+
+    labels: np.ndarray  # (m,) int64, no-seam regions seeded
+    energy: Energy
+    rng: np.random.Generator  # the restart's generator, continued by the refinement
+    history: list
+    sweeps: int
+    accepted: int
+    restart: int
+
+
+def coarse_problem(problem: SegmentationProblem, options: ExpansionOptions):
+    """The cluster problem of the multilevel coarse level (:mod:`segment.coarse`),
+    with the coarse level's shell constraint (``options.coarse_shell``)."""
+    from segment.coarse import CoarseProblem, cluster_faces
+
+    relax = options.coarse_shell == "mill" and problem.options.shell in ("mold", "c3")
+    base = problem.with_options(shell="mill") if relax else problem
+    return CoarseProblem(base, cluster_faces(problem, options.cluster_size))
+
+
+def multilevel_start(
+    problem: SegmentationProblem,
+    options: ExpansionOptions,
+    rng: np.random.Generator,
+    restart: int,
+    progress: Callable[[float, str], None] | None = None,
+    coarse=None,
+) -> _Start:
+    """A multilevel restart's start: the fine greedy cover (restart 0) or
+    expansion on the coarse cluster graph from a jittered greedy cover of
+    the clusters (the others).
+
+    The greedy cover finds the ideal decompositions of simple shapes (two
+    hemispheres of a sphere) that clusters straddling their boundary cannot
+    express; the coarse level explores globally at a fraction of the cost
+    and, on large meshes, starts the refinement much closer to the optimum
+    (bunny, 400k faces, 600 directions: 25-55 violations after refinement
+    from seven coarse starts, 93 and 121 from jittered and plain greedy
+    covers). The coarse energies are exact fine energies (see
+    :mod:`segment.coarse`) of the coarse level's constraint
+    (``coarse_shell``); when that is the problem's own, the history is
+    monotone like a flat run's, otherwise it starts with the refinement.
+    ``coarse`` is :func:`coarse_problem` (built here when None).
+    """
+    hist: list = []
+    sweeps = accepted = 0
+    if restart == 0:
+        labels0 = greedy_labels(problem)
+    else:
+        if coarse is None:
+            coarse = coarse_problem(problem, options)
+        init_c = greedy_labels(coarse, rng, 0.3)
+        rc = run_expansion(coarse, init_c, rng, options.max_sweeps, progress, restart, screen=options.screen,
+                           heal_limit=options.coarse_heal_limit)
+        labels0 = coarse.expand(rc.labels)
+        # a relaxed coarse energy is not the problem's: only the refinement's history counts then
+        hist = list(rc.history) if coarse.options.shell == problem.options.shell else []
+        sweeps, accepted = rc.sweeps, rc.accepted
+    labels0 = seed_no_seam(problem, labels0)
+    return _Start(labels0, problem.energy(labels0), rng, hist, sweeps, accepted, restart)
+
+
+def multilevel_refine(
+    problem: SegmentationProblem,
+    options: ExpansionOptions,
+    start: _Start,
+    progress: Callable[[float, str], None] | None = None,
+) -> RunResult:
+    """Refinement of a start: sweeps restricted to faces within
+    ``band_rings`` rings of a seam (local moves for new labels, see
+    :class:`ExpansionOptions`), then ``polish_sweeps`` full-resolution
+    sweeps."""
+
+    def sub(lo, hi):
+        return None if progress is None else (lambda f, msg: progress(lo + (hi - lo) * f, msg))
+
+    rng = start.rng
+    span = 1.0 if options.polish_sweeps == 0 else 0.6
+    rf = run_expansion(problem, start.labels, rng, options.max_sweeps, sub(0.0, span), start.restart,
+                       band_rings=options.band_rings, screen=options.screen, heal_limit=options.heal_limit,
+                       local_rings=options.local_rings, local_min=options.local_min)
+    hist = start.history + list(rf.history)
+    sweeps, accepted = start.sweeps + rf.sweeps, start.accepted + rf.accepted
+    if options.polish_sweeps:
+        # full-resolution sweeps without the band: moves that need a seam to travel further
+        rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(span, 1.0), start.restart,
+                           screen=options.screen, heal_limit=options.heal_limit, local_rings=options.local_rings,
+                           local_min=options.local_min)
+        hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
+    return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, start.restart)
 
 
 def multilevel_run(
@@ -1019,78 +1145,58 @@ def multilevel_run(
     restart: int,
     progress: Callable[[float, str], None] | None = None,
     labels0: np.ndarray | None = None,
+    coarse=None,
 ) -> RunResult:
-    """One restart: a start labeling, then refinement near its seams.
-
-    Even restarts start from the fine greedy cover (jittered after restart
-    0), odd ones from expansion on the coarse cluster graph: the greedy cover
-    finds the ideal decompositions of simple shapes (two hemispheres of a
-    sphere) that clusters straddling their boundary cannot express, the
-    coarse level explores globally at a fraction of the cost. The coarse
-    energies are exact fine energies (see :mod:`segment.coarse`) of the
-    coarse level's constraint (``coarse_shell``); when that is the problem's
-    own, the concatenated history is monotone like a flat run's, otherwise
-    the history starts with the refinement. With ``labels0`` (a previous
-    labeling) refinement starts from it.
-    """
-    from segment.coarse import CoarseProblem, cluster_faces
-
-    jitter = 0.3 if restart > 0 else 0.0
-    hist: list = []
-    sweeps = accepted = 0
+    """One multilevel restart: :func:`multilevel_start` (or ``labels0``, a
+    previous labeling), then :func:`multilevel_refine`."""
 
     def sub(lo, hi):
         return None if progress is None else (lambda f, msg: progress(lo + (hi - lo) * f, msg))
 
-    if labels0 is None and restart % 2 == 0:
-        labels0 = greedy_labels(problem, rng if restart > 0 else None, jitter)
-    elif labels0 is None:
-        relax = options.coarse_shell == "mill" and problem.options.shell in ("mold", "c3")
-        base = problem.with_options(shell="mill") if relax else problem
-        coarse = CoarseProblem(base, cluster_faces(problem, options.cluster_size))
-        init_c = greedy_labels(coarse, rng if restart > 0 else None, jitter)
-        rc = run_expansion(coarse, init_c, rng, options.max_sweeps, sub(0.0, 0.6), restart, screen=options.screen,
-                           heal_limit=options.coarse_heal_limit)
-        labels0 = coarse.expand(rc.labels)
-        # a relaxed coarse energy is not the problem's: only the refinement's history counts then
-        hist = [] if relax else list(rc.history)
-        sweeps, accepted = rc.sweeps, rc.accepted
-    labels0 = seed_no_seam(problem, labels0)
-    span = 0.4 if options.polish_sweeps == 0 else 0.25
-    rf = run_expansion(problem, labels0, rng, options.max_sweeps, sub(0.6, 0.6 + span), restart,
-                       band_rings=options.band_rings, screen=options.screen, heal_limit=options.heal_limit,
-                       local_rings=options.local_rings,
-                       local_min=options.local_min)
-    hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
-    if options.polish_sweeps:
-        # full-resolution sweeps without the band: moves that need a seam to travel further
-        rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(0.85, 1.0), restart,
-                           screen=options.screen, heal_limit=options.heal_limit, local_rings=options.local_rings,
-                       local_min=options.local_min)
-        hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
-    return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, restart)
+    if labels0 is None:
+        start = multilevel_start(problem, options, rng, restart, sub(0.0, 0.5), coarse)
+    else:
+        labels0 = seed_no_seam(problem, labels0)
+        start = _Start(labels0, problem.energy(labels0), rng, [], 0, 0, restart)
+    return multilevel_refine(problem, options, start, sub(0.5, 1.0))
 
 
-def _one_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
+def _flat_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
     rng = np.random.default_rng([options.seed, r])
-    if options.resolve(problem) == "multilevel":
-        return multilevel_run(problem, options, rng, r, progress, labels0)
     init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
     init = seed_no_seam(problem, init)
     return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r, screen=options.screen,
                          heal_limit=options.heal_limit)
 
 
-def _restart_job(args):
-    problem, options, r = args
+def _job_span(job) -> tuple[int, float, float]:
+    """(restart, lo, hi): the part of its restart's progress a job covers."""
+    kind, arg, _ = job
+    if kind == "refine":
+        return arg.restart, 0.5, 1.0
+    return arg, 0.0, 0.5 if kind == "start" else 1.0
+
+
+def _run_job(job, problem, coarse, prog):
+    """One job: ("flat", r, options), ("start", r, options) or ("refine", start, options)."""
+    kind, arg, options = job
+    if kind == "flat":
+        return _flat_restart(problem, options, arg, prog)
+    if kind == "start":
+        return multilevel_start(problem, options, np.random.default_rng([options.seed, arg]), arg, prog, coarse)
+    return multilevel_refine(problem, options, arg, prog)
+
+
+def _job(job):
+    """:func:`_run_job` in a worker, on the inherited problem, progress to the shared array."""
+    r, lo, hi = _job_span(job)
 
     def prog(f, msg):
         if _SHARED_PROGRESS is not None:
-            _SHARED_PROGRESS[r] = f
+            _SHARED_PROGRESS[r] = lo + (hi - lo) * f
 
-    res = _one_restart(problem, options, r, prog)
-    if _SHARED_PROGRESS is not None:
-        _SHARED_PROGRESS[r] = 1.0
+    res = _run_job(job, *_WORKER_DATA, prog)
+    prog(1.0, "")
     return res
 
 
@@ -1102,38 +1208,100 @@ def minimize(
 ) -> ExpansionResult:
     """Alpha-expansion with restarts; returns the lowest-energy run.
 
+    Flat: every restart is a full run. Multilevel: every restart builds a
+    start (:func:`multilevel_start`); the ``options.refine`` starts of
+    lowest exact energy are refined (:func:`multilevel_refine`), the others
+    are returned as they are (``refined=False``). With ``labels0`` every
+    restart refines it. Restarts run in ``options.workers`` processes
+    (forked: the problem is inherited, not copied); the result does not
+    depend on their number.
+
     Parameters
     ----------
     problem : SegmentationProblem
     options : ExpansionOptions
     progress : callable, optional
         ``progress(stage, fraction, message)``; restarts report as they finish
-        (the first restart also reports within its sweeps when run in-process).
+        (in-process runs also report within their sweeps).
     labels0 : (m,) int64, optional
         Start every restart from this labeling (e.g. a previous job's).
     """
-    runs: list[RunResult] = []
-    if labels0 is not None or options.workers <= 1 or options.restarts == 1:
-        for r in range(options.restarts):
+    R = options.restarts
+    multilevel = options.resolve(problem) == "multilevel"
+    if labels0 is not None:
+        runs = []
+        for r in range(R):
 
             def prog(f, msg, r=r):
                 if progress is not None:
-                    progress("segment", (r + f) / options.restarts, f"restart {r + 1}/{options.restarts}: {msg}")
+                    progress("segment", (r + f) / R, f"restart {r + 1}/{R}: {msg}")
 
-            runs.append(_one_restart(problem, options, r, prog, labels0))
+            rng = np.random.default_rng([options.seed, r])
+            runs.append(multilevel_run(problem, options, rng, r, prog, labels0) if multilevel
+                        else _flat_restart(problem, options, r, prog, labels0))
+        return ExpansionResult(best=min(runs, key=lambda x: (x.energy.key(), x.restart)), runs=runs)
+    coarse = coarse_problem(problem, options) if multilevel and R > 1 else None
+    frac = np.zeros(R)
+
+    def report(msg):
+        if progress is not None:
+            progress("segment", float(np.mean(frac)), msg)
+
+    if options.workers <= 1 or R == 1:
+
+        def run_jobs(jobs, what):
+            out = []
+            for t, job in enumerate(jobs):
+                r, lo, hi = _job_span(job)
+
+                def prog(f, msg, r=r, lo=lo, hi=hi, t=t):
+                    frac[r] = lo + (hi - lo) * f
+                    report(f"{what} {t + 1}/{len(jobs)}: {msg}")
+
+                out.append(_run_job(job, problem, coarse, prog))
+                prog(1.0, "done")
+            return out
+
+        runs = _staged(options, multilevel, run_jobs, frac)
     else:
         ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
-        shared = ctx.Array("d", options.restarts, lock=False)
+        shared = ctx.Array("d", R, lock=False)
         with ProcessPoolExecutor(max_workers=options.workers, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(shared,)) as ex:
-            futs = [ex.submit(_restart_job, (problem, options, r)) for r in range(options.restarts)]
-            pending = set(futs)
-            while pending:
-                _done, pending = wait(pending, timeout=0.5)
-                if progress is not None:
-                    n_done = options.restarts - len(pending)
-                    progress("segment", float(np.mean(shared[:])),
-                             f"{n_done}/{options.restarts} restarts done")
-            runs = [f.result() for f in futs]
-    best = min(runs, key=lambda r: (r.energy.key(), r.restart))
+                                 initargs=(shared, problem, coarse)) as ex:
+
+            def run_jobs(jobs, what):
+                futs = [ex.submit(_job, job) for job in jobs]
+                pending = set(futs)
+                while pending:
+                    _done, pending = wait(pending, timeout=0.5)
+                    frac[:] = shared[:]
+                    report(f"{what}: {len(jobs) - len(pending)}/{len(jobs)} done")
+                return [f.result() for f in futs]
+
+            def sync(f):
+                shared[:] = f
+
+            runs = _staged(options, multilevel, run_jobs, frac, sync)
+    best = min(runs, key=lambda x: (x.energy.key(), x.restart))
     return ExpansionResult(best=best, runs=runs)
+
+
+def _staged(options, multilevel, run_jobs, frac, sync=None) -> list:
+    """The restarts' jobs: flat runs, or multilevel starts, then the
+    refinement of the ``options.refine`` best starts."""
+    R = options.restarts
+    if not multilevel:
+        return run_jobs([("flat", r, options) for r in range(R)], "restarts")
+    starts = run_jobs([("start", r, options) for r in range(R)], "starts")
+    order = sorted(range(R), key=lambda r: (starts[r].energy.key(), r))
+    chosen = set(order if options.refine is None else order[: options.refine])
+    for r in range(R):
+        if r not in chosen:
+            frac[r] = 1.0
+    if sync is not None:
+        sync(frac)
+    refined = run_jobs([("refine", starts[r], options) for r in sorted(chosen)], "refinements")
+    by_r = {x.restart: x for x in refined}
+    return [by_r[r] if r in chosen else
+            RunResult(s.labels, s.energy, list(s.history), s.sweeps, s.accepted, r, refined=False)
+            for r, s in enumerate(starts)]

@@ -406,3 +406,30 @@ def test_rejected_move_memo_changes_nothing(monkeypatch):
     np.testing.assert_array_equal(a.labels, b.labels)
     assert a.history == b.history
     assert n_memo < len(built) - n_memo  # the memo skipped building some moves
+
+
+def test_multilevel_refines_the_best_starts_only():
+    """Multilevel with refine=1: of three starts (fine greedy cover, two coarse
+    levels) only the one of lowest exact energy is refined; the others are
+    returned as they started, and refinement never makes a start worse. The
+    result is the same in one process and in two workers."""
+    from segment.expansion import coarse_problem, minimize, multilevel_start
+
+    fs, p = _spot_problem(40, 2)
+    opts = ExpansionOptions(restarts=3, workers=1, seed=5, strategy="multilevel", refine=1)
+    coarse = coarse_problem(p, opts)
+    starts = [multilevel_start(p, opts, np.random.default_rng([opts.seed, r]), r, coarse=coarse) for r in range(3)]
+    best_start = min(range(3), key=lambda r: (starts[r].energy.key(), r))
+    res = minimize(p, opts)
+    assert [r.refined for r in res.runs] == [r == best_start for r in range(3)]
+    for r, run in enumerate(res.runs):
+        if not run.refined:
+            np.testing.assert_array_equal(run.labels, starts[r].labels)
+            assert run.energy == starts[r].energy
+        else:
+            assert run.energy.key() <= starts[r].energy.key()
+        assert run.energy.key()[0] == p.energy(run.labels).key()[0]
+    assert res.best.energy.key() == min(r.energy.key() for r in res.runs)
+    two = minimize(p, ExpansionOptions(restarts=3, workers=2, seed=5, strategy="multilevel", refine=1))
+    for a, b in zip(res.runs, two.runs):
+        np.testing.assert_array_equal(a.labels, b.labels)
