@@ -49,6 +49,7 @@ from __future__ import annotations
 import hashlib
 import multiprocessing as mp
 import os
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -139,6 +140,16 @@ class ExpansionOptions:
         of 26 (35 with ``local_min=0``).
     local_min : int
         See ``local_rings``.
+    local_heal : {"first", "all"}
+        Local moves that may only heal violated edges (no takeover) are tried
+        in the first phase of the refinement only ("first", default) or in
+        every phase. Measured on the bunny at 400k faces x 600 directions,
+        six coarse starts refined: in every phase after the first, 0 of
+        about 1,800-3,700 such moves per refinement were accepted (1 in the
+        first); "first" gives the same six labelings with the refinement
+        taking 18.0 s instead of 23.3 s on average. Whole-set moves (sets of
+        at most ``local_min`` faces) are tried in every phase: on the 69k
+        bunny those heal violations late.
     coarse_shell : {"mill", "same"}
         Shell constraint of the coarse level. "mill" (default) drops Eq. 4
         there and keeps the marks: the fine edges along cluster boundaries
@@ -165,6 +176,7 @@ class ExpansionOptions:
     coarse_heal_limit: int | None = 0
     local_rings: int | None = 16
     local_min: int = 20000
+    local_heal: Literal["first", "all"] = "first"
     coarse_shell: Literal["same", "mill"] = "mill"
 
     def resolve(self, problem) -> str:
@@ -204,10 +216,21 @@ class RunResult:
 
 @dataclass
 class ExpansionResult:
-    """Best of all restarts plus each restart's final energy."""
+    """Best of all restarts plus each restart's final energy.
+
+    Attributes
+    ----------
+    best : RunResult
+    runs : list of RunResult
+        One per restart, in restart order.
+    timings_s : dict
+        Wall seconds per phase: "coarse" (the cluster problem), "starts" and
+        "refine" (multilevel) or "restarts" (flat).
+    """
 
     best: RunResult
     runs: list
+    timings_s: dict = field(default_factory=dict)
 
 
 def _gather(indptr: np.ndarray, data: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -286,6 +309,7 @@ def greedy_labels(problem: SegmentationProblem, rng: np.random.Generator | None 
 # scattered from alpha's row of the face sets: no label-list search per move.
 _OWN_I, _OWN_J, _CROSS_J, _CROSS_I = 1, 2, 4, 8
 _EMPTY_MASK = np.zeros(0, dtype=np.bool_)
+_EMPTY_I64 = np.zeros(0, dtype=np.int64)
 
 
 @nb.njit(cache=True)
@@ -502,7 +526,17 @@ def _local_region(seeds, rings, fe_indptr, fe, ei, ej, amark, movable, labels, a
     """Faces of alpha's set within ``rings`` dual rings of ``seeds``, walking
     only through members of alpha (``amark > 0``: the fine faces' marks in
     alpha, or a 0/1 mask of alpha's clusters) that may move (``movable``,
-    empty: all); returns those not labelled alpha yet, increasing."""
+    empty: all).
+
+    Returns
+    -------
+    movers : (k,) int64
+        The region's faces not labelled alpha yet, increasing.
+    footprint : (f,) int32
+        The seeds, the walked faces and the walked faces' neighbours: the
+        walk and the move's edges stay the same while none of these changes
+        its label or band membership.
+    """
     use_mv = movable.shape[0] > 0
     queue = np.empty(16, dtype=np.int64)
     n = 0
@@ -528,6 +562,29 @@ def _local_region(seeds, rings, fe_indptr, fe, ei, ej, amark, movable, labels, a
                     queue = np.concatenate((queue, np.empty(n, dtype=np.int64)))
                 queue[n] = g
                 n += 1
+    # footprint: the seeds, the walked faces and their neighbours; the
+    # region is the same while none of these changes label or band
+    foot = np.empty(16, dtype=np.int32)
+    nf = 0
+    for f in seeds:
+        if not seen[f]:
+            seen[f] = True
+            if nf == foot.shape[0]:
+                foot = np.concatenate((foot, np.empty(nf, dtype=np.int32)))
+            foot[nf] = f
+            nf += 1
+    for t in range(n):
+        f = queue[t]
+        for q in range(fe_indptr[f], fe_indptr[f + 1]):
+            g = ej[fe[q]] if ei[fe[q]] == f else ei[fe[q]]
+            if not seen[g]:
+                seen[g] = True
+                if nf == foot.shape[0]:
+                    foot = np.concatenate((foot, np.empty(nf, dtype=np.int32)))
+                foot[nf] = g
+                nf += 1
+    for t in range(nf):
+        seen[foot[t]] = False
     out = np.empty(n, dtype=np.int64)
     k = 0
     for t in range(n):
@@ -536,7 +593,33 @@ def _local_region(seeds, rings, fe_indptr, fe, ei, ej, amark, movable, labels, a
         if labels[f] != alpha:
             out[k] = f
             k += 1
-    return np.sort(out[:k])
+        if nf == foot.shape[0]:
+            foot = np.concatenate((foot, np.empty(nf, dtype=np.int32)))
+        foot[nf] = f
+        nf += 1
+    return np.sort(out[:k]), foot[:nf]
+
+
+@dataclass
+class _Rejected:
+    """A rejected move of one label, to skip its repetitions.
+
+    ``key`` (:func:`_memo_key`) is checked once the movers and edges are
+    known, with ``version``: no endpoint of the edges changed since. A local
+    move also records ``early`` (phase, seeds digest, alpha in use) and its
+    ``footprint`` (see :func:`_local_region`): with neither changed and the
+    same vanishing pattern of the labels present among the movers
+    (``count[present] == mcount`` equals ``vanish``), the region and the cut
+    are the same, so the move is skipped before its region is walked.
+    """
+
+    key: tuple
+    version: int
+    early: tuple | None = None
+    footprint: np.ndarray | None = None
+    present: np.ndarray | None = None
+    mcount: np.ndarray | None = None
+    vanish: np.ndarray | None = None
 
 
 class _State:
@@ -553,9 +636,10 @@ class _State:
         # rejected-move memo: a move whose movers, their neighbourhood's labels,
         # the counts of the labels involved and the phase are all unchanged
         # since it was rejected gives the same cut and is rejected again
-        self.version = 0  # accepted moves so far
-        self.changed_at = np.zeros(problem.m, dtype=np.int64)  # version that last changed each face
-        self.rejected: dict[int, tuple] = {}
+        self.version = 0  # accepted moves and band changes so far
+        self.changed_at = np.zeros(problem.m, dtype=np.int64)  # version that last changed each face's label or band
+        self.rejected: dict[int, _Rejected] = {}
+        self.band: np.ndarray | None = None  # the band of the current sweep (refinement)
         self.amark = np.zeros(fine.m, dtype=np.uint8)  # per-move scratch: fine faces' marks in alpha
         self.cmark = np.zeros(problem.m if fine is not problem else 0, dtype=np.uint8)  # coarse members of alpha
         self.count = np.bincount(labels, minlength=problem.L)
@@ -569,6 +653,15 @@ class _State:
 
     def key(self) -> tuple[int, float]:
         return (self.hard, self.seam + self.p.options.label_cost * int((self.count > 0).sum()))
+
+    def set_band(self, band: np.ndarray) -> None:
+        """A new sweep's band: faces whose membership flipped count as changed."""
+        if self.band is not None:
+            flipped = np.flatnonzero(band != self.band)
+            if len(flipped):
+                self.version += 1
+                self.changed_at[flipped] = self.version
+        self.band = band
 
     def energy(self) -> Energy:
         """The exact energy, hard violations counted unweighted."""
@@ -606,14 +699,17 @@ def _incident_edges(movers, fe_indptr, fe, seen):
     return out[:n]
 
 
-def _memo_key(state: _State, alpha: int, soft: float | None, movers: np.ndarray, mlab: np.ndarray) -> tuple:
+def _memo_key(state: _State, alpha: int, soft: float | None, movers: np.ndarray, present: np.ndarray,
+              vanish: np.ndarray) -> tuple:
     """What a move's outcome depends on besides its neighbourhood's labels:
-    the phase, the movers (a 128-bit digest) and the counts of the labels
-    that could vanish or appear."""
-    present = np.unique(mlab)
+    the phase, the movers (a 128-bit digest), the labels present among them
+    and which of those could vanish (all their faces are movers: their
+    label costs enter the cut and the acceptance), and whether alpha is in
+    use. The counts themselves do not matter, so moves elsewhere that
+    change a present label's count leave the memo valid."""
     h = hashlib.blake2b(movers.tobytes(), digest_size=16)
     h.update(present.tobytes())
-    h.update(state.count[present].tobytes())
+    h.update(vanish.tobytes())
     return (soft, len(movers), h.digest(), bool(state.count[alpha] > 0))
 
 
@@ -638,6 +734,13 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
     labels = state.labels
     node = state.node  # scratch, -1 everywhere between moves: no O(m) work per move
     fs = p.fine.facesets
+    early = foot = None
+    if seeds is not None:
+        early = (soft, hashlib.blake2b(seeds.tobytes(), digest_size=16).digest(), bool(state.count[alpha] > 0))
+        last = state.rejected.get(alpha)
+        if (last is not None and last.early == early and state.changed_at[last.footprint].max() <= last.version
+                and np.array_equal(state.count[last.present] == last.mcount, last.vanish)):
+            return False
     # the fine faces' marks in alpha (2: marked); a local move on faces also
     # walks alpha's members (1: unmarked member)
     full = seeds is not None and p.fine is p
@@ -653,23 +756,28 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
             else:  # clusters of alpha's set
                 member = state.cmark
                 member[p.facesets.faces_of(alpha)] = 1
-            movers = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, member,
-                                   _EMPTY_MASK if movable is None else movable, labels, alpha, state.seen)
+            movers, foot = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, member,
+                                         _EMPTY_MASK if movable is None else movable, labels, alpha, state.seen)
             if member is state.cmark:
                 member[p.facesets.faces_of(alpha)] = 0
         else:
             fa = p.facesets.faces_of(alpha) if candidates is None else candidates
             movers = fa[labels[fa] != alpha]
         if len(movers) == 0:
+            if foot is not None:
+                state.rejected[alpha] = _Rejected((), state.version, early, foot, _EMPTY_I64, _EMPTY_I64, _EMPTY_MASK)
             return False
         k = len(movers)
         node[movers] = np.arange(k)
         e = _incident_edges(movers, p.fe_indptr, p.fe, state.edge_seen)
         mlab = labels[movers]
-        memo = _memo_key(state, alpha, soft, movers, mlab)
+        mcount = np.bincount(mlab, minlength=p.L)
+        present = np.flatnonzero(mcount)
+        vanish = present[(mcount[present] == state.count[present]) & (present != alpha)]
+        memo = _memo_key(state, alpha, soft, movers, present, vanish)
         last = state.rejected.get(alpha)
-        if last is not None and last[0] == memo and len(e) and max(
-                state.changed_at[p.ei[e]].max(), state.changed_at[p.ej[e]].max()) <= last[1]:
+        if last is not None and last.key == memo and len(e) and max(
+                state.changed_at[p.ei[e]].max(), state.changed_at[p.ej[e]].max()) <= last.version:
             return False
         u0, u1, pi, pj, cap, rcap, lni, lnj, h00, c00, h10, c10, h01, c01 = _move_terms(
             e, node, labels, alpha, state.amark, state.code, p.ei, p.ej, *state.kargs,
@@ -681,23 +789,23 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
             g.add_edges(pi, pj, np.maximum(cap, 0.0), np.maximum(rcap, 0.0))
         # label costs of labels that may vanish
         lam = p.options.label_cost
-        if lam > 0:
-            mcount = np.bincount(mlab, minlength=p.L)
-            vanish = np.flatnonzero((mcount == state.count) & (state.count > 0))
-            vanish = vanish[vanish != alpha]
-            if len(vanish):
-                z = g.add_nodes(len(vanish))
-                zi = np.full(p.L, -1, dtype=np.int64)
-                zi[vanish] = z
-                g.add_grid_tedges(np.asarray(z), np.zeros(len(vanish)), np.full(len(vanish), lam))
-                src = np.flatnonzero(zi[mlab] >= 0)
-                g.add_edges(src, zi[mlab[src]], np.full(len(src), p.big), np.zeros(len(src)))
+        if lam > 0 and len(vanish):
+            z = g.add_nodes(len(vanish))
+            zi = np.full(p.L, -1, dtype=np.int64)
+            zi[vanish] = z
+            g.add_grid_tedges(np.asarray(z), np.zeros(len(vanish)), np.full(len(vanish), lam))
+            src = np.flatnonzero(zi[mlab] >= 0)
+            g.add_edges(src, zi[mlab[src]], np.full(len(src), p.big), np.zeros(len(src)))
         lo = np.minimum(u0, u1)
         g.add_grid_tedges(np.arange(k), u1 - lo, u0 - lo)
         g.maxflow()
         switch = g.get_grid_segments(np.arange(k))
+        rejected = _Rejected(memo, state.version)
+        if foot is not None:
+            rejected = _Rejected(memo, state.version, early, foot, present, mcount[present],
+                                 mcount[present] == state.count[present])
         if not switch.any():
-            state.rejected[alpha] = (memo, state.version)
+            state.rejected[alpha] = rejected
             return False
         # exact energy change on the move's edges (every edge of a switching face is one)
         dh, ds = _move_delta(switch, lni, lnj, h00, c00, h10, c10, h01, c01)
@@ -723,7 +831,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
             state.seam = state.seam + ds
             state.rejected.pop(alpha, None)
             return True
-        state.rejected[alpha] = (memo, state.version)
+        state.rejected[alpha] = rejected
         return False
     finally:
         node[movers] = -1
@@ -821,6 +929,10 @@ class _Screen:
     take_pieces: np.ndarray | None = None
     piece_start: np.ndarray | None = None
     piece_faces: np.ndarray | None = None
+
+    def takes(self, alpha: int) -> bool:
+        """Whether alpha's local move may take over a piece."""
+        return self.take_indptr is not None and bool(self.take_indptr[alpha + 1] > self.take_indptr[alpha])
 
     def seeds_of(self, alpha: int) -> np.ndarray:
         """Seed faces of alpha's local move: the faces of the violated edges
@@ -955,6 +1067,7 @@ def run_expansion(
     heal_limit: int | None = None,
     local_rings: int | None = None,
     local_min: int = 0,
+    local_heal: Literal["first", "all"] = "all",
 ) -> RunResult:
     """One alpha-expansion run from ``labels0`` with random label orders per sweep.
 
@@ -967,7 +1080,9 @@ def run_expansion(
     ``local_rings`` set, such a move is local when alpha's whole set (within
     the band) has more than ``local_min`` faces: it only offers alpha to the
     faces of its set within that many rings (of the problem's graph) of the
-    violated edges it may heal and of the pieces it may take over.
+    violated edges it may heal and of the pieces it may take over. With
+    ``local_heal="first"`` a local move that may only heal (no takeover) is
+    tried in the first phase only.
     """
     state = _State(problem, labels0)
     local = screen and local_rings is not None
@@ -990,7 +1105,7 @@ def run_expansion(
         phases.append(top)
     phases.append(None)
     n_total = max_sweeps + len(phases) - 1
-    for soft in phases:
+    for phase, soft in enumerate(phases):
         for sweep in range(max_sweeps if soft is None else max(1, max_sweeps // 2)):
             if soft is not None and state.hard == 0:
                 break
@@ -1000,6 +1115,7 @@ def run_expansion(
             movable = None
             if band_rings is not None:
                 movable = seam_band(problem, state.labels, band_rings)
+                state.set_band(movable)
             scr = screen_moves(problem, state, movable, heal_limit, soft, local) if screen else None
             worth = scr.worth if screen else np.ones(problem.L, dtype=bool)
             for t, alpha in enumerate(order):
@@ -1012,6 +1128,9 @@ def run_expansion(
                     if len(faces) == 0:
                         continue
                 if local and scr.local[alpha] and len(faces) > local_min:
+                    if phase > 0 and local_heal == "first" and not scr.takes(int(alpha)):
+                        skipped += 1
+                        continue
                     moved = expansion_move(state, int(alpha), soft, seeds=scr.seeds_of(int(alpha)), rings=local_rings,
                                            movable=movable)
                 else:
@@ -1126,14 +1245,14 @@ def multilevel_refine(
     span = 1.0 if options.polish_sweeps == 0 else 0.6
     rf = run_expansion(problem, start.labels, rng, options.max_sweeps, sub(0.0, span), start.restart,
                        band_rings=options.band_rings, screen=options.screen, heal_limit=options.heal_limit,
-                       local_rings=options.local_rings, local_min=options.local_min)
+                       local_rings=options.local_rings, local_min=options.local_min, local_heal=options.local_heal)
     hist = start.history + list(rf.history)
     sweeps, accepted = start.sweeps + rf.sweeps, start.accepted + rf.accepted
     if options.polish_sweeps:
         # full-resolution sweeps without the band: moves that need a seam to travel further
         rf = run_expansion(problem, rf.labels, rng, options.polish_sweeps, sub(span, 1.0), start.restart,
                            screen=options.screen, heal_limit=options.heal_limit, local_rings=options.local_rings,
-                           local_min=options.local_min)
+                           local_min=options.local_min, local_heal=options.local_heal)
         hist, sweeps, accepted = hist + list(rf.history), sweeps + rf.sweeps, accepted + rf.accepted
     return RunResult(rf.labels, rf.energy, hist, sweeps, accepted, start.restart)
 
@@ -1240,7 +1359,11 @@ def minimize(
             runs.append(multilevel_run(problem, options, rng, r, prog, labels0) if multilevel
                         else _flat_restart(problem, options, r, prog, labels0))
         return ExpansionResult(best=min(runs, key=lambda x: (x.energy.key(), x.restart)), runs=runs)
+    timings: dict = {}
+    t0 = time.perf_counter()
     coarse = coarse_problem(problem, options) if multilevel and R > 1 else None
+    if coarse is not None:
+        timings["coarse"] = time.perf_counter() - t0
     frac = np.zeros(R)
 
     def report(msg):
@@ -1262,7 +1385,7 @@ def minimize(
                 prog(1.0, "done")
             return out
 
-        runs = _staged(options, multilevel, run_jobs, frac)
+        runs = _staged(options, multilevel, run_jobs, frac, timings)
     else:
         ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
         shared = ctx.Array("d", R, lock=False)
@@ -1281,18 +1404,24 @@ def minimize(
             def sync(f):
                 shared[:] = f
 
-            runs = _staged(options, multilevel, run_jobs, frac, sync)
+            runs = _staged(options, multilevel, run_jobs, frac, timings, sync)
     best = min(runs, key=lambda x: (x.energy.key(), x.restart))
-    return ExpansionResult(best=best, runs=runs)
+    return ExpansionResult(best=best, runs=runs, timings_s=timings)
 
 
-def _staged(options, multilevel, run_jobs, frac, sync=None) -> list:
+def _staged(options, multilevel, run_jobs, frac, timings, sync=None) -> list:
     """The restarts' jobs: flat runs, or multilevel starts, then the
-    refinement of the ``options.refine`` best starts."""
+    refinement of the ``options.refine`` best starts; phase times go to
+    ``timings``."""
     R = options.restarts
+    t = time.perf_counter()
     if not multilevel:
-        return run_jobs([("flat", r, options) for r in range(R)], "restarts")
+        runs = run_jobs([("flat", r, options) for r in range(R)], "restarts")
+        timings["restarts"] = time.perf_counter() - t
+        return runs
     starts = run_jobs([("start", r, options) for r in range(R)], "starts")
+    timings["starts"] = time.perf_counter() - t
+    t = time.perf_counter()
     order = sorted(range(R), key=lambda r: (starts[r].energy.key(), r))
     chosen = set(order if options.refine is None else order[: options.refine])
     for r in range(R):
@@ -1301,6 +1430,7 @@ def _staged(options, multilevel, run_jobs, frac, sync=None) -> list:
     if sync is not None:
         sync(frac)
     refined = run_jobs([("refine", starts[r], options) for r in sorted(chosen)], "refinements")
+    timings["refine"] = time.perf_counter() - t
     by_r = {x.restart: x for x in refined}
     return [by_r[r] if r in chosen else
             RunResult(s.labels, s.energy, list(s.history), s.sweeps, s.accepted, r, refined=False)

@@ -303,7 +303,8 @@ def test_local_region_is_rings_within_the_set():
     """A local healing move offers alpha to exactly the faces of alpha's set
     within k dual rings of the seeds, walking only through the set (checked
     against ring growth with scipy on the set's induced graph), minus those
-    already labelled alpha."""
+    already labelled alpha; its footprint is the seeds, the walked faces and
+    their neighbours, each once."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
 
@@ -322,10 +323,17 @@ def test_local_region_is_rings_within_the_set():
     A = sp.coo_matrix((np.ones(keep.sum()), (p.ei[keep], p.ej[keep])), shape=(p.m, p.m)).tocsr()
     hops = dijkstra(A, directed=False, unweighted=True, indices=seeds).min(axis=0)
     for rings in (0, 3, 10):
-        got = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, st.amark, np.zeros(0, dtype=bool),
-                            st.labels, alpha, st.seen)
+        got, foot = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, st.amark, np.zeros(0, dtype=bool),
+                                  st.labels, alpha, st.seen)
         want = np.flatnonzero((hops <= rings) & (st.labels != alpha))
         np.testing.assert_array_equal(got, want)
+        # footprint: seeds, walked faces (labelled alpha too) and all their neighbours
+        walked = hops <= rings
+        near = walked.copy()
+        near[p.ej[walked[p.ei]]] = True
+        near[p.ei[walked[p.ej]]] = True
+        near[seeds] = True
+        np.testing.assert_array_equal(np.sort(foot), np.flatnonzero(near))
         assert not st.seen.any()
     assert len(want) > 20
 
@@ -384,9 +392,10 @@ def test_local_moves_seed_whole_pieces_and_keep_energy_monotone(level):
 
 
 def test_rejected_move_memo_changes_nothing(monkeypatch):
-    """Skipping a move whose movers, neighbourhood labels, label counts and
-    phase are unchanged since it was rejected gives bit for bit the result
-    of building it again (flat, spot with violations, soft and exact phases)."""
+    """Skipping a move whose movers, neighbourhood labels, vanishing labels
+    and phase are unchanged since it was rejected gives bit for bit the
+    result of building it again (flat, spot with violations, soft and exact
+    phases)."""
     import segment.expansion as ex
 
     fs, p = _spot_problem(40, 3)
@@ -406,6 +415,119 @@ def test_rejected_move_memo_changes_nothing(monkeypatch):
     np.testing.assert_array_equal(a.labels, b.labels)
     assert a.history == b.history
     assert n_memo < len(built) - n_memo  # the memo skipped building some moves
+
+
+def test_local_move_memo_changes_nothing(monkeypatch):
+    """A band refinement with local moves: skipping a local move before its
+    region is walked (same seeds and phase, nothing in its footprint changed
+    label or band, same vanishing labels) and skipping built moves gives bit
+    for bit the run that builds every move; and the early skip happens."""
+    import segment.expansion as ex
+
+    fs, p = _spot_problem(40, 3)
+    init = greedy_labels(p, np.random.default_rng(4), 0.3)
+    walks = []
+    region = ex._local_region
+
+    def counting(*args):
+        walks.append(1)
+        return region(*args)
+
+    monkeypatch.setattr(ex, "_local_region", counting)
+    kw = dict(band_rings=2, local_rings=3, local_min=0, local_heal="all")
+    a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6, **kw)
+    n_memo = len(walks)
+
+    class NoMemo(dict):
+        def get(self, key, default=None):
+            return None
+
+    init_state = ex._State.__init__
+
+    def no_memo(self, *args):
+        init_state(self, *args)
+        self.rejected = NoMemo()
+
+    monkeypatch.setattr(ex._State, "__init__", no_memo)
+    b = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6, **kw)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    assert a.history == b.history
+    assert 0 < n_memo < len(walks) - n_memo  # some local moves were skipped before walking
+
+
+def test_local_move_memo_is_invalidated_by_its_footprint(monkeypatch):
+    """A rejected local move is skipped unwalked while nothing changed; a
+    label change or band flip on its footprint, other seeds or another phase
+    make it walk again."""
+    import segment.expansion as ex
+    from segment.expansion import _State, expansion_move, screen_moves
+
+    fs, p = _spot_problem(40, 3)
+    st = _State(p, greedy_labels(p))
+    scr = screen_moves(p, st, None, None, None, seeds=True)
+    walks = []
+    region = ex._local_region
+
+    def counting(*args):
+        out = region(*args)
+        walks.append(out[1])
+        return out
+
+    monkeypatch.setattr(ex, "_local_region", counting)
+    alpha = next(int(a) for a in np.flatnonzero(scr.local)
+                 if not expansion_move(st, int(a), None, seeds=scr.seeds_of(int(a)), rings=3))
+    seeds, foot = scr.seeds_of(alpha), walks[-1]
+    n = len(walks)
+    assert not expansion_move(st, alpha, None, seeds=seeds, rings=3) and len(walks) == n  # skipped unwalked
+    outside = np.setdiff1d(np.arange(p.m), foot)
+    st.version += 1
+    st.changed_at[outside[0]] = st.version  # a change elsewhere: still skipped
+    assert not expansion_move(st, alpha, None, seeds=seeds, rings=3) and len(walks) == n
+    st.version += 1
+    st.changed_at[foot[len(foot) // 2]] = st.version  # a change on the footprint: walked again
+    expansion_move(st, alpha, None, seeds=seeds, rings=3)
+    assert len(walks) == n + 1
+    expansion_move(st, alpha, 10.0, seeds=seeds, rings=3)  # another phase
+    assert len(walks) == n + 2
+    expansion_move(st, alpha, 10.0, seeds=seeds[: max(1, len(seeds) // 2)], rings=3)  # other seeds
+    assert len(walks) == n + 3
+
+
+def test_local_heal_first_tries_healers_in_the_first_phase_only(monkeypatch):
+    """local_heal="first": after the first phase, every local move tried may
+    take over a piece (pure healers are skipped); "all" tries pure healers
+    later too. Both runs are monotone in the exact phase and valid."""
+    import segment.expansion as ex
+
+    fs, p = _spot_problem(40, 3)
+    init = greedy_labels(p, np.random.default_rng(4), 0.3)
+    tried = []
+    move, screen = ex.expansion_move, ex.screen_moves
+    last = {}
+
+    def spy_screen(*args, **kw):
+        last["scr"] = screen(*args, **kw)
+        return last["scr"]
+
+    def spy_move(state, alpha, soft=None, *args, seeds=None, **kw):
+        if seeds is not None:
+            tried.append((soft, last["scr"].takes(alpha)))
+        return move(state, alpha, soft, *args, seeds=seeds, **kw)
+
+    monkeypatch.setattr(ex, "screen_moves", spy_screen)
+    monkeypatch.setattr(ex, "expansion_move", spy_move)
+    runs = {}
+    for mode in ("first", "all"):
+        tried.clear()
+        r = run_expansion(p, init, np.random.default_rng(1), max_sweeps=4, band_rings=2, local_rings=3, local_min=0,
+                          local_heal=mode)
+        first_soft = tried[0][0]
+        runs[mode] = [t for t in tried if t[0] != first_soft]
+        assert p.energy(r.labels).key() == pytest.approx(r.energy.key())
+        member, _ = p.lookup(np.arange(p.m), r.labels)
+        assert member.all()
+    assert all(take for _, take in runs["first"])
+    assert any(not take for _, take in runs["all"]) and len(runs["first"]) < len(runs["all"])
 
 
 def test_multilevel_refines_the_best_starts_only():
