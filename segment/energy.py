@@ -99,6 +99,24 @@ def _transpose(indptr, members, marked, m):
     return fptr, lab, mk
 
 
+@nb.njit(cache=True)
+def _row_counts(indptr, flags):
+    """(L + 1,) int64 CSR row pointers of the set entries of ``flags`` (uint8)."""
+    L = indptr.shape[0] - 1
+    out = np.zeros(L + 1, dtype=np.int64)
+    for lb in range(L):
+        c = 0
+        for p in range(indptr[lb], indptr[lb + 1]):
+            c += flags[p]
+        out[lb + 1] = out[lb] + c
+    return out
+
+
+def _marked_rows(indptr: np.ndarray, members: np.ndarray, marked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CSR (indptr, members) of the marked entries of a label-major incidence."""
+    return _row_counts(indptr, marked.view(np.uint8)), members[marked].astype(np.int64, copy=False)
+
+
 @nb.njit(cache=True, inline="always")
 def _find(indptr, labs, f, lab):
     """Position of label ``lab`` in face f's sorted label row, or -1."""
@@ -289,10 +307,8 @@ class SegmentationProblem:
         self.D = np.ascontiguousarray(self.D)
         # the marked members of each face set (CSR like the members): a move
         # that needs only the marks scatters these, a few per cent of the members
-        nmarked = np.add.reduceat(facesets.marked, facesets.members_indptr[:-1]) if len(facesets.marked) else 0
-        nmarked = np.where(np.diff(facesets.members_indptr) > 0, nmarked, 0)
-        self.marked_indptr = np.r_[0, np.cumsum(nmarked)].astype(np.int64)
-        self.marked_members = facesets.members[facesets.marked].astype(np.int64)
+        self.marked_indptr, self.marked_members = _marked_rows(facesets.members_indptr, facesets.members,
+                                                               facesets.marked)
         # incident dual edges per face (CSR)
         self.fe_indptr, self.fe = incidence_csr(self.ei, self.ej, self.m)
         self.big = 10.0 * (float(self.length.sum()) + options.label_cost * max(1, min(self.L, self.m))) + 1.0
