@@ -2,12 +2,17 @@
 + refinement near seams), same face sets and restarts, in one process.
 
 Prints per mesh: time, energy (hard violations, finite part), pieces, and the
-multilevel/flat ratio of the finite energy. ``--big N`` adds a multilevel-only
-run on the bunny Loop-subdivided and decimated to about N faces (flat does not fit in minutes).
+multilevel/flat ratio of the finite energy; per restart (violations, finite
+energy, refined). ``--big N`` adds a multilevel-only run on the bunny
+Loop-subdivided and decimated to about N faces (flat does not fit in minutes),
+with the seconds of the problem build and of each optimizer phase; the
+labeling target (issue 3) is ``problem_s + seconds`` at 400k faces x 600
+directions with the default restarts (``--restarts 4``).
 ``--big N --coarse-only`` times just the stages up to the coarse level there (problem
 build, clustering, coarse expansion with and without new-label healing moves).
 
 Usage: python bench/bench_expansion.py [--directions 100] [--restarts 2] [--big 400000 --big-directions 600 [--coarse-only]]
+       python bench/bench_expansion.py --meshes --restarts 4 --big 400000   (the 400k target alone)
 """
 
 from __future__ import annotations
@@ -33,15 +38,17 @@ def run(V, F, directions, restarts, strategies):
     t = time.perf_counter()
     fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=directions)))
     t_fs = time.perf_counter() - t
+    t = time.perf_counter()
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
-    out = {"faces": len(F), "labels": int(p.L), "facesets_s": t_fs}
+    out = {"faces": len(F), "labels": int(p.L), "facesets_s": t_fs, "problem_s": time.perf_counter() - t}
     for s in strategies:
         t = time.perf_counter()
         r = minimize(p, ExpansionOptions(restarts=restarts, workers=2, strategy=s))
         e = r.best.energy
-        out[s] = {"seconds": time.perf_counter() - t, "hard_violations": e.hard_violations,
+        out[s] = {"seconds": time.perf_counter() - t, "phases_s": r.timings_s, "hard_violations": e.hard_violations,
                   "finite_energy": e.seam + e.label_cost, "seam": e.seam, "labels_used": int(e.label_cost / 1000),
-                  "per_restart": [(x.energy.hard_violations, round(x.energy.seam + x.energy.label_cost, 3)) for x in r.runs]}
+                  "per_restart": [(x.energy.hard_violations, round(x.energy.seam + x.energy.label_cost, 3), x.refined)
+                                  for x in r.runs]}
     if "flat" in out and "multilevel" in out:
         out["finite_energy_ratio_multilevel_over_flat"] = out["multilevel"]["finite_energy"] / out["flat"]["finite_energy"]
         out["speedup"] = out["flat"]["seconds"] / out["multilevel"]["seconds"]

@@ -78,7 +78,8 @@ class ExpansionOptions:
     ----------
     restarts : int
         Independent runs with random label orders; the lowest energy wins
-        (Sec. 5.2; default 4).
+        (Sec. 5.2; default 4). Multilevel: each restart is a start, of which
+        the ``refine`` best are refined.
     max_sweeps : int
         Sweeps over all labels per run at most (default 8); a run stops
         earlier when a sweep accepts no move.
@@ -99,10 +100,15 @@ class ExpansionOptions:
         bench/bench_expansion.py) and the only one that fits at 400k faces.
     refine : int or None
         multilevel: how many of the restarts' starts are refined, those of
-        lowest exact energy (default 2; None: all). The others are returned
-        unrefined. Measured on the bunny at 400k faces and 600 directions,
-        seven coarse starts: refinement takes about 30 s per start, the
-        coarse level about 12 s.
+        lowest exact energy (default 2, one round on the default 2 workers;
+        None: all). The others are returned unrefined. A trade-off, measured
+        with the default 4 restarts: on the bunny at 400k faces x 600
+        directions a refinement takes 15-25 s and a coarse start 10-12 s,
+        and refining the best 2 gives the same best (41 violations) as
+        refining all 4 (greedy start: 121, coarse: 46, 55, 41) in 54 s
+        instead of 96 s; at 60k faces x 600 directions refining all gives
+        15 violations in 38 s, the best 2 give 26 in 19 s (the start energy
+        predicts the refined one poorly).
     cluster_size : int
         Faces per cluster at most (default 48).
     band_rings : int
