@@ -568,15 +568,17 @@ def _local_region(seeds, rings, fe_indptr, fe, ei, ej, amark, movable, labels, a
                     queue = np.concatenate((queue, np.empty(n, dtype=np.int64)))
                 queue[n] = g
                 n += 1
-    # footprint: the seeds, the walked faces and their neighbours; the
-    # region is the same while none of these changes label or band
-    foot = np.empty(16, dtype=np.int32)
+    # footprint: the seeds, the walked faces and their neighbours (at most
+    # the seeds plus the walked faces' incidences); the region is the same
+    # while none of these changes label or band
+    cap = seeds.shape[0] + n
+    for t in range(n):
+        cap += fe_indptr[queue[t] + 1] - fe_indptr[queue[t]]
+    foot = np.empty(cap, dtype=np.int32)
     nf = 0
     for f in seeds:
         if not seen[f]:
             seen[f] = True
-            if nf == foot.shape[0]:
-                foot = np.concatenate((foot, np.empty(nf, dtype=np.int32)))
             foot[nf] = f
             nf += 1
     for t in range(n):
@@ -585,8 +587,6 @@ def _local_region(seeds, rings, fe_indptr, fe, ei, ej, amark, movable, labels, a
             g = ej[fe[q]] if ei[fe[q]] == f else ei[fe[q]]
             if not seen[g]:
                 seen[g] = True
-                if nf == foot.shape[0]:
-                    foot = np.concatenate((foot, np.empty(nf, dtype=np.int32)))
                 foot[nf] = g
                 nf += 1
     for t in range(nf):
@@ -599,8 +599,6 @@ def _local_region(seeds, rings, fe_indptr, fe, ei, ej, amark, movable, labels, a
         if labels[f] != alpha:
             out[k] = f
             k += 1
-        if nf == foot.shape[0]:
-            foot = np.concatenate((foot, np.empty(nf, dtype=np.int32)))
         foot[nf] = f
         nf += 1
     return np.sort(out[:k]), foot[:nf]

@@ -27,6 +27,23 @@ def _spot_problem(budget, seed):
     return fs, SegmentationProblem(m.V_unit, m.F, face_graph(m.F), fs, EnergyOptions())
 
 
+def _count_calls(monkeypatch, name):
+    """Wrap ``segment.expansion.<name>`` so that every call's result is
+    appended to the returned list."""
+    import segment.expansion as ex
+
+    calls = []
+    fn = getattr(ex, name)
+
+    def wrapper(*args):
+        out = fn(*args)
+        calls.append(out)
+        return out
+
+    monkeypatch.setattr(ex, name, wrapper)
+    return calls
+
+
 def _assert_valid(F, fs, seg):
     g = face_graph(F)
     for s in range(seg.n_segments):
@@ -400,14 +417,7 @@ def test_rejected_move_memo_changes_nothing(monkeypatch):
 
     fs, p = _spot_problem(40, 3)
     init = greedy_labels(p)
-    built = []
-    terms = ex._move_terms
-
-    def counting(*args):
-        built.append(1)
-        return terms(*args)
-
-    monkeypatch.setattr(ex, "_move_terms", counting)
+    built = _count_calls(monkeypatch, "_move_terms")
     a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
     n_memo = len(built)
     monkeypatch.setattr(ex, "_memo_key", lambda *args: object())  # never equal: every move is built
@@ -426,15 +436,8 @@ def test_local_move_memo_changes_nothing(monkeypatch):
 
     fs, p = _spot_problem(40, 3)
     init = greedy_labels(p, np.random.default_rng(4), 0.3)
-    walks = []
-    region = ex._local_region
-
-    def counting(*args):
-        walks.append(1)
-        return region(*args)
-
-    monkeypatch.setattr(ex, "_local_region", counting)
-    kw = dict(band_rings=2, local_rings=3, local_min=0, local_heal="all")
+    walks = _count_calls(monkeypatch, "_local_region")
+    kw = {"band_rings": 2, "local_rings": 3, "local_min": 0, "local_heal": "all"}
     a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6, **kw)
     n_memo = len(walks)
 
@@ -459,24 +462,15 @@ def test_local_move_memo_is_invalidated_by_its_footprint(monkeypatch):
     """A rejected local move is skipped unwalked while nothing changed; a
     label change or band flip on its footprint, other seeds or another phase
     make it walk again."""
-    import segment.expansion as ex
     from segment.expansion import _State, expansion_move, screen_moves
 
     fs, p = _spot_problem(40, 3)
     st = _State(p, greedy_labels(p))
     scr = screen_moves(p, st, None, None, None, seeds=True)
-    walks = []
-    region = ex._local_region
-
-    def counting(*args):
-        out = region(*args)
-        walks.append(out[1])
-        return out
-
-    monkeypatch.setattr(ex, "_local_region", counting)
+    walks = _count_calls(monkeypatch, "_local_region")
     alpha = next(int(a) for a in np.flatnonzero(scr.local)
                  if not expansion_move(st, int(a), None, seeds=scr.seeds_of(int(a)), rings=3))
-    seeds, foot = scr.seeds_of(alpha), walks[-1]
+    seeds, foot = scr.seeds_of(alpha), walks[-1][1]
     n = len(walks)
     assert not expansion_move(st, alpha, None, seeds=seeds, rings=3) and len(walks) == n  # skipped unwalked
     outside = np.setdiff1d(np.arange(p.m), foot)
