@@ -359,10 +359,12 @@ def run_pipeline(
     report["expansion"] = {
         "restarts": [
             {"restart": r.restart, "hard_violations": r.energy.hard_violations,
-             "energy": r.energy.seam + r.energy.label_cost, "sweeps": r.sweeps, "accepted_moves": r.accepted}
+             "energy": r.energy.seam + r.energy.label_cost, "sweeps": r.sweeps, "accepted_moves": r.accepted,
+             "refined": r.refined}
             for r in seg.expansion.runs
         ],
         "best_restart": seg.expansion.best.restart,
+        "phases_s": seg.expansion.timings_s,
         "merged_fragments": seg.merged_fragments,
     }
     report["segments"] = labels_json(seg.segment_of_face, seg.seg_direction, seg_area, seg.seg_flipped, occluded)["segments"]

@@ -35,6 +35,9 @@ def test_run_cli_sphere(tmp_path):
     assert rc == 0
     rep = json.loads((out / "report.json").read_text())
     assert rep["pieces"] == 2 and rep["energy"]["hard_violations"] == 0
+    ex = rep["expansion"]  # a small problem: flat, every restart a full (refined) run
+    assert len(ex["restarts"]) == 2 and all(r["refined"] for r in ex["restarts"])
+    assert set(ex["phases_s"]) == {"restarts"} and ex["phases_s"]["restarts"] > 0
     assert rep["deformation"]["all_height_fields"]
     m = rep["mold"]
     assert m["valid_pieces"] == 2 and m["all_removable"] and not m["piece_overlaps"]
