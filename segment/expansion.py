@@ -316,6 +316,7 @@ def greedy_labels(problem: SegmentationProblem, rng: np.random.Generator | None 
 _OWN_I, _OWN_J, _CROSS_J, _CROSS_I = 1, 2, 4, 8
 _EMPTY_MASK = np.zeros(0, dtype=np.bool_)
 _EMPTY_I64 = np.zeros(0, dtype=np.int64)
+_EMPTY_I32 = np.zeros(0, dtype=np.int32)
 
 
 @nb.njit(cache=True)
@@ -609,12 +610,17 @@ class _Rejected:
     """A rejected move of one label, to skip its repetitions.
 
     ``key`` (:func:`_memo_key`) is checked once the movers and edges are
-    known, with ``version``: no endpoint of the edges changed since. A local
-    move also records ``early`` (phase, seeds digest, alpha in use) and its
-    ``footprint`` (see :func:`_local_region`): with neither changed and the
-    same vanishing pattern of the labels present among the movers
-    (``count[present] == mcount`` equals ``vanish``), the region and the cut
-    are the same, so the move is skipped before its region is walked.
+    known, with ``version``: no endpoint of the edges changed since. A move
+    without explicit candidates also records ``early`` (phase, seeds digest
+    or None for a whole-set move, alpha in use) and its ``footprint``: a
+    local move's walked faces, seeds and their neighbours (see
+    :func:`_local_region`); a whole-set move's fixed edge ends outside its
+    movers (alpha's whole set is checked as well: its labels and band
+    membership decide the movers). With none of them changed since
+    ``version`` and the same vanishing pattern of the labels present among
+    the movers (``count[present] == mcount`` equals ``vanish``), the movers,
+    the edges and the cut are the same, so the move is skipped before any
+    work.
     """
 
     key: tuple
@@ -723,11 +729,13 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
 
     With ``soft`` set, hard terms cost ``soft`` each instead of infinity
     (the warm-up phases) and acceptance compares that softened energy.
-    ``candidates`` (faces of alpha's set) restricts the move to those faces
-    (refinement near seams); default all of alpha's face set. With ``seeds``
-    (fine problems only) the move is local: the faces of alpha's set within
+    ``candidates`` (faces of alpha's set) restricts the move to those faces;
+    default alpha's set within ``movable`` (the refinement band; default
+    all). With ``seeds`` the move is local: the faces of alpha's set within
     ``rings`` rings of the seeds, through faces of the set that are
-    ``movable`` (default all).
+    ``movable``. Moves without explicit candidates remember their
+    rejection and are skipped unbuilt while nothing they depend on changed
+    (:class:`_Rejected`).
 
     Returns
     -------
@@ -738,13 +746,21 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
     labels = state.labels
     node = state.node  # scratch, -1 everywhere between moves: no O(m) work per move
     fs = p.fine.facesets
+    # early memo: a rejected move is skipped before any work while what
+    # decides its region did not change (see _Rejected)
     early = foot = None
+    whole = p.facesets.faces_of(alpha)
+    in_use = bool(state.count[alpha] > 0)
     if seeds is not None:
-        early = (soft, hashlib.blake2b(seeds.tobytes(), digest_size=16).digest(), bool(state.count[alpha] > 0))
-        last = state.rejected.get(alpha)
-        if (last is not None and last.early == early and state.changed_at[last.footprint].max() <= last.version
-                and np.array_equal(state.count[last.present] == last.mcount, last.vanish)):
-            return False
+        early = (soft, hashlib.blake2b(seeds.tobytes(), digest_size=16).digest(), in_use)
+    elif candidates is None:
+        early = (soft, None, in_use)
+    last = state.rejected.get(alpha)
+    if (early is not None and last is not None and last.early == early
+            and (seeds is not None or len(whole) == 0 or state.changed_at[whole].max() <= last.version)
+            and (len(last.footprint) == 0 or state.changed_at[last.footprint].max() <= last.version)
+            and np.array_equal(state.count[last.present] == last.mcount, last.vanish)):
+        return False
     # the fine faces' marks in alpha (2: marked); a local move on faces also
     # walks alpha's members (1: unmarked member)
     full = seeds is not None and p.fine is p
@@ -765,11 +781,14 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
             if member is state.cmark:
                 member[p.facesets.faces_of(alpha)] = 0
         else:
-            fa = p.facesets.faces_of(alpha) if candidates is None else candidates
+            fa = candidates
+            if fa is None:  # alpha's set within the band
+                fa = whole if movable is None else whole[movable[whole]]
             movers = fa[labels[fa] != alpha]
         if len(movers) == 0:
-            if foot is not None:
-                state.rejected[alpha] = _Rejected((), state.version, early, foot, _EMPTY_I64, _EMPTY_I64, _EMPTY_MASK)
+            if early is not None:
+                state.rejected[alpha] = _Rejected((), state.version, early, _EMPTY_I32 if foot is None else foot,
+                                                  _EMPTY_I64, _EMPTY_I64, _EMPTY_MASK)
             return False
         k = len(movers)
         node[movers] = np.arange(k)
@@ -786,6 +805,10 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         u0, u1, pi, pj, cap, rcap, lni, lnj, h00, c00, h10, c10, h01, c01 = _move_terms(
             e, node, labels, alpha, state.amark, state.code, p.ei, p.ej, *state.kargs,
             float(p.big if soft is None else soft), k)
+        if early is not None and foot is None:
+            # a whole-set move's footprint beyond alpha's set: the fixed ends of its edges
+            ends = np.concatenate((p.ei[e], p.ej[e]))
+            foot = ends[node[ends] < 0].astype(np.int32)
         node[movers] = -1
         g = maxflow.Graph[float](k + 16, len(pi) + k)
         g.add_nodes(k)
@@ -805,7 +828,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         g.maxflow()
         switch = g.get_grid_segments(np.arange(k))
         rejected = _Rejected(memo, state.version)
-        if foot is not None:
+        if early is not None:
             rejected = _Rejected(memo, state.version, early, foot, present, mcount[present],
                                  mcount[present] == state.count[present])
         if not switch.any():
@@ -1137,8 +1160,8 @@ def run_expansion(
                         continue
                     moved = expansion_move(state, int(alpha), soft, seeds=scr.seeds_of(int(alpha)), rings=local_rings,
                                            movable=movable)
-                else:
-                    moved = expansion_move(state, int(alpha), soft, faces)
+                else:  # alpha's set within the band (the faces above), with the early memo
+                    moved = expansion_move(state, int(alpha), soft, movable=movable)
                 if moved:
                     accepted += 1
                     changed = True

@@ -44,6 +44,23 @@ def _count_calls(monkeypatch, name):
     return calls
 
 
+def _no_memo(monkeypatch):
+    """Make every optimizer state forget its rejected moves (each move is built)."""
+    import segment.expansion as ex
+
+    class NoMemo(dict):
+        def get(self, key, default=None):
+            return None
+
+    init_state = ex._State.__init__
+
+    def no_memo(self, *args):
+        init_state(self, *args)
+        self.rejected = NoMemo()
+
+    monkeypatch.setattr(ex._State, "__init__", no_memo)
+
+
 def _assert_valid(F, fs, seg):
     g = face_graph(F)
     for s in range(seg.n_segments):
@@ -410,17 +427,17 @@ def test_local_moves_seed_whole_pieces_and_keep_energy_monotone(level):
 
 def test_rejected_move_memo_changes_nothing(monkeypatch):
     """Skipping a move whose movers, neighbourhood labels, vanishing labels
-    and phase are unchanged since it was rejected gives bit for bit the
+    and phase are unchanged since it was rejected (before any work: alpha's
+    set and the fixed ends of its edges unchanged) gives bit for bit the
     result of building it again (flat, spot with violations, soft and exact
     phases)."""
-    import segment.expansion as ex
 
     fs, p = _spot_problem(40, 3)
     init = greedy_labels(p)
     built = _count_calls(monkeypatch, "_move_terms")
     a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
     n_memo = len(built)
-    monkeypatch.setattr(ex, "_memo_key", lambda *args: object())  # never equal: every move is built
+    _no_memo(monkeypatch)  # every move is built
     b = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
     np.testing.assert_array_equal(a.labels, b.labels)
     assert a.history == b.history
@@ -432,7 +449,6 @@ def test_local_move_memo_changes_nothing(monkeypatch):
     region is walked (same seeds and phase, nothing in its footprint changed
     label or band, same vanishing labels) and skipping built moves gives bit
     for bit the run that builds every move; and the early skip happens."""
-    import segment.expansion as ex
 
     fs, p = _spot_problem(40, 3)
     init = greedy_labels(p, np.random.default_rng(4), 0.3)
@@ -440,18 +456,7 @@ def test_local_move_memo_changes_nothing(monkeypatch):
     kw = {"band_rings": 2, "local_rings": 3, "local_min": 0, "local_heal": "all"}
     a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6, **kw)
     n_memo = len(walks)
-
-    class NoMemo(dict):
-        def get(self, key, default=None):
-            return None
-
-    init_state = ex._State.__init__
-
-    def no_memo(self, *args):
-        init_state(self, *args)
-        self.rejected = NoMemo()
-
-    monkeypatch.setattr(ex._State, "__init__", no_memo)
+    _no_memo(monkeypatch)
     b = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6, **kw)
     np.testing.assert_array_equal(a.labels, b.labels)
     assert a.history == b.history
@@ -485,6 +490,32 @@ def test_local_move_memo_is_invalidated_by_its_footprint(monkeypatch):
     assert len(walks) == n + 2
     expansion_move(st, alpha, 10.0, seeds=seeds[: max(1, len(seeds) // 2)], rings=3)  # other seeds
     assert len(walks) == n + 3
+
+
+def test_whole_set_move_memo_is_invalidated_by_its_set_and_ends(monkeypatch):
+    """A rejected whole-set move is skipped unbuilt while nothing changed; a
+    change on alpha's set (a label or the band, which decide its movers) or
+    on a fixed end of its edges makes it build again, a change elsewhere
+    does not."""
+    from segment.expansion import _State, expansion_move
+
+    fs, p = _spot_problem(40, 3)
+    st = _State(p, greedy_labels(p))
+    built = _count_calls(monkeypatch, "_incident_edges")
+    alpha = next(int(a) for a in np.flatnonzero(st.count == 0) if not expansion_move(st, int(a), None))
+    n = len(built)
+    e = built[-1]
+    whole = fs.faces_of(alpha)
+    ends = np.setdiff1d(np.r_[p.ei[e], p.ej[e]], whole)
+    elsewhere = np.setdiff1d(np.arange(p.m), np.r_[whole, ends])
+    assert len(ends) and len(elsewhere)
+    assert not expansion_move(st, alpha, None) and len(built) == n  # skipped unbuilt
+    for faces, rebuilt in ((elsewhere, False), (whole, True), (ends, True)):
+        st.version += 1
+        st.changed_at[faces[len(faces) // 2]] = st.version
+        expansion_move(st, alpha, None)
+        assert len(built) == n + rebuilt
+        n = len(built)
 
 
 def test_local_heal_first_tries_healers_in_the_first_phase_only(monkeypatch):
