@@ -7,12 +7,12 @@ energy, refined). ``--big N`` adds a multilevel-only run on the bunny
 Loop-subdivided and decimated to about N faces (flat does not fit in minutes),
 with the seconds of the problem build and of each optimizer phase; the
 labeling target (issue 3) is ``problem_s + seconds`` at 400k faces x 600
-directions with the default restarts (``--restarts 4``).
+directions with the default 4 restarts.
 ``--big N --coarse-only`` times just the stages up to the coarse level there (problem
 build, clustering, coarse expansion with and without new-label healing moves).
 
-Usage: python bench/bench_expansion.py [--directions 100] [--restarts 2] [--big 400000 --big-directions 600 [--coarse-only]]
-       python bench/bench_expansion.py --meshes --restarts 4 --big 400000   (the 400k target alone)
+Usage: python bench/bench_expansion.py [--directions 100] [--restarts 4] [--big 400000 --big-directions 600 [--coarse-only]]
+       python bench/bench_expansion.py --meshes --big 400000   (the 400k target alone)
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ def coarse_stages(V, F, directions, seed=1):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--directions", type=int, default=100)
-    ap.add_argument("--restarts", type=int, default=2)
+    ap.add_argument("--restarts", type=int, default=4)
     ap.add_argument("--meshes", nargs="*", default=["spot.obj", "stanford-bunny.obj"])
     ap.add_argument("--big", type=int, default=0)
     ap.add_argument("--big-directions", type=int, default=600)

@@ -95,9 +95,12 @@ class ExpansionOptions:
         ``band_rings`` rings of a seam. flat: plain full-resolution
         expansion from greedy covers. auto (default): flat while faces x
         labels is at most ``auto_threshold``, else multilevel. Flat reaches
-        fewer hard violations on small problems; multilevel is faster
-        (bunny, 69k faces, 40 directions, 2 restarts: 4 s vs 8 s;
-        bench/bench_expansion.py) and the only one that fits at 400k faces.
+        fewer hard violations on small problems (bunny, 69k faces, 40
+        directions, 4 restarts: 25 vs 35); above the threshold multilevel
+        matches it much faster (bunny, 100 directions, 4 restarts: 23
+        violations and finite energy 8006.687 vs 8006.915 in 5.6 s vs 34.8
+        s; spot: equal; bench/bench_expansion.py) and is the only one that
+        fits at 400k faces (54-63 s with the problem build, median 56 s).
     refine : int or None
         multilevel: how many of the restarts' starts are refined, those of
         lowest exact energy (default 2, one round on the default 2 workers;
