@@ -778,11 +778,11 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
                 member = state.amark
             else:  # clusters of alpha's set
                 member = state.cmark
-                member[p.facesets.faces_of(alpha)] = 1
+                member[whole] = 1
             movers, foot = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, member,
                                          _EMPTY_MASK if movable is None else movable, labels, alpha, state.seen)
             if member is state.cmark:
-                member[p.facesets.faces_of(alpha)] = 0
+                member[whole] = 0
         else:
             fa = candidates
             if fa is None:  # alpha's set within the band
@@ -799,7 +799,8 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         mlab = labels[movers]
         mcount = np.bincount(mlab, minlength=p.L)
         present = np.flatnonzero(mcount)
-        vanish = present[(mcount[present] == state.count[present]) & (present != alpha)]
+        all_moving = mcount[present] == state.count[present]  # labels whose every face is a mover
+        vanish = present[all_moving & (present != alpha)]
         memo = _memo_key(state, alpha, soft, movers, present, vanish)
         last = state.rejected.get(alpha)
         if last is not None and last.key == memo and len(e) and max(
@@ -832,8 +833,7 @@ def expansion_move(state: _State, alpha: int, soft: float | None = None, candida
         switch = g.get_grid_segments(np.arange(k))
         rejected = _Rejected(memo, state.version)
         if early is not None:
-            rejected = _Rejected(memo, state.version, early, foot, present, mcount[present],
-                                 mcount[present] == state.count[present])
+            rejected = _Rejected(memo, state.version, early, foot, present, mcount[present], all_moving)
         if not switch.any():
             state.rejected[alpha] = rejected
             return False
@@ -1152,18 +1152,17 @@ def run_expansion(
                 if not worth[alpha]:
                     skipped += 1
                     continue
-                faces = problem.facesets.faces_of(alpha)
-                if movable is not None:  # alpha's set within the band
-                    faces = faces[movable[faces]]
-                    if len(faces) == 0:
-                        continue
-                if local and scr.local[alpha] and len(faces) > local_min:
+                is_local = False
+                if local and scr.local[alpha]:  # local when alpha's set within the band is large
+                    whole = problem.facesets.faces_of(alpha)
+                    is_local = (len(whole) if movable is None else np.count_nonzero(movable[whole])) > local_min
+                if is_local:
                     if phase > 0 and local_heal == "first" and not scr.takes(int(alpha)):
                         skipped += 1
                         continue
                     moved = expansion_move(state, int(alpha), soft, seeds=scr.seeds_of(int(alpha)), rings=local_rings,
                                            movable=movable)
-                else:  # alpha's set within the band (the faces above), with the early memo
+                else:  # alpha's set within the band
                     moved = expansion_move(state, int(alpha), soft, movable=movable)
                 if moved:
                     accepted += 1
