@@ -846,12 +846,12 @@ components:
           title: Overhang Angle
           description: 'print mode: largest overhang printed without support, degrees from the horizontal.'
           default: 45.0
-        directions:
+        direction_budget:
           type: integer
           maximum: 5000.0
           minimum: 6.0
-          title: Directions
-          description: Direction budget on the Gauss sphere (Sec. 4.3).
+          title: Direction Budget
+          description: Directions sampled on the Gauss sphere (Sec. 4.3); also accepted as `directions`.
           default: 600
         adaptive_fraction:
           type: number

@@ -13,7 +13,7 @@ from importlib import resources
 
 from pydantic import ValidationError
 
-from app.params import JobParams
+from pipeline.params import JobParams
 
 DEMO_MESH = "spot.obj"
 
@@ -25,7 +25,8 @@ def _default_mesh() -> str:
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("mesh", nargs="?", default=None, help="input mesh (STL, OBJ, PLY, OFF, GLB/glTF, 3MF); default: the embedded spot.obj")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--directions", type=int, help="direction budget (default 600)")
+    p.add_argument("--direction-budget", "--directions", type=int, dest="direction_budget",
+                   help="directions sampled on the Gauss sphere (default 600)")
     p.add_argument("--gamma", type=float, help="relaxation threshold, unit-cube area (default 0.05)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--label-cost", type=float, dest="label_cost", help="lambda per label, unit cube (default 1000)")
@@ -55,7 +56,7 @@ def _params(ns: argparse.Namespace) -> JobParams:
     if ns.params:
         with open(ns.params) as fh:
             base = json.load(fh)
-    for k in ("directions", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "contact_width", "unit",
+    for k in ("direction_budget", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "contact_width", "unit",
               "overhang_angle", "build_volume", "seam_cost", "hidden_power"):
         v = getattr(ns, k, None)
         if v is not None:
@@ -122,8 +123,8 @@ def main(argv: list[str] | None = None) -> int:
 
         return service_cli.dispatch(ns)
 
-    from app.meshio import MeshError, load_mesh
-    from app.pipeline import run_pipeline
+    from pipeline.meshio import MeshError, load_mesh
+    from pipeline.run import run_pipeline
     from app.progress import ConsoleProgress
 
     try:

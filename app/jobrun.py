@@ -16,7 +16,8 @@ import sys
 import time
 import traceback
 
-from app.worker import EXIT_ERROR, EXIT_INPUT, EXIT_TRANSIENT, problem
+from app.views import problem
+from app.worker import EXIT_ERROR, EXIT_INPUT, EXIT_TRANSIENT
 
 
 class DbProgress:
@@ -55,9 +56,9 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         from app.db import Store
-        from app.meshio import MeshError, load_mesh
-        from app.params import JobParams
-        from app.pipeline import run_pipeline
+        from pipeline.meshio import MeshError, load_mesh
+        from pipeline.params import JobParams
+        from pipeline.run import run_pipeline
         from app.settings import Settings
 
         import sqlalchemy as sa

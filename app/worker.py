@@ -40,7 +40,9 @@ from huey import RedisHuey, SqliteHuey
 from huey.api import Huey
 
 from app.db import Store
+from pipeline.artifacts import sha256_file
 from app.settings import Settings
+from app.views import job_view, problem, rfc3339
 
 log = logging.getLogger("heightcut.worker")
 
@@ -109,10 +111,8 @@ class Runtime:
         job = self.store.get_job(None, job_id)
         if job is None or not job.get("callback_url"):
             return
-        from app.api import job_view  # the same body the API returns
-
         body = json.dumps(
-            {"type": f"job.{job['status']}", "timestamp": _rfc3339(time.time()), "data": job_view(job)},
+            {"type": f"job.{job['status']}", "timestamp": rfc3339(time.time()), "data": job_view(job)},
             separators=(",", ":"),
         ).encode()
         msg_id = f"msg_{job_id}_{job['status']}"
@@ -174,17 +174,6 @@ def make_huey(settings: Settings) -> Huey:
     path = os.path.abspath(os.path.join(settings.data_dir, "queue.db"))
     os.makedirs(os.path.dirname(path), exist_ok=True)
     return SqliteHuey("heightcut", filename=path, results=False, timeout=30)
-
-
-def problem(kind: str, title: str, status: int, detail: str) -> dict:
-    """An RFC 9457 problem object."""
-    return {"type": f"https://heightcut.dev/problems/{kind}", "title": title, "status": status, "detail": detail}
-
-
-def _rfc3339(t: float | None) -> str | None:
-    if t is None:
-        return None
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t)) + f".{int((t % 1) * 1000):03d}Z"
 
 
 # ------------------------------------------------------------------ webhooks
@@ -254,8 +243,6 @@ def _kill_group(proc: subprocess.Popen) -> None:
 
 def list_artifacts(out_dir: str) -> list[dict]:
     """Every file under ``out_dir`` with media type, size and sha256 (sorted by name)."""
-    from app.pipeline import sha256_file
-
     arts = []
     for root, _dirs, files in os.walk(out_dir):
         for fn in files:

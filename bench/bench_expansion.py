@@ -26,7 +26,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 
-from app.meshio import load_mesh
+from pipeline.meshio import load_mesh
 from segment.directions import DirectionOptions
 from segment.energy import EnergyOptions, SegmentationProblem
 from segment.expansion import ExpansionOptions, minimize
@@ -36,7 +36,7 @@ from segment.geometry import face_graph
 
 def run(V, F, directions, restarts, strategies):
     t = time.perf_counter()
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=directions)))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=directions)))
     t_fs = time.perf_counter() - t
     t = time.perf_counter()
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
@@ -63,7 +63,7 @@ def coarse_stages(V, F, directions, seed=1):
     from segment.coarse import CoarseProblem, cluster_faces
     from segment.expansion import greedy_labels, run_expansion
 
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=directions)))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=directions)))
     out = {"faces": len(F), "labels": int(fs.n_labels)}
     t = time.perf_counter()
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())

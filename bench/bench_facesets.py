@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from app.meshio import load_mesh
+from pipeline.meshio import load_mesh
 from segment.directions import DirectionOptions
 from segment.facesets import FaceSetOptions, compute_face_sets, direction_face_sets
 from segment.geometry import face_graph, face_neighbours, face_normals_areas
@@ -126,7 +126,7 @@ def scaling(sizes, directions, workers):
     for n in sizes:
         V, F = bunny_mesh(n)
         t = time.perf_counter()
-        compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=directions), workers=workers))
+        compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=directions), workers=workers))
         dt = time.perf_counter() - t
         rows.append({"faces": len(F), "s_per_direction": dt / directions})
     try:
@@ -164,9 +164,9 @@ def main():
     t_mesh = time.perf_counter() - t
     # warm the JIT cache outside the timed run
     small = bunny_mesh(2000)
-    compute_face_sets(*small, FaceSetOptions(directions=DirectionOptions(budget=4)))
+    compute_face_sets(*small, FaceSetOptions(sampling=DirectionOptions(budget=4)))
     t = time.perf_counter()
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=a.directions), workers=a.workers))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=a.directions), workers=a.workers))
     total = time.perf_counter() - t
     rss_run = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
     out = {

@@ -15,7 +15,7 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from app.meshio import load_mesh  # noqa: E402
+from pipeline.meshio import load_mesh  # noqa: E402
 from deform.arap import ArapOptions  # noqa: E402
 from deform.deformation import deform_segments  # noqa: E402
 from segment.directions import DirectionOptions  # noqa: E402
@@ -35,9 +35,9 @@ def main():
     V, F = m.V_unit, m.F
     rows = []
     for gamma in (0.0, 0.001, 0.005, 0.01, 0.05, 0.1, 0.2):
-        fs = compute_face_sets(V, F, FaceSetOptions(gamma=gamma, directions=DirectionOptions(budget=a.directions)))
+        fs = compute_face_sets(V, F, FaceSetOptions(gamma=gamma, sampling=DirectionOptions(budget=a.directions)))
         seg = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=a.restarts))
-        dfm = deform_segments(V, F, seg.segment_of_face, seg.seg_direction, ArapOptions())
+        dfm = deform_segments(V, F, seg.segment_of_face, seg.segment_directions, ArapOptions())
         rows.append({
             "gamma": gamma,
             "face_sets": fs.n_labels,

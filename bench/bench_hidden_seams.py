@@ -15,9 +15,9 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from app.meshio import load_mesh  # noqa: E402
-from app.params import JobParams  # noqa: E402
-from app.pipeline import run_pipeline  # noqa: E402
+from pipeline.meshio import load_mesh  # noqa: E402
+from pipeline.params import JobParams  # noqa: E402
+from pipeline.run import run_pipeline  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -34,7 +34,7 @@ def main():
         row = {"mesh": name, "faces": int(len(mesh.F))}
         for cost in ("length", "hidden"):
             # "length" runs also compute accessibility (hidden_power 0 weights every edge by 1)
-            p = JobParams(directions=a.directions, restarts=2, seam_cost="hidden",
+            p = JobParams(direction_budget=a.directions, restarts=2, seam_cost="hidden",
                           hidden_power=0.0 if cost == "length" else a.power)
             t = time.perf_counter()
             with tempfile.TemporaryDirectory() as d:

@@ -23,9 +23,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from app.meshio import load_mesh  # noqa: E402
-from app.params import JobParams  # noqa: E402
-from app.pipeline import run_pipeline  # noqa: E402
+from pipeline.meshio import load_mesh  # noqa: E402
+from pipeline.params import JobParams  # noqa: E402
+from pipeline.run import run_pipeline  # noqa: E402
 from mold.pieces import (  # noqa: E402
     Solid, _manifold, cavity_check, contact_walls, removal_analysis, signed_volume, solid_checks, sweep_solid,
 )
@@ -59,15 +59,15 @@ def main():
         mesh = load_mesh(os.path.join(HERE, "..", "tests", "data", name))
         with tempfile.TemporaryDirectory() as d:
             t = time.perf_counter()
-            res = run_pipeline(mesh, JobParams(directions=a.directions, restarts=2), d)
+            res = run_pipeline(mesh, JobParams(direction_budget=a.directions, restarts=2), d)
             total = time.perf_counter() - t
             rep = res.report
-        dfm, seg = res.deformation, res.segmentation
+        dfm, seg = res.deformation.deformation, res.segmentation.segmentation
         used = np.unique(dfm.F)
         remap = np.full(len(dfm.V), -1, dtype=np.int64)
         remap[used] = np.arange(len(used))
         V, F = mesh.to_input(dfm.V)[used], remap[dfm.F]
-        D, S = seg.seg_direction, seg.n_segments
+        D, S = seg.segment_directions, seg.n_segments
         diag = float(np.linalg.norm(V.max(0) - V.min(0)))
         wall = 0.1 * diag
         width = rep["mold"]["contact_walls"]["width"]

@@ -29,7 +29,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 
-from app.meshio import load_mesh  # noqa: E402
+from pipeline.meshio import load_mesh  # noqa: E402
 from segment.directions import DirectionOptions  # noqa: E402
 from segment.energy import EnergyOptions, SegmentationProblem  # noqa: E402
 from segment.exact import exact_minimum  # noqa: E402
@@ -59,7 +59,7 @@ def main():
     rows = []
     for name, nf in [(m, f) for m in a.meshes for f in a.faces]:
         V, F = decimated(name, nf)
-        fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=a.directions), workers=1),
+        fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=a.directions), workers=1),
                                rng=np.random.default_rng(0))
         for lam in a.lambdas:
             p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions(label_cost=lam))

@@ -129,10 +129,10 @@ def trim_face_sets(V: np.ndarray, F: np.ndarray, fs: FaceSets, box: BuildBox) ->
     N, A = face_normals_areas(V, F)
     members, dirs, didx, frames = [], [], [], []
     for j in range(fs.n_labels):
-        keep, R = trim_face_set(V, F, fs.faces_of(j), fs.directions[j], box, A)
+        keep, R = trim_face_set(V, F, fs.faces_of(j), fs.label_directions[j], box, A)
         if len(keep):
             members.append(keep)
-            dirs.append(fs.directions[j])
+            dirs.append(fs.label_directions[j])
             didx.append(int(fs.direction_index[j]))
             frames.append(R)
     covered = np.zeros(len(F), dtype=bool)
@@ -143,11 +143,11 @@ def trim_face_sets(V: np.ndarray, F: np.ndarray, fs: FaceSets, box: BuildBox) ->
     while not covered.all():
         f = int(np.flatnonzero(~covered)[0])
         j = next(int(j) for j in by_area if np.isin(f, fs.faces_of(j)))
-        keep, R = trim_face_set(V, F, fs.faces_of(j), fs.directions[j], box, A, must_face=f)
+        keep, R = trim_face_set(V, F, fs.faces_of(j), fs.label_directions[j], box, A, must_face=f)
         if not np.isin(f, keep):  # a face larger than the box: kept alone, and the pieces report the excess
             keep = np.array([f], dtype=np.int64)
         members.append(keep)
-        dirs.append(fs.directions[j])
+        dirs.append(fs.label_directions[j])
         didx.append(int(fs.direction_index[j]))
         frames.append(R)
         covered[keep] = True
@@ -158,7 +158,7 @@ def trim_face_sets(V: np.ndarray, F: np.ndarray, fs: FaceSets, box: BuildBox) ->
     indptr = np.zeros(len(members) + 1, dtype=np.int64)
     np.cumsum([len(x) for x in members], out=indptr[1:])
     return FaceSets(
-        directions=np.array(dirs), direction_index=np.array(didx, dtype=np.int64), sampled=fs.sampled,
+        label_directions=np.array(dirs), direction_index=np.array(didx, dtype=np.int64), sampled=fs.sampled,
         members_indptr=indptr, members=np.concatenate(members), marked=np.concatenate(marked),
         flipped=np.concatenate(flipped), area=np.array([A[x].sum() for x in members]),
         timings_s=fs.timings_s, frames=np.array(frames),

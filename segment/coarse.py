@@ -199,7 +199,7 @@ class CoarseProblem:
         self.face_indptr, self.face_labels, self.face_label_marked = _transpose(indptr, members, marked, self.m)
         fs = fine.facesets
         self.facesets = FaceSets(
-            directions=fs.directions, direction_index=fs.direction_index, sampled=fs.sampled,
+            label_directions=fs.label_directions, direction_index=fs.direction_index, sampled=fs.sampled,
             members_indptr=indptr, members=members, marked=marked,
             **{k: getattr(fs, k) for k in _extra_fields(fs)},
         )
@@ -240,5 +240,5 @@ class CoarseProblem:
 def _extra_fields(fs: FaceSets) -> list[str]:
     import dataclasses
 
-    base = {"directions", "direction_index", "sampled", "members_indptr", "members", "marked"}
+    base = {"label_directions", "direction_index", "sampled", "members_indptr", "members", "marked"}
     return [f.name for f in dataclasses.fields(fs) if f.name not in base]

@@ -99,7 +99,7 @@ def restrict_facesets(fs: FaceSets, no_deform: np.ndarray) -> FaceSets:
     indptr = np.zeros(len(fs.members_indptr), dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
     return FaceSets(
-        directions=fs.directions, direction_index=fs.direction_index, sampled=fs.sampled,
+        label_directions=fs.label_directions, direction_index=fs.direction_index, sampled=fs.sampled,
         members_indptr=indptr, members=fs.members[keep], marked=fs.marked[keep], flipped=fs.flipped[keep],
         area=fs.area, timings_s=fs.timings_s, frames=fs.frames,
     )
@@ -167,7 +167,7 @@ def _which(regions: list[tuple[str, np.ndarray]], faces: np.ndarray) -> str:
     return "(unnamed)"
 
 
-def labels_from_previous(problem, seg_of_face: np.ndarray, seg_direction: np.ndarray) -> np.ndarray:
+def labels_from_previous(problem, seg_of_face: np.ndarray, segment_directions: np.ndarray) -> np.ndarray:
     """A start labeling from a previous run's segments (face sets may differ).
 
     Each face takes, among the labels that may hold it, the one whose
@@ -178,7 +178,7 @@ def labels_from_previous(problem, seg_of_face: np.ndarray, seg_direction: np.nda
     problem : SegmentationProblem
     seg_of_face : (m,) int64
         Previous segment per face (same mesh).
-    seg_direction : (S, 3) float64
+    segment_directions : (S, 3) float64
         Previous segment directions.
 
     Returns
@@ -186,7 +186,7 @@ def labels_from_previous(problem, seg_of_face: np.ndarray, seg_direction: np.nda
     (m,) int64
     """
     owner = np.repeat(np.arange(problem.m), np.diff(problem.face_indptr))
-    dots = np.einsum("ij,ij->i", problem.D[problem.face_labels], seg_direction[seg_of_face][owner])
+    dots = np.einsum("ij,ij->i", problem.D[problem.face_labels], segment_directions[seg_of_face][owner])
     best = np.maximum.reduceat(dots, problem.face_indptr[:-1])
     # first position per face reaching its maximum
     hit = dots >= best[owner] - 1e-15

@@ -57,10 +57,12 @@ from segment.geometry import (
     incidence_csr,
 )
 
-ShellMode = Literal["mold", "mill", "c3", "print"]
+ShellConstraint = Literal["eq4", "c3", "none"]
+#: Height fields (C1, C2; Sec. 3) or overhang-limited segments (Sec. 8.5, print).
+SegmentKind = Literal["height_field", "overhang"]
 _EMPTY_BOOL = np.zeros(0, dtype=np.bool_)
 _EMPTY_F64 = np.zeros(0, dtype=np.float64)
-_SHELL_CODE = {"mill": 0, "mold": 1, "c3": 2, "print": 0}
+_SHELL_CODE = {"none": 0, "eq4": 1, "c3": 2}
 
 
 @nb.njit(cache=True)
@@ -199,17 +201,27 @@ class EnergyOptions:
     ----------
     label_cost : float
         lambda, cost per label used, unit-cube units (default 1000, Sec. 8.1).
-    shell : {"mold", "mill", "c3", "print"}
-        "mold" enforces Eq. 4 (mold pieces pulled along +d); "mill" drops
-        the shell constraint (milling needs C1/C2 only); "c3" uses the
-        own-tangent pairing d_a . t_i >= 0 (for comparison only: it
-        interlocks molds); "print" (Sec. 8.5) has no hard pairwise terms at
-        all and seam cost Eq. 18, (d_a . e)^2 + (d_b . e)^2, favouring planar
-        bases orthogonal to the print directions.
+    kind : {"height_field", "overhang"}
+        "height_field" (default): C2 marks are hard seam terms and the seam
+        cost is the edge length (Eq. 5-6). "overhang" (print, Sec. 8.5): no
+        hard pairwise terms at all and seam cost Eq. 18, (d_a . e)^2 +
+        (d_b . e)^2, favouring planar bases orthogonal to the directions;
+        ``shell`` is ignored.
+    shell : {"eq4", "c3", "none"}
+        The shell constraint between neighbouring segments: "eq4" (default)
+        enforces Eq. 4 (mold pieces pulled along +d); "none" drops it
+        (milled parts need C1/C2 only); "c3" uses the own-tangent pairing
+        d_a . t_i >= 0 (for comparison only: it interlocks molds).
     """
 
     label_cost: float = 1000.0
-    shell: ShellMode = "mold"
+    kind: SegmentKind = "height_field"
+    shell: ShellConstraint = "eq4"
+
+    @property
+    def shell_code(self) -> int:
+        """The compiled kernels' code of the shell constraint (0 where none applies)."""
+        return 0 if self.kind == "overhang" else _SHELL_CODE[self.shell]
 
 
 @dataclass(frozen=True)
@@ -291,7 +303,7 @@ class SegmentationProblem:
         self.no_seam = None if no_seam is None or not np.any(no_seam) else np.asarray(no_seam, dtype=bool)
         self.m = len(F)
         self.L = facesets.n_labels
-        self.D = facesets.directions
+        self.D = facesets.label_directions
         self.facesets = facesets
         self.ei, self.ej = g.dual_i, g.dual_j
         E = g.edges[g.dual_edge]
@@ -332,10 +344,10 @@ class SegmentationProblem:
         """Fine-level arrays of the pairwise term, as the compiled kernels take them:
         ``(ei, ej, ti, tj, D, shell code, eps, no_seam, edge_weight, length,
         edge_vec, print mode, user priority)``; unused ones are empty."""
-        return (self.ei, self.ej, self.ti, self.tj, self.D, _SHELL_CODE[self.options.shell], TOL.front_dot,
+        return (self.ei, self.ej, self.ti, self.tj, self.D, self.options.shell_code, TOL.front_dot,
                 _EMPTY_BOOL if self.no_seam is None else self.no_seam,
                 _EMPTY_F64 if self.edge_weight is None else self.edge_weight, self.length, self.edge_vec,
-                self.options.shell == "print", USER_PRIORITY)
+                self.options.kind == "overhang", USER_PRIORITY)
 
     # -- lookups ---------------------------------------------------------
     def lookup(self, faces: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -372,12 +384,12 @@ class SegmentationProblem:
         (k,) bool
         """
         out = np.zeros(len(e), dtype=np.bool_)
-        if self.options.shell != "print":  # print mode has no C2/C3 terms (Sec. 8.5)
+        if self.options.kind != "overhang":  # no C2/C3 terms (Sec. 8.5)
             _pairwise_hard(
                 np.ascontiguousarray(e, dtype=np.int64), np.ascontiguousarray(a, dtype=np.int64),
                 np.ascontiguousarray(b, dtype=np.int64), self.ei, self.ej, self.ti, self.tj, self.D,
                 self.face_indptr, self.face_labels, self.face_label_marked,
-                _SHELL_CODE[self.options.shell], TOL.front_dot, out,
+                self.options.shell_code, TOL.front_dot, out,
             )
         if self.no_seam is not None:
             e = np.asarray(e, dtype=np.int64)
@@ -389,7 +401,7 @@ class SegmentationProblem:
 
         The shared edge length (Eq. 6), or Eq. 18 in print mode.
         """
-        if self.options.shell == "print":
+        if self.options.kind == "overhang":
             ev = self.edge_vec[e]
             c = np.einsum("ij,ij->i", ev, self.D[a]) ** 2 + np.einsum("ij,ij->i", ev, self.D[b]) ** 2
         else:

@@ -96,7 +96,7 @@ def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6,
     """
     from scipy.optimize import LinearConstraint, milp
 
-    if problem.options.shell == "print":
+    if problem.options.kind == "overhang":
         raise ValueError("exact_minimum: expected a labels-independent seam cost (shell 'mold' or 'mill'), got 'print'")
     m, L = problem.m, problem.L
     indptr, labs = problem.face_indptr, problem.face_labels

@@ -159,7 +159,7 @@ class ExpansionOptions:
         taking 18.0 s instead of 23.3 s on average. Whole-set moves (sets of
         at most ``local_min`` faces) are tried in every phase: on the 69k
         bunny those heal violations late.
-    coarse_shell : {"mill", "same"}
+    coarse_shell : {"none", "same"}
         Shell constraint of the coarse level. "mill" (default) drops Eq. 4
         there and keeps the marks: the fine edges along cluster boundaries
         zigzag, so their outward tangents fail Eq. 4 for almost any pair of
@@ -186,7 +186,7 @@ class ExpansionOptions:
     local_rings: int | None = 16
     local_min: int = 20000
     local_heal: Literal["first", "all"] = "first"
-    coarse_shell: Literal["same", "mill"] = "mill"
+    coarse_shell: Literal["same", "none"] = "none"
 
     def resolve(self, problem) -> str:
         """The strategy used on ``problem`` ("flat" or "multilevel")."""
@@ -1209,8 +1209,8 @@ def coarse_problem(problem: SegmentationProblem, options: ExpansionOptions):
     with the coarse level's shell constraint (``options.coarse_shell``)."""
     from segment.coarse import CoarseProblem, cluster_faces
 
-    relax = options.coarse_shell == "mill" and problem.options.shell in ("mold", "c3")
-    base = problem.with_options(shell="mill") if relax else problem
+    relax = options.coarse_shell == "none" and problem.options.shell != "none"
+    base = problem.with_options(shell="none") if relax else problem
     return CoarseProblem(base, cluster_faces(problem, options.cluster_size))
 
 

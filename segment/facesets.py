@@ -66,8 +66,8 @@ class FaceSetOptions:
     gamma : float
         Relaxation threshold on the unsigned projected area of complement
         components, unit-cube units (area; default 0.05, Sec. 8.1).
-    directions : DirectionOptions
-        Sampling budget and adaptivity.
+    sampling : DirectionOptions
+        Direction budget and adaptivity (Sec. 4.3).
     min_set_area : float
         Face sets with less surface area than this (unit-cube units) are
         dropped when every one of their faces lies in another kept set: such
@@ -87,7 +87,7 @@ class FaceSetOptions:
 
     gamma: float = 0.05
     min_set_area: float = 1e-3
-    directions: DirectionOptions = field(default_factory=DirectionOptions)
+    sampling: DirectionOptions = field(default_factory=DirectionOptions)
     workers: int = 2
     kind: Literal["height_field", "overhang"] = "height_field"
     overhang_angle: float = 45.0
@@ -99,8 +99,8 @@ class FaceSets:
 
     Attributes
     ----------
-    directions : (L, 3) float64
-        Unit direction of each face set (one row per face set).
+    label_directions : (L, 3) float64
+        Unit direction of each face set, i.e. of each label (one row per set).
     direction_index : (L,) int64
         Index into ``sampled`` of each face set's direction.
     sampled : (D, 3) float64
@@ -123,7 +123,7 @@ class FaceSets:
         (:mod:`segment.buildvolume`); None when no build volume applies.
     """
 
-    directions: np.ndarray
+    label_directions: np.ndarray
     direction_index: np.ndarray
     sampled: np.ndarray
     members_indptr: np.ndarray
@@ -136,7 +136,7 @@ class FaceSets:
 
     @property
     def n_labels(self) -> int:
-        return len(self.directions)
+        return len(self.label_directions)
 
     def incidence(self, n_faces: int) -> sp.csr_matrix:
         """(n_faces, L) sparse incidence; value 1 = member, 2 = marked member."""
@@ -605,7 +605,7 @@ def compute_face_sets(
     options: FaceSetOptions = FaceSetOptions(),
     rng: np.random.Generator | None = None,
     progress: Progress = _no_progress,
-    directions: np.ndarray | None = None,
+    fixed_directions: np.ndarray | None = None,
 ) -> FaceSets:
     """Sample directions adaptively and build every relaxed, marked face set.
 
@@ -619,7 +619,7 @@ def compute_face_sets(
         Seeded generator (default seed 0).
     progress : callable, optional
         ``progress(stage, fraction, message)``.
-    directions : (D, 3) float64, optional
+    fixed_directions : (D, 3) float64, optional
         Use these directions instead of sampling (no adaptivity).
 
     Returns
@@ -634,7 +634,7 @@ def compute_face_sets(
     t_graph = time.perf_counter() - t0
     results: list[DirectionSets | None] = []
     dirs: list[np.ndarray] = []
-    budget = options.directions.budget if directions is None else len(directions)
+    budget = options.sampling.budget if fixed_directions is None else len(fixed_directions)
     if options.kind == "overhang":
         gamma, marks, front_dot = 0.0, False, float(np.cos(np.radians(options.overhang_angle)))
     else:
@@ -663,10 +663,10 @@ def compute_face_sets(
         return np.array([r.area.max() if r.n_sets else 0.0 for r in res])
 
     t1 = time.perf_counter()
-    if directions is None:
-        sample_directions(run, options.directions, rng)
+    if fixed_directions is None:
+        sample_directions(run, options.sampling, rng)
     else:
-        run(np.asarray(directions, dtype=np.float64))
+        run(np.asarray(fixed_directions, dtype=np.float64))
     # coverage: a face in no set gets a direction along its own normal
     covered = np.zeros(len(F), dtype=bool)
     for r in results:
@@ -725,7 +725,7 @@ def compute_face_sets(
     sampled = np.array(dirs)
     didx_a = didx[keep].astype(np.int64)
     return FaceSets(
-        directions=sampled[didx_a],
+        label_directions=sampled[didx_a],
         direction_index=didx_a,
         sampled=sampled,
         members_indptr=indptr,

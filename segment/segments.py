@@ -40,7 +40,7 @@ class Segmentation:
         Segment id per face, 0..S-1, segments ordered by decreasing area.
     seg_label : (S,) int64
         Label of each segment.
-    seg_direction : (S, 3) float64
+    segment_directions : (S, 3) float64
         Unit fabrication direction of each segment.
     seg_flipped : (S,) int64
         Faces of the segment flipped for its direction (d . n < 0).
@@ -59,7 +59,7 @@ class Segmentation:
     labels: np.ndarray
     segment_of_face: np.ndarray
     seg_label: np.ndarray
-    seg_direction: np.ndarray
+    segment_directions: np.ndarray
     seg_flipped: np.ndarray
     seg_marked: np.ndarray
     energy: Energy
@@ -212,7 +212,7 @@ def segment_mesh(
     merge_area : float
         Print mode: pieces up to this fraction of the total area may join a
         neighbouring label that does not hold all their faces (default 0.01).
-    previous : (seg_of_face (m,) int64, seg_direction (S, 3) float64), optional
+    previous : (seg_of_face (m,) int64, segment_directions (S, 3) float64), optional
         A previous run's segments: the start labeling maps each face to its
         label closest to the previous direction (face sets may differ).
 
@@ -231,18 +231,18 @@ def segment_mesh(
     res = minimize(problem, expansion, progress, labels0)
     t2 = time.perf_counter()
     N, A = face_normals_areas(V, F)
-    tol = merge_area if energy.shell == "print" else 0.0
+    tol = merge_area if energy.kind == "overhang" else 0.0
     labels, merges = merge_fragments(problem, g, res.best.labels, A, tolerate_area=tol * float(A.sum()))
     seg, seg_label = segments_from_labels(F, g, labels, A)
     S = len(seg_label)
-    D = facesets.directions[seg_label]
+    D = facesets.label_directions[seg_label]
     flipped = (np.einsum("ij,ij->i", N, D[seg]) < 0).astype(np.int64)
     _, mk = problem.lookup(np.arange(len(F)), labels)
     return Segmentation(
         labels=labels,
         segment_of_face=seg,
         seg_label=seg_label,
-        seg_direction=D,
+        segment_directions=D,
         seg_flipped=np.bincount(seg, weights=flipped, minlength=S).astype(np.int64),
         seg_marked=np.bincount(seg, weights=mk.astype(np.int64), minlength=S).astype(np.int64),
         energy=problem.energy(labels),

@@ -16,7 +16,7 @@ def make_facesets(directions, member_lists, marked_lists=None, n_faces=None):
     indptr = np.zeros(len(members) + 1, dtype=np.int64)
     np.cumsum([len(m) for m in members], out=indptr[1:])
     return FaceSets(
-        directions=D,
+        label_directions=D,
         direction_index=np.arange(len(D)),
         sampled=D,
         members_indptr=indptr,

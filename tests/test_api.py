@@ -211,7 +211,8 @@ def test_multipart_job_in_one_call(svc):
     r = c.post("/v1/jobs", files={"file": ("cube.stl", _cube_stl())}, data={"params": json.dumps({"directions": 30})})
     assert r.status_code == 202, r.text
     job = r.json()
-    assert job["params"]["directions"] == 30 and c.get(f"/v1/meshes/{job['mesh_id']}").json()["triangles"] == 12
+    # the old name of the direction budget is still accepted
+    assert job["params"]["direction_budget"] == 30 and c.get(f"/v1/meshes/{job['mesh_id']}").json()["triangles"] == 12
     b = _is_problem(c.post("/v1/jobs", files={"file": ("c.stl", _cube_stl())}, data={"params": '{"nope": 1}'}), 422)
     assert "nope" in b["detail"]
 

@@ -5,9 +5,9 @@ import json
 import numpy as np
 import trimesh
 
-from app.meshio import load_mesh
-from app.params import JobParams
-from app.pipeline import run_pipeline
+from pipeline.meshio import load_mesh
+from pipeline.params import JobParams
+from pipeline.run import run_pipeline
 from conftest import data_path, grid_faces
 from segment.buildvolume import BuildBox, _best_window, frame, trim_face_set
 from segment.geometry import face_normals_areas
@@ -49,7 +49,7 @@ def test_every_piece_fits_the_build_volume(tmp_path):
     mesh = load_mesh(big)
     box = (80.0, 80.0, 80.0)
     assert (np.ptp(mesh.V, axis=0) > box[0]).any()
-    res = run_pipeline(mesh, JobParams(directions=40, restarts=1, workers=2, build_volume=box, wall_thickness=5.0),
+    res = run_pipeline(mesh, JobParams(direction_budget=40, restarts=1, workers=2, build_volume=box, wall_thickness=5.0),
                        str(tmp_path), until="mold")
     man = json.loads((tmp_path / "mill" / "manifest.json").read_text())
     pieces = man["pieces"] if isinstance(man, dict) else man

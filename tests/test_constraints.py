@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.meshio import load_mesh
-from app.params import JobParams
-from app.pipeline import run_pipeline
+from pipeline.meshio import load_mesh
+from pipeline.params import JobParams
+from pipeline.run import run_pipeline
 from conftest import data_path
 from segment.constraints import InfeasibleConstraints, Stroke, stroke_faces
 from segment.geometry import face_graph, face_normals_areas
@@ -61,9 +61,9 @@ def test_no_seam_region_is_not_touched(tmp_path):
     res = run_pipeline(mesh, params, str(tmp_path / "c"), until="segment")
     mask = stroke_faces(mesh.V, mesh.F, Stroke(np.array(region["points"]), region["radius"]))
     assert mask.sum() > 20
-    print("seams touching the region: free", _touching_seams(mesh.F, free.segmentation.segment_of_face, mask),
-          "constrained", _touching_seams(mesh.F, res.segmentation.segment_of_face, mask))
-    assert _touching_seams(mesh.F, res.segmentation.segment_of_face, mask) == 0
+    print("seams touching the region: free", _touching_seams(mesh.F, free.segmentation.segmentation.segment_of_face, mask),
+          "constrained", _touching_seams(mesh.F, res.segmentation.segmentation.segment_of_face, mask))
+    assert _touching_seams(mesh.F, res.segmentation.segmentation.segment_of_face, mask) == 0
     assert res.report["constraints"]["no_seam_faces"] == int(mask.sum())
 
 
@@ -74,7 +74,7 @@ def test_no_seam_region_on_bunny_face(tmp_path):
     res = run_pipeline(mesh, JobParams(**FAST, no_seam=[{"strokes": [region]}]), str(tmp_path), until="segment")
     mask = stroke_faces(mesh.V, mesh.F, Stroke(np.array(region["points"]), region["radius"]))
     assert mask.sum() > 100
-    assert _touching_seams(mesh.F, res.segmentation.segment_of_face, mask) == 0
+    assert _touching_seams(mesh.F, res.segmentation.segmentation.segment_of_face, mask) == 0
 
 
 def test_no_deformation_region_stays_put(tmp_path):
@@ -84,16 +84,16 @@ def test_no_deformation_region_stays_put(tmp_path):
     res = run_pipeline(mesh, params, str(tmp_path), until="deform")
     mask = stroke_faces(mesh.V, mesh.F, Stroke(np.array(region["points"]), region["radius"]))
     verts = np.unique(mesh.F[mask])
-    Vd = res.deformation.V  # unit cube, same vertex order as the input
+    Vd = res.deformation.deformation.V  # unit cube, same vertex order as the input
     np.testing.assert_array_equal(Vd[verts], mesh.V_unit[verts])
-    seg = res.segmentation
+    seg = res.segmentation.segmentation
     N, _ = face_normals_areas(mesh.V_unit, mesh.F)
-    d = seg.seg_direction[seg.segment_of_face[mask]]
+    d = seg.segment_directions[seg.segment_of_face[mask]]
     assert np.all(np.einsum("ij,ij->i", N[mask], d) >= -1e-9)
     # and those faces are not occluded in their label's face set either
     from segment.energy import EnergyOptions, SegmentationProblem
 
-    p = SegmentationProblem(mesh.V_unit, mesh.F, face_graph(mesh.F), res.facesets, EnergyOptions())
+    p = SegmentationProblem(mesh.V_unit, mesh.F, face_graph(mesh.F), res.facesets.facesets, EnergyOptions())
     member, marked = p.lookup(np.flatnonzero(mask), seg.labels[mask])
     assert member.all() and not marked.any()
 
@@ -126,7 +126,7 @@ def test_bad_regions_refused_before_any_work(tmp_path):
 def test_rerun_from_previous_labeling_with_new_constraint(tmp_path):
     mesh = load_mesh(data_path("spot.obj"))
     first = run_pipeline(mesh, JobParams(**FAST), str(tmp_path / "one"), until="segment")
-    seg0 = first.segmentation.segment_of_face
+    seg0 = first.segmentation.segmentation.segment_of_face
     g = face_graph(mesh.F)
     # put a no-seam stroke right on a seam of the first result
     seam = np.flatnonzero(seg0[g.dual_i] != seg0[g.dual_j])
@@ -137,7 +137,7 @@ def test_rerun_from_previous_labeling_with_new_constraint(tmp_path):
     mask = stroke_faces(mesh.V, mesh.F, Stroke(np.array(stroke["points"]), stroke["radius"]))
     assert second.report["constraints"]["started_from_previous"]
     assert _touching_seams(mesh.F, seg0, mask) > 0
-    assert _touching_seams(mesh.F, second.segmentation.segment_of_face, mask) == 0
+    assert _touching_seams(mesh.F, second.segmentation.segmentation.segment_of_face, mask) == 0
 
 
 def test_seed_no_seam_moves_the_seam_off_the_region():
@@ -152,12 +152,12 @@ def test_seed_no_seam_moves_the_seam_off_the_region():
 
     s = trimesh.creation.icosphere(3)
     V, F = (np.asarray(s.vertices) + 1) / 2, np.asarray(s.faces, dtype=np.int64)
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=30), workers=1),
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=30), workers=1),
                            rng=np.random.default_rng(0))
     g = face_graph(F)
     C = V[F].mean(1) - 0.5
     # two labels: the ones whose directions are closest to +z and -z, split at the equator
-    up, down = int(np.argmax(fs.directions[:, 2])), int(np.argmin(fs.directions[:, 2]))
+    up, down = int(np.argmax(fs.label_directions[:, 2])), int(np.argmin(fs.label_directions[:, 2]))
     region = np.linalg.norm(C - np.array([0.5, 0, 0]), axis=1) < 0.15  # across the equator
     prob = SegmentationProblem(V, F, g, fs, EnergyOptions(), no_seam=region)
     labels = np.where(C[:, 2] >= 0, up, down)

@@ -51,9 +51,9 @@ def test_shell_sign_matches_geometry(d_a, d_b):
     labels = np.zeros(len(F), dtype=np.int64)
     labels[right] = 1
     collide = _pieces_collide(np.array(d_a) / np.linalg.norm(d_a), np.array(d_b) / np.linalg.norm(d_b))
-    mold = SegmentationProblem(V, F, g, fs, EnergyOptions(shell="mold"))
+    mold = SegmentationProblem(V, F, g, fs, EnergyOptions(shell="eq4"))
     c3 = SegmentationProblem(V, F, g, fs, EnergyOptions(shell="c3"))
-    mill = SegmentationProblem(V, F, g, fs, EnergyOptions(shell="mill"))
+    mill = SegmentationProblem(V, F, g, fs, EnergyOptions(shell="none"))
     v_mold = check_labeling(mold, labels).count
     v_c3 = check_labeling(c3, labels).count
     # Eq. 4 forbids the seam exactly when the pieces would collide
@@ -70,7 +70,7 @@ def test_marked_face_cannot_touch_a_seam():
     g = face_graph(F)
     seam_face = int(left[np.argmax(V[F[left]].mean(1)[:, 0])])  # a left face on the seam
     fs = make_facesets([(0, 1, 0), (0, 1, 0.1)], [np.arange(len(F)), np.arange(len(F))], [[seam_face], []])
-    p = SegmentationProblem(V, F, g, fs, EnergyOptions(shell="mill"))
+    p = SegmentationProblem(V, F, g, fs, EnergyOptions(shell="none"))
     labels = np.zeros(len(F), dtype=np.int64)
     labels[right] = 1
     v = check_labeling(p, labels)
@@ -86,7 +86,7 @@ def test_energy_parts_hand_computed():
     V, F, left, right = _strip()
     g = face_graph(F)
     fs = make_facesets([(0, 1, 0), (0.1, 1, 0)], [np.arange(len(F)), np.arange(len(F))])
-    p = SegmentationProblem(V, F, g, fs, EnergyOptions(shell="mill", label_cost=7.0))
+    p = SegmentationProblem(V, F, g, fs, EnergyOptions(shell="none", label_cost=7.0))
     labels = np.zeros(len(F), dtype=np.int64)
     labels[right] = 1
     en = p.energy(labels)

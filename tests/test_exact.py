@@ -13,10 +13,10 @@ from segment.facesets import FaceSetOptions, compute_face_sets
 from segment.geometry import face_graph
 
 
-def _problem(V, F, budget, label_cost=1000.0, shell="mold"):
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=budget), workers=1),
+def _problem(V, F, budget, label_cost=1000.0, kind="height_field"):
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=budget), workers=1),
                            rng=np.random.default_rng(0))
-    return SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions(label_cost=label_cost, shell=shell))
+    return SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions(label_cost=label_cost, kind=kind))
 
 
 def test_cube_optimum_is_two_corner_pieces():
@@ -53,7 +53,7 @@ def test_print_mode_refused():
     s = trimesh.creation.icosphere(1)
     V, F = (np.asarray(s.vertices) + 1) / 2, np.asarray(s.faces, dtype=np.int64)
     with pytest.raises(ValueError, match="print"):
-        exact_minimum(_problem(V, F, 12, shell="print"))
+        exact_minimum(_problem(V, F, 12, kind="overhang"))
 
 
 def test_lexicographic_equals_strict_when_feasible():

@@ -14,11 +14,11 @@ from segment.geometry import connected_components, face_graph, face_normals_area
 def test_sphere_one_hemisphere_per_direction(sphere):
     V, F = sphere
     N, _ = face_normals_areas(V, F)
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=40)))
     # exactly one face set per sampled direction, and it is that hemisphere
     assert fs.n_labels == len(fs.sampled) >= 40
     for j in range(fs.n_labels):
-        d = fs.directions[j]
+        d = fs.label_directions[j]
         expected = np.flatnonzero(N @ d >= -1e-9)
         np.testing.assert_array_equal(fs.faces_of(j), expected)
     assert not fs.marked.any()
@@ -59,13 +59,13 @@ def test_gamma_absorbs_dent_only_above_its_area():
     pas, back = _complement_pa(V, F, d)
     assert len(back) > 0 and len(pas) >= 1
     total = sum(pas)
-    big = compute_face_sets(V, F, FaceSetOptions(gamma=max(pas) * 1.01, min_set_area=0), directions=d[None])
+    big = compute_face_sets(V, F, FaceSetOptions(gamma=max(pas) * 1.01, min_set_area=0), fixed_directions=d[None])
     main = int(np.argmax(big.area))
     assert np.isin(back, big.faces_of(main)).all()
     flipped_in_main = big.flipped[big.members_indptr[main] : big.members_indptr[main + 1]]
     assert flipped_in_main.sum() == len(back)
     assert big.marked[big.members_indptr[main] : big.members_indptr[main + 1]][flipped_in_main].all()
-    small = compute_face_sets(V, F, FaceSetOptions(gamma=min(pas) * 0.99, min_set_area=0), directions=d[None])
+    small = compute_face_sets(V, F, FaceSetOptions(gamma=min(pas) * 0.99, min_set_area=0), fixed_directions=d[None])
     main = int(np.argmax(small.area))
     assert not np.isin(back, small.faces_of(main)).any()
     assert total > 0
@@ -75,7 +75,7 @@ def test_every_face_covered_and_csr_sorted():
     from conftest import fold_surface
 
     V, F = fold_surface()
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=30)))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=30)))
     covered = np.zeros(len(F), bool)
     covered[fs.members] = True
     assert covered.all()
@@ -158,7 +158,7 @@ def test_relaxed_sets_match_definition_on_real_mesh():
     that marks none of their faces. Marks equal the pairwise reference."""
     from conftest import data_path
 
-    from app.meshio import load_mesh
+    from pipeline.meshio import load_mesh
     from segment.occlusion import occlusion_marks
 
     mesh = load_mesh(data_path("spot.obj"))
@@ -169,7 +169,7 @@ def test_relaxed_sets_match_definition_on_real_mesh():
     D /= np.linalg.norm(D, axis=1, keepdims=True)
     absorbed = 0
     for d in D:
-        fs = compute_face_sets(V, F, FaceSetOptions(gamma=0.01, min_set_area=0), directions=d[None])
+        fs = compute_face_sets(V, F, FaceSetOptions(gamma=0.01, min_set_area=0), fixed_directions=d[None])
         mine = np.flatnonzero(fs.direction_index == 0)  # later ones only cover leftover faces
         got = {tuple(fs.faces_of(j)) for j in mine}
         ref = {tuple(x) for x in _reference_sets(V, F, d, 0.01)}
@@ -204,7 +204,7 @@ def test_kept_slivers_get_their_marks():
     V = np.concatenate([np.asarray(s.vertices) * 0.5 + 0.5, Vf * 0.05 + 1.2])
     F = np.concatenate([np.asarray(s.faces), Ff + len(s.vertices)]).astype(np.int64)
     N, _ = face_normals_areas(V, F)
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=16)))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=16)))
     fold = np.arange(len(s.faces), len(F))
     covered = np.zeros(len(F), bool)
     covered[fs.members] = True
@@ -213,7 +213,7 @@ def test_kept_slivers_get_their_marks():
     for j in range(fs.n_labels):
         f = fs.faces_of(j)
         mk = fs.marked[fs.members_indptr[j] : fs.members_indptr[j + 1]]
-        np.testing.assert_array_equal(mk, occlusion_marks(V, F[f], N[f], fs.directions[j], method="pairwise"))
+        np.testing.assert_array_equal(mk, occlusion_marks(V, F[f], N[f], fs.label_directions[j], method="pairwise"))
         if fs.area[j] < 1e-3:
             slivers += 1
             marked += int(mk.sum())
@@ -228,7 +228,7 @@ def test_antipodal_pair_equals_two_directions():
     import trimesh
     from conftest import data_path
 
-    from app.meshio import load_mesh
+    from pipeline.meshio import load_mesh
     from segment.facesets import antipodal_face_sets, direction_face_sets
     from segment.geometry import face_neighbours
 

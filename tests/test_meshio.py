@@ -5,7 +5,7 @@ import trimesh
 from conftest import data_path
 from helpers_bad import NAN_OBJ, NOT_A_MESH, TRUNCATED_STL, ply_tristrips, zip_bomb_3mf
 
-from app.meshio import MeshError, clean_mesh, load_mesh, sniff_format
+from pipeline.meshio import MeshError, clean_mesh, load_mesh, sniff_format
 
 
 def test_spot_one_watertight_body():

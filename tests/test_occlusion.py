@@ -115,7 +115,7 @@ def test_winding_matches_pairwise_on_real_meshes(name):
     real meshes, for the front half and for the whole mesh."""
     from conftest import data_path
 
-    from app.meshio import load_mesh
+    from pipeline.meshio import load_mesh
 
     mesh = load_mesh(data_path(f"{name}.obj"))
     V, F = mesh.V_unit, mesh.F

@@ -157,9 +157,9 @@ def test_contact_wall_sign_follows_eq4():
 
 
 def _run_mold(tmp_path, mesh_path, **params):
-    from app.meshio import load_mesh
-    from app.params import JobParams
-    from app.pipeline import run_pipeline
+    from pipeline.meshio import load_mesh
+    from pipeline.params import JobParams
+    from pipeline.run import run_pipeline
 
     mesh = load_mesh(str(mesh_path))
     run_pipeline(mesh, JobParams(**{"restarts": 1, "workers": 1, "arap_iterations": 10, **params}), str(tmp_path / "out"))

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from app.meshio import load_mesh
-from app.params import JobParams
-from app.pipeline import run_pipeline
+from pipeline.meshio import load_mesh
+from pipeline.params import JobParams
+from pipeline.run import run_pipeline
 from conftest import data_path
 from mold.printparts import boundary_loops, overhang_area, print_part
 from segment.facesets import FaceSetOptions, compute_face_sets
@@ -38,8 +38,8 @@ def test_overhang_face_sets_follow_eq17():
     s = trimesh.creation.icosphere(2)
     V, F = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
     d = np.array([0.0, 0.0, 1.0])
-    fs = compute_face_sets(V, F, FaceSetOptions(kind="overhang", overhang_angle=30, directions=DirectionOptions(budget=6)),
-                           directions=d[None])
+    fs = compute_face_sets(V, F, FaceSetOptions(kind="overhang", overhang_angle=30, sampling=DirectionOptions(budget=6)),
+                           fixed_directions=d[None])
     N, _ = face_normals_areas(V, F)
     members = fs.faces_of(0)
     expect = np.flatnonzero(N @ d >= -np.cos(np.radians(30)))

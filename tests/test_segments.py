@@ -11,18 +11,18 @@ from segment.geometry import connected_components, face_graph
 from segment.segments import segment_mesh
 
 
-def _segment(V, F, budget=60, gamma=0.05, lam=1000.0, shell="mold", restarts=2, seed=0, workers=1):
-    fs = compute_face_sets(V, F, FaceSetOptions(gamma=gamma, directions=DirectionOptions(budget=budget)), rng=np.random.default_rng(seed))
+def _segment(V, F, budget=60, gamma=0.05, lam=1000.0, shell="eq4", restarts=2, seed=0, workers=1):
+    fs = compute_face_sets(V, F, FaceSetOptions(gamma=gamma, sampling=DirectionOptions(budget=budget)), rng=np.random.default_rng(seed))
     seg = segment_mesh(V, F, fs, EnergyOptions(label_cost=lam, shell=shell), ExpansionOptions(restarts=restarts, workers=workers, seed=seed))
     return fs, seg
 
 
 def _spot_problem(budget, seed):
     """Spot's face sets for ``budget`` directions (seeded) and its segmentation problem."""
-    from app.meshio import load_mesh
+    from pipeline.meshio import load_mesh
 
     m = load_mesh(data_path("spot.obj"))
-    fs = compute_face_sets(m.V_unit, m.F, FaceSetOptions(directions=DirectionOptions(budget=budget)),
+    fs = compute_face_sets(m.V_unit, m.F, FaceSetOptions(sampling=DirectionOptions(budget=budget)),
                            rng=np.random.default_rng(seed))
     return fs, SegmentationProblem(m.V_unit, m.F, face_graph(m.F), fs, EnergyOptions())
 
@@ -77,7 +77,7 @@ def test_sphere_two_pieces(sphere):
     fs, seg = _segment(V, F)
     assert seg.n_segments == 2
     assert seg.violations.count == 0
-    d0, d1 = seg.seg_direction
+    d0, d1 = seg.segment_directions
     assert d0 @ d1 == pytest.approx(-1.0)
     assert seg.seg_flipped.sum() == 0
     _assert_valid(F, fs, seg)
@@ -90,12 +90,12 @@ def test_cube_two_corner_pieces():
     assert seg.n_segments == 2 and seg.violations.count == 0
     N = np.asarray(m.face_normals)
     for s in range(2):
-        d = seg.seg_direction[s]
+        d = seg.segment_directions[s]
         normals = np.unique(np.round(N[seg.segment_of_face == s]), axis=0)
         assert len(normals) == 3  # three cube faces per piece ...
         assert np.all(normals @ d > 0)  # ... all seen from a corner direction
         assert np.all(np.abs(d) > 0.05)  # strictly inside an octant
-    assert seg.seg_direction[0] @ seg.seg_direction[1] < -0.99
+    assert seg.segment_directions[0] @ seg.segment_directions[1] < -0.99
     # the seam is the skew hexagon of 6 cube edges of length 1 (in the unit cube)
     assert seg.energy.seam == pytest.approx(6.0)
 
@@ -131,17 +131,17 @@ def test_pocket_block_needs_a_core():
     assert seg.violations.count == seg.energy.hard_violations
     _assert_valid(F, fs, seg)
     # in mill mode (no shell constraint) the two-octant argument does not apply
-    fs2, seg2 = _segment(V, F, budget=120, gamma=0.0, restarts=2, shell="mill")
+    fs2, seg2 = _segment(V, F, budget=120, gamma=0.0, restarts=2, shell="none")
     assert seg2.violations.count == seg2.energy.hard_violations
 
 
 @pytest.mark.slow
 def test_label_cost_reduces_pieces_on_bunny():
-    from app.meshio import load_mesh
+    from pipeline.meshio import load_mesh
 
     m = load_mesh(data_path("stanford-bunny.obj"))
     V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=40)))
     counts = {}
     for lam in (0.0, 1000.0):
         seg = segment_mesh(V, F, fs, EnergyOptions(label_cost=lam), ExpansionOptions(restarts=1, max_sweeps=4, workers=1))
@@ -151,11 +151,11 @@ def test_label_cost_reduces_pieces_on_bunny():
 
 
 def test_same_seed_same_result_and_energy_recomputes():
-    from app.meshio import load_mesh
+    from pipeline.meshio import load_mesh
 
     m = load_mesh(data_path("spot.obj"))
     V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)), rng=np.random.default_rng(5))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=40)), rng=np.random.default_rng(5))
     a = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=2, workers=2, seed=5, max_sweeps=3))
     b = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=2, workers=2, seed=5, max_sweeps=3))
     np.testing.assert_array_equal(a.labels, b.labels)
@@ -170,11 +170,11 @@ def test_same_seed_same_result_and_energy_recomputes():
 
 
 def test_energy_never_rises(sphere):
-    from app.meshio import load_mesh
+    from pipeline.meshio import load_mesh
 
     m = load_mesh(data_path("cow.obj"))
     V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=40)))
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
     rng = np.random.default_rng(1)
     init = greedy_labels(p, rng, jitter=0.5)
@@ -191,19 +191,19 @@ def test_multilevel_sphere_two_pieces_and_monotone(sphere):
     """Multilevel: restart 0 (greedy start) finds the two hemispheres, restart 1
     (coarse clusters) is valid; every run's energy history never rises."""
     V, F = sphere
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=60)), rng=np.random.default_rng(0))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=60)), rng=np.random.default_rng(0))
     seg = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=2, workers=1, strategy="multilevel"))
     assert seg.n_segments == 2 and seg.violations.count == 0
     _assert_valid(F, fs, seg)
 
 
 def test_coarse_energy_is_fine_energy_and_clusters_valid():
-    from app.meshio import load_mesh
+    from pipeline.meshio import load_mesh
     from segment.coarse import CoarseProblem, cluster_faces
 
     m = load_mesh(data_path("spot.obj"))
     V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(directions=DirectionOptions(budget=40)))
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=40)))
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
     cl = cluster_faces(p, size=32)
     assert 0 < cl.n < p.m and np.bincount(cl.of_face).max() <= 32

@@ -9,7 +9,7 @@ import re
 import numpy as np
 from fastapi.testclient import TestClient
 
-from app.viewerdata import read_viewer_data, write_viewer_data
+from pipeline.viewerdata import read_viewer_data, write_viewer_data
 
 
 def _cube():

@@ -1,4 +1,4 @@
-"""Job parameters: one pydantic model shared by the CLI and (later) the HTTP API.
+"""Job parameters: one pydantic model shared by the CLI and the HTTP API.
 
 Lengths and areas marked "unit cube" are in the scale where the mesh fits in
 [0, 1]^3, as in the paper (Sec. 8.1); lengths marked "input units" are in the
@@ -9,7 +9,12 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field
+
+Mode = Literal["mold", "mill", "print"]
+Unit = Literal["mm", "cm", "m", "in"]
+#: Metres per input unit.
+UNIT_TO_M: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254}
 
 
 class Stroke(BaseModel):
@@ -36,9 +41,9 @@ class Region(BaseModel):
 class JobParams(BaseModel):
     """Parameters of a heightcut run."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
-    mode: Literal["mold", "mill", "print"] = Field(
+    mode: Mode = Field(
         "mold",
         description="mold: C1, C2 and the shell constraint, mold pieces; "
         "mill: C1 and C2 only, height-field parts with flat backs; "
@@ -47,7 +52,9 @@ class JobParams(BaseModel):
     overhang_angle: float = Field(
         45.0, ge=1.0, le=89.0,
         description="print mode: largest overhang printed without support, degrees from the horizontal.")
-    directions: int = Field(600, ge=6, le=5000, description="Direction budget on the Gauss sphere (Sec. 4.3).")
+    direction_budget: int = Field(
+        600, ge=6, le=5000, validation_alias=AliasChoices("direction_budget", "directions"),
+        description="Directions sampled on the Gauss sphere (Sec. 4.3); also accepted as `directions`.")
     adaptive_fraction: float = Field(0.3, ge=0.0, le=0.9, description="Share of the budget spent near area maxima.")
     gamma: float = Field(0.05, ge=0.0, le=1.0, description="Relaxation threshold, projected area, unit cube (Sec. 4.1).")
     label_cost: float = Field(1000.0, ge=0.0, le=1e9, description="Cost lambda per label used, unit cube (Sec. 5.1).")
@@ -71,7 +78,7 @@ class JobParams(BaseModel):
     build_volume: tuple[float, float, float] | None = Field(
         None, description="Largest piece (dx, dy, dz), input units: dz along the piece's direction, dx and dy across "
         "it in either order (C4, Sec. 4.2). Face sets are trimmed so that every piece, wall or base included, fits.")
-    unit: Literal["mm", "cm", "m", "in"] = Field("mm", description="Unit of the input file's coordinates.")
+    unit: Unit = Field("mm", description="Unit of the input file's coordinates.")
     workers: int = Field(2, ge=1, le=64, description="CPU workers for parallel stages.")
     max_triangles: int = Field(2_000_000, ge=4, le=20_000_000, description="Refuse larger meshes.")
     no_seam: list[Region] = Field(

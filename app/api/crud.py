@@ -1,0 +1,139 @@
+"""Reads and writes of mesh and job records on behalf of a route (blocking: call
+them in a thread from async routes)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+from concurrent.futures.process import BrokenProcessPool
+
+from app.api.deps import ParsePool
+from app.api.problems import ApiError
+from app.db import Store
+from app.settings import Settings
+from app.uploads import BadUpload, UploadTooLarge, receive
+from app.views import job_view, mesh_view
+from app.worker import Runtime
+from pipeline.params import JobParams
+
+
+def parse_mesh_file(path: str, max_triangles: int) -> dict:
+    """Parse-process side of an upload: load and clean, return the summary."""
+    from pipeline.meshio import load_mesh  # the API process itself never loads numpy/numba for a parse
+
+    return load_mesh(path, max_triangles=max_triangles).summary()
+
+
+async def receive_upload(request, settings: Settings):
+    """Stream the request body to a temporary file under the size cap.
+
+    Raises
+    ------
+    ApiError
+        413 over the cap (by Content-Length or while streaming), 400 malformed.
+    """
+    cl = request.headers.get("content-length")
+    if cl is not None and cl.isdigit() and int(cl) > settings.max_upload_bytes:
+        raise ApiError(413, "too-large", "Upload too large",
+                       f"the upload is {cl} bytes, more than the limit of {settings.max_upload_bytes}")
+    try:
+        return await receive(request.stream(), request.headers.get("content-type", ""),
+                             settings.max_upload_bytes, os.path.join(settings.meshes_dir, "_incoming"))
+    except UploadTooLarge as exc:
+        raise ApiError(413, "too-large", "Upload too large", str(exc)) from None
+    except BadUpload as exc:
+        raise ApiError(400, "bad-upload", "Malformed upload", str(exc)) from None
+
+
+async def store_mesh(up, who: str, store: Store, settings: Settings, pool: ParsePool) -> dict:
+    """Parse a received upload in the parse process and store it; the mesh's view.
+
+    Raises
+    ------
+    ApiError
+        400 empty, 415 unknown format, 422 an invalid mesh.
+    """
+    from pipeline.meshio import EmptyFile, MeshError, UnknownFormat
+
+    if up.path is None:
+        raise ApiError(400, "bad-upload", "Malformed upload", "the multipart body has no part named 'file'")
+    try:
+        if up.size == 0:
+            raise ApiError(400, "empty", "Empty upload", "the upload is empty; send the mesh file as the body")
+        loop = asyncio.get_running_loop()
+        try:
+            summary = await loop.run_in_executor(pool.get(), parse_mesh_file, up.path, settings.max_triangles)
+        except EmptyFile as exc:
+            raise ApiError(400, "empty", "Empty upload", str(exc)) from None
+        except UnknownFormat as exc:
+            raise ApiError(415, "unsupported-format", "Unsupported mesh format", str(exc)) from None
+        except MeshError as exc:
+            raise ApiError(422, "invalid-mesh", "Invalid mesh", str(exc)) from None
+        except BrokenProcessPool:
+            pool.reset()
+            raise ApiError(422, "invalid-mesh", "Invalid mesh",
+                           "the mesh could not be parsed (the parser ran out of memory or crashed)") from None
+        mesh_id = "mesh_" + up.sha256[:12] + os.urandom(4).hex()
+        d = os.path.join(settings.meshes_dir, mesh_id)
+        os.makedirs(d, exist_ok=True)
+        path = os.path.join(d, f"original.{summary['format']}")
+        os.replace(up.path, path)
+        row = store.add_mesh(who, up.sha256, summary["format"], up.size, summary, path, mesh_id)
+        return mesh_view(row)
+    finally:
+        up.discard()
+
+
+def _check_regions(params: JobParams, triangles: int) -> None:
+    """422 when a constraint region names a face the mesh does not have."""
+    for kind in ("no_seam", "no_deform"):
+        for i, r in enumerate(getattr(params, kind)):
+            bad = [f for f in r.faces if f >= triangles]
+            if bad:
+                errs = [{"loc": ["params", kind, str(i), "faces"], "msg": f"face index {bad[0]} >= {triangles} triangles",
+                         "type": "value_error"}]
+                raise ApiError(422, "validation", "Invalid request",
+                               f"params.{kind}[{i}].faces: face index {bad[0]} is out of range [0, {triangles - 1}]",
+                               errors=errs)
+
+
+def create_job(rt: Runtime, who: str, mesh_id: str, params: JobParams, callback_url: str | None,
+               from_job: str | None = None) -> dict:
+    """Check a new job against its mesh, earlier job and the key's quota; record and enqueue it."""
+    store, settings = rt.store, rt.settings
+    mesh = store.get_mesh(who, mesh_id)
+    if mesh is None:
+        raise ApiError(404, "not-found", "Not found", f"no mesh {mesh_id}")
+    _check_regions(params, json.loads(mesh["summary"])["triangles"])
+    if from_job is not None:
+        prev = store.get_job(who, from_job)
+        if prev is None:
+            raise ApiError(404, "not-found", "Not found", f"no job {from_job} (from_job)")
+        if prev["status"] != "succeeded" or prev["mesh_id"] != mesh_id:
+            raise ApiError(422, "bad-from-job", "Unusable from_job",
+                           f"from_job must be a succeeded job on mesh {mesh_id}; {from_job} is {prev['status']} "
+                           f"on mesh {prev['mesh_id']}")
+    if store.count_active(who) >= settings.max_active_jobs:
+        raise ApiError(429, "too-many-jobs", "Too many jobs",
+                       f"this key already has {settings.max_active_jobs} queued or running jobs (the limit)",
+                       {"Retry-After": "10"})
+    job = store.create_job(who, mesh_id, params.model_dump(), callback_url, from_job)
+    rt.enqueue(job["id"])
+    return job_view(job)
+
+
+def job_or_404(store: Store, who: str, job_id: str) -> dict:
+    """The caller's job record; 404 when it has none by that id."""
+    job = store.get_job(who, job_id)
+    if job is None:
+        raise ApiError(404, "not-found", "Not found", f"no job {job_id}")
+    return job
+
+
+def finished_job(store: Store, settings: Settings, who: str, job_id: str) -> tuple[dict, str]:
+    """A succeeded job and its output directory; 404 before it succeeded."""
+    job = job_or_404(store, who, job_id)
+    if job["status"] != "succeeded":
+        raise ApiError(404, "not-ready", "No results", f"the job is {job['status']}; results exist once it succeeded")
+    return job, os.path.join(settings.jobs_dir, job_id, "out")

@@ -1,0 +1,85 @@
+"""Dependencies of the routes: settings, runtime, store, the caller's key, the parse pool.
+
+Everything lives on ``app.state`` (set by :func:`app.api.create_app`), so
+that a test can build several apps in one process.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing as mp
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from fastapi import Header, Request
+
+from app.api.problems import ApiError
+from app.db import Store
+from app.settings import Settings
+from app.worker import Runtime
+
+#: Keys remembered by the auth cache at most (cleared when full).
+KEY_CACHE_SIZE = 10_000
+
+
+class ParsePool:
+    """One forkserver process that parses uploads, recycled every 50 tasks;
+    :meth:`reset` drops a pool whose process died."""
+
+    def __init__(self) -> None:
+        self._pool: ProcessPoolExecutor | None = None
+
+    def get(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("forkserver"),
+                                             max_tasks_per_child=50)
+        return self._pool
+
+    def reset(self) -> None:
+        self._pool = None
+
+    def shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_runtime(request: Request) -> Runtime:
+    return request.app.state.runtime
+
+
+def get_store(request: Request) -> Store:
+    return request.app.state.runtime.store
+
+
+def get_parse_pool(request: Request) -> ParsePool:
+    return request.app.state.parse_pool
+
+
+async def owner(request: Request, authorization: str | None = Header(None, description="`Bearer <API key>`")) -> str:
+    """The id of the caller's API key ("local" without auth); 401 otherwise."""
+    settings: Settings = request.app.state.settings
+    if not settings.auth:
+        return "local"
+    hdr = {"WWW-Authenticate": 'Bearer realm="heightcut"'}
+    if not authorization or not authorization.lower().startswith("bearer "):
+        raise ApiError(401, "unauthorized", "Unauthorized", "send an API key as 'Authorization: Bearer <key>'", hdr)
+    key = authorization[7:].strip()
+    cache: dict[str, tuple[str | None, float]] = request.app.state.key_cache
+    now = time.monotonic()
+    hit = cache.get(key)
+    if hit is not None and hit[1] > now:
+        kid = hit[0]
+    else:
+        kid = await asyncio.to_thread(request.app.state.runtime.store.key_owner, key)
+        if settings.auth_cache_s > 0:
+            if len(cache) > KEY_CACHE_SIZE:
+                cache.clear()
+            cache[key] = (kid, now + settings.auth_cache_s)
+    if kid is None:
+        raise ApiError(401, "unauthorized", "Unauthorized", "the API key is unknown or revoked", hdr)
+    return kid

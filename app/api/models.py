@@ -1,0 +1,97 @@
+"""Request and response bodies of the HTTP API (they define ``openapi.yaml``)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.params import JobParams
+
+
+class ProblemModel(BaseModel):
+    """RFC 9457 problem details."""
+
+    type: str = Field(description="URI naming the kind of problem.")
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    errors: list[dict[str, Any]] | None = Field(None, description="Field errors of a refused request body.")
+
+
+class BBox(BaseModel):
+    min: list[float] = Field(description="Minimum corner, input units.")
+    max: list[float] = Field(description="Maximum corner, input units.")
+
+
+class MeshOut(BaseModel):
+    id: str
+    sha256: str = Field(description="sha256 of the uploaded bytes.")
+    format: str = Field(description="Format sniffed from the bytes: stl, obj, ply, off, glb, gltf, 3mf.")
+    size_bytes: int
+    triangles: int = Field(description="Triangles after cleaning.")
+    vertices: int
+    bounding_box: BBox
+    bodies: int = Field(description="Connected bodies.")
+    watertight: bool
+    created_at: str
+
+
+class ProgressOut(BaseModel):
+    stage: str | None = Field(description="queued, load, facesets, segment, deform, mold, or a final status.")
+    percent: float = Field(ge=0, le=100, description="Progress of the current stage.")
+    message: str | None
+    updated_at: str | None
+
+
+class ArtifactOut(BaseModel):
+    name: str
+    media_type: str
+    size: int
+    sha256: str
+    url: str
+
+
+class JobOut(BaseModel):
+    id: str
+    status: Literal["queued", "running", "succeeded", "failed", "canceled"]
+    mesh_id: str
+    params: JobParams
+    progress: ProgressOut
+    attempts: int = Field(description="Attempts started (a worker that died counts).")
+    created_at: str
+    started_at: str | None
+    finished_at: str | None
+    error: ProblemModel | None = None
+    artifacts: list[ArtifactOut] = []
+    callback_url: str | None = None
+    callback_status: str | None = None
+    from_job: str | None = None
+    links: dict[str, str]
+
+
+class JobList(BaseModel):
+    items: list[JobOut]
+    next_cursor: str | None = Field(description="Pass as `cursor` for the next page; null on the last page.")
+
+
+class JobCreate(BaseModel):
+    """Body of ``POST /v1/jobs`` (JSON form)."""
+
+    model_config = ConfigDict(extra="forbid")
+    mesh_id: str = Field(min_length=1, max_length=64)
+    params: JobParams = Field(default_factory=JobParams)
+    callback_url: str | None = Field(
+        None, max_length=2000, pattern=r"^https?://",
+        description="Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256).",
+    )
+    from_job: str | None = Field(
+        None, max_length=64,
+        description="A succeeded job on the same mesh: segmentation starts from its labeling (re-run with new constraints).",
+    )
+
+
+class Health(BaseModel):
+    status: str
+    checks: dict[str, Any] = {}

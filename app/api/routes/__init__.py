@@ -1,0 +1,1 @@
+"""Routes grouped by resource: health, viewer, meshes, jobs, artifacts."""

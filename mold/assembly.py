@@ -1,0 +1,200 @@
+"""The pieces of a deformed segmentation, built and checked (Sec. 8.1, 8.2).
+
+Mold pieces (``kind="mold"``): each segment with its contact walls swept
+along +d to a planar back ``wall`` beyond its highest point
+(:func:`mold.pieces.sweep_solid`, :func:`mold.pieces.contact_walls`). The
+contact width starts at a fifth of the wall and is halved (up to three times)
+while pieces overlap or lose their removability; ties keep the wider walls.
+Milled parts (``kind="mill"``): each segment swept along -d down to a flat
+base; they are glued, never pulled apart, so removal does not apply.
+
+Every result is checked from its solids: watertightness and volume per
+piece, pairwise overlap volumes and overlap with the cast by manifold3d
+booleans, the enclosed cavity against the cast (mold, closed cast) and the
+removal order (:func:`mold.pieces.removal_analysis`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from mold.pieces import (
+    ContactWalls,
+    Solid,
+    _manifold,
+    cavity_check,
+    contact_walls,
+    removal_analysis,
+    signed_volume,
+    solid_checks,
+    sweep_solid,
+)
+
+PieceKind = Literal["mold", "mill"]
+Progress = Callable[[str, float, str], None]
+
+#: Overlap volume, relative to the cast's bbox diagonal cubed, below which two
+#: solids count as touching, not overlapping (manifold3d works in float32).
+OVERLAP_TOLERANCE = 1e-9
+#: Default contact width as a fraction of the wall, then halved this many times.
+CONTACT_FRACTION, CONTACT_HALVINGS = 0.2, 4
+
+
+@dataclass(frozen=True)
+class AssemblyOptions:
+    """How the pieces are built.
+
+    Attributes
+    ----------
+    kind : {"mold", "mill"}
+        Mold pieces behind the surface along +d, or milled parts along -d.
+    wall : float
+        Extent beyond the surface along the piece's axis, input units: the
+        mold wall, or the milled part's base.
+    contact_width : float or None
+        mold: the contact walls' width, input units (default None: a fifth
+        of ``wall``, halved while pieces overlap or get blocked).
+    """
+
+    kind: PieceKind
+    wall: float
+    contact_width: float | None = None
+
+
+@dataclass
+class Assembly:
+    """Pieces and what was measured on them (input units).
+
+    Attributes
+    ----------
+    solids : list of Solid
+        One watertight solid per segment, in segment order.
+    overlaps : list of dict
+        ``{"pieces": [i, j], "volume": v}`` for every pair overlapping by
+        more than ``overlap_tolerance``.
+    removal : list of dict
+        Per piece (see :func:`mold.pieces.removal_analysis`); every value
+        None in mill mode.
+    walls : ContactWalls or None
+        The contact walls used (mold).
+    width : float or None
+        Their width.
+    tried : list of dict
+        Each width tried: ``width``, ``overlaps``, ``removable`` (counts).
+    checks : list of dict
+        Per piece: ``watertight``, ``volume``.
+    manifold_status : list of str
+        manifold3d's status of each solid.
+    cast_overlap : list of float
+        Overlap volume of each piece with the cast (empty for an open cast).
+    cavity : dict or None
+        :func:`mold.pieces.cavity_check` (mold with a closed cast).
+    overlap_tolerance : float
+        Overlap volume counted as touching.
+    """
+
+    options: AssemblyOptions
+    solids: list[Solid]
+    overlaps: list[dict]
+    removal: list[dict]
+    walls: ContactWalls | None
+    width: float | None
+    tried: list[dict]
+    checks: list[dict]
+    manifold_status: list[str]
+    cast_overlap: list[float]
+    cavity: dict | None
+    overlap_tolerance: float
+
+
+def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | None, diag: float, cast: Solid) -> dict:
+    """Solids, overlaps and removal for one contact width (None: milled parts)."""
+    S = len(D)
+    walls = None if width is None else contact_walls(V, F, segment_of_face, D, width)
+    if walls is not None:
+        solids = [sweep_solid(walls.patch_V[s], walls.patch_faces[s], D[s], options.wall) for s in range(S)]
+    else:
+        solids = [sweep_solid(V, F[segment_of_face == s], -D[s], options.wall) for s in range(S)]
+    man = [_manifold(p) for p in solids]
+    overlaps = []
+    for i in range(S):
+        for j in range(i + 1, S):
+            v = (man[i] ^ man[j]).volume()
+            if v > OVERLAP_TOLERANCE * diag**3:
+                overlaps.append({"pieces": [i, j], "volume": float(v)})
+    if options.kind == "mold":
+        rem = removal_analysis(solids, D, cast, eps=1e-4 * diag,
+                               known_blockers=None if walls is None else walls.blocking_pairs)
+    else:
+        rem = [{"piece": i, "removable": None, "order": None, "blocked_by_cast": None, "blocked_by": []}
+               for i in range(S)]
+    return {"width": width, "walls": walls, "solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
+
+
+def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
+                   options: AssemblyOptions, cast_closed: bool, progress: Progress | None = None) -> Assembly:
+    """Build and check the pieces of a deformed, segmented surface.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Deformed surface vertices, input units.
+    F : (m, 3) int64
+        Its faces.
+    segment_of_face : (m,) int64
+        Segment of each face, in [0, S).
+    directions : (S, 3) float64
+        Unit direction of each segment.
+    options : AssemblyOptions
+    cast_closed : bool
+        The cast is a closed surface: its overlap with the pieces and the
+        cavity are checked.
+    progress : callable, optional
+        ``progress("mold", fraction, message)``.
+
+    Returns
+    -------
+    Assembly
+    """
+    S = len(directions)
+    diag = float(np.linalg.norm(V.max(0) - V.min(0)))
+    cast = Solid(V, F)
+    tried: list[dict] = []
+    if options.kind == "mold":
+        widths = ([options.contact_width] if options.contact_width is not None
+                  else [CONTACT_FRACTION * options.wall * 0.5**k for k in range(CONTACT_HALVINGS)])
+        best, best_rank = None, None
+        for k, w in enumerate(widths):
+            b = _pieces(V, F, segment_of_face, directions, options, w, diag, cast)
+            n_rem = sum(r["removable"] for r in b["rem"])
+            tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
+            rank = (len(b["overlaps"]), -n_rem)  # ties keep the wider walls
+            if best is None or rank < best_rank:
+                best, best_rank = b, rank
+            if progress is not None:
+                progress("mold", 0.5 * (k + 1) / len(widths), f"contact walls {w:.3g}")
+            if not b["overlaps"] and n_rem == S:
+                break
+    else:
+        best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast)
+    assert best is not None
+    man = best["man"]
+    cast_m = _manifold(cast) if cast_closed else None
+    return Assembly(
+        options=options,
+        solids=best["solids"],
+        overlaps=best["overlaps"],
+        removal=best["rem"],
+        walls=best["walls"],
+        width=best["width"],
+        tried=tried,
+        checks=[solid_checks(p) for p in best["solids"]],
+        manifold_status=[str(mi.status()) for mi in man],
+        cast_overlap=[float((mi ^ cast_m).volume()) for mi in man] if cast_m is not None else [],
+        cavity=cavity_check(man, signed_volume(V, F)) if (cast_closed and options.kind == "mold") else None,
+        overlap_tolerance=OVERLAP_TOLERANCE * diag**3,
+    )

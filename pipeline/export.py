@@ -1,0 +1,139 @@
+"""Files a job writes: meshes, labels, pieces (STL, 3MF, GLB), manifests, viewer data.
+
+Everything is written in input units. ``mill/`` holds each piece in its
+machine frame (tool axis +Z, stock corner at the origin); ``preview.glb`` is
+in metres, Y up, as glTF requires.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import trimesh
+
+from mold.assembly import Assembly
+from mold.pieces import machine_transform
+from pipeline.artifacts import artifact_entry, segment_colors
+from pipeline.fabrication import Fabrication
+from pipeline.meshio import CleanMesh, write_json, write_ply
+from pipeline.params import UNIT_TO_M
+from pipeline.stages import DeformationStage, PrintStage, SegmentationStage
+from pipeline.viewerdata import write_viewer_data
+from segment.facesets import FaceSets
+
+#: glTF is Y up: a rotation of -90 degrees about X.
+_YUP = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def write_facesets(out_dir: str, fs: FaceSets, summary: dict) -> None:
+    """``facesets.npz`` (directions, CSR members, marks) and ``facesets.json``."""
+    np.savez_compressed(
+        os.path.join(out_dir, "facesets.npz"),
+        directions=fs.label_directions,
+        members_indptr=fs.members_indptr,
+        members=fs.members,
+        marked=fs.marked,
+    )
+    write_json(os.path.join(out_dir, "facesets.json"), summary)
+
+
+def write_segmentation(out_dir: str, mesh: CleanMesh, stage: SegmentationStage, labels: dict) -> None:
+    """``labels.json`` and ``segments.ply`` (faces coloured by segment)."""
+    seg = stage.segmentation
+    write_json(os.path.join(out_dir, "labels.json"), labels)
+    write_ply(os.path.join(out_dir, "segments.ply"), mesh.V, mesh.F,
+              segment_colors(seg.n_segments)[seg.segment_of_face])
+
+
+def write_deformation(out_dir: str, dfm: DeformationStage, labels: dict) -> None:
+    """``deformed.ply`` and ``deformed_labels.json``."""
+    write_ply(os.path.join(out_dir, "deformed.ply"), dfm.V, dfm.F)
+    write_json(os.path.join(out_dir, "deformed_labels.json"), labels)
+
+
+def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_directions: np.ndarray,
+                 fab: Fabrication, unit: str, frames: np.ndarray | None) -> list[dict]:
+    """Every piece as STL (world and machine frame), ``assembly.3mf``,
+    ``preview.glb`` and ``mill/manifest.json``.
+
+    Parameters
+    ----------
+    segment_directions : (S, 3) float64
+    frames : (S, 3, 3) float64 or None
+        Build frame of each piece's face set (rows u, v, d), which fixes the
+        machine X axis; None for any axis orthogonal to the tool.
+
+    Returns
+    -------
+    list of dict
+        ``{"name", "size", "sha256"}`` of every file written, pieces first.
+    """
+    D = segment_directions
+    pieces_dir, mill_dir = os.path.join(out_dir, "pieces"), os.path.join(out_dir, "mill")
+    os.makedirs(pieces_dir, exist_ok=True)
+    os.makedirs(mill_dir, exist_ok=True)
+    colors = segment_colors(len(asm.solids))
+    scene, preview, manifest = trimesh.Scene(), trimesh.Scene(), []
+    for s, p in enumerate(asm.solids):
+        tm = trimesh.Trimesh(p.V, p.F, process=False)
+        name = f"piece_{s:02d}.stl"
+        tm.export(os.path.join(pieces_dir, name))
+        tool = fab.tool_side * D[s]
+        T = machine_transform(tool, p.V, None if frames is None else frames[s][0])
+        tm_m = tm.copy()
+        tm_m.apply_transform(T)
+        tm_m.export(os.path.join(mill_dir, name))
+        lo, hi = tm_m.vertices.min(0), tm_m.vertices.max(0)
+        manifest.append({
+            "piece": s, "file": f"mill/{name}", "stock_size": (hi - lo).tolist(), "cut_depth": float(hi[2] - lo[2]),
+            "direction_world": D[s].tolist(), "tool_axis_world": tool.tolist(), "transform": T.tolist(), "unit": unit,
+        })
+        scene.add_geometry(tm, node_name=f"piece_{s:02d}", geom_name=f"piece_{s:02d}")
+        pv = tm.copy()
+        pv.apply_scale(UNIT_TO_M[unit])
+        pv.apply_transform(_YUP)
+        pv.visual.face_colors = np.r_[colors[s], 255]
+        preview.add_geometry(pv, node_name=f"piece_{s:02d}", geom_name=f"piece_{s:02d}")
+    scene.add_geometry(trimesh.Trimesh(dfm.V, dfm.F, process=False), node_name="cast", geom_name="cast")
+    with open(os.path.join(mill_dir, "manifest.json"), "w") as fh:
+        json.dump({"unit": unit, "pieces": manifest}, fh, indent=1)
+    scene.export(os.path.join(out_dir, "assembly.3mf"))
+    preview.export(os.path.join(out_dir, "preview.glb"))
+    names = [f"{root}/{f}" for root in ("pieces", "mill") for f in sorted(os.listdir(os.path.join(out_dir, root)))]
+    return [artifact_entry(out_dir, n) for n in [*names, "assembly.3mf", "preview.glb"]]
+
+
+def write_print_parts(out_dir: str, pp: PrintStage) -> tuple[list[str], list[np.ndarray]]:
+    """``print/part_NN.stl`` in the print frame (print direction +Z, min corner at 0).
+
+    Returns
+    -------
+    files : list of str
+        Each part's file, relative to ``out_dir``.
+    frames : list of (n_s, 3) float64
+        Each part's vertices in its print frame.
+    """
+    os.makedirs(os.path.join(out_dir, "print"), exist_ok=True)
+    files, frames = [], []
+    for s, (part, T) in enumerate(zip(pp.parts, pp.transforms, strict=True)):
+        Vm = part.V @ T[:3, :3].T + T[:3, 3]
+        name = f"print/part_{s:02d}.stl"
+        trimesh.Trimesh(Vm, part.F, process=False).export(os.path.join(out_dir, name))
+        files.append(name)
+        frames.append(Vm)
+    return files, frames
+
+
+def write_viewer(out_dir: str, mesh: CleanMesh, seg_stage: SegmentationStage, dfm: DeformationStage | None,
+                 unit: str, no_seam: np.ndarray | None, no_deform: np.ndarray | None) -> None:
+    """The browser viewer's arrays (``viewer.bin`` / ``viewer.json``, see :mod:`pipeline.viewerdata`)."""
+    seg = seg_stage.segmentation
+    kw = {}
+    if dfm is not None:
+        kw = dict(V_deformed=mesh.to_input(dfm.deformation.V), F_deformed=dfm.deformation.F,
+                  segment_deformed=dfm.deformation.segment_of_face)
+    write_viewer_data(out_dir, mesh.V, mesh.F, seg.segment_of_face, seg.segment_directions,
+                      segment_colors(seg.n_segments), unit, UNIT_TO_M[unit],
+                      no_seam=no_seam, no_deform=no_deform, **kw)

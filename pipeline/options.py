@@ -1,0 +1,58 @@
+"""Job parameters to stage options, in one place.
+
+Every option a stage takes from a job is mapped here, so that the CLI, the
+service and the benchmarks run the same stages with the same settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from deform.arap import ArapOptions
+from pipeline.fabrication import Fabrication, fabrication
+from pipeline.params import JobParams
+from segment.directions import DirectionOptions
+from segment.energy import EnergyOptions
+from segment.expansion import ExpansionOptions
+from segment.facesets import FaceSetOptions
+
+
+@dataclass(frozen=True)
+class StageOptions:
+    """The options of every stage of one job.
+
+    Attributes
+    ----------
+    fabrication : Fabrication
+        What the mode asks of the stages.
+    facesets : FaceSetOptions
+    energy : EnergyOptions
+    expansion : ExpansionOptions
+    arap : ArapOptions
+    """
+
+    fabrication: Fabrication
+    facesets: FaceSetOptions
+    energy: EnergyOptions
+    expansion: ExpansionOptions
+    arap: ArapOptions
+
+
+def stage_options(params: JobParams) -> StageOptions:
+    """The stage options of a job."""
+    fab = fabrication(params.mode)
+    return StageOptions(
+        fabrication=fab,
+        facesets=FaceSetOptions(
+            gamma=params.gamma,
+            min_set_area=params.min_set_area,
+            sampling=DirectionOptions(budget=params.direction_budget, adaptive_fraction=params.adaptive_fraction),
+            workers=params.workers,
+            kind=fab.segment_kind,
+            overhang_angle=params.overhang_angle,
+        ),
+        energy=EnergyOptions(label_cost=params.label_cost, kind=fab.segment_kind, shell=fab.shell),
+        expansion=ExpansionOptions(restarts=params.restarts, max_sweeps=params.max_sweeps, workers=params.workers,
+                                   seed=params.seed),
+        arap=ArapOptions(max_iter=params.arap_iterations, tol=params.arap_tol),
+    )

@@ -1,0 +1,176 @@
+"""The whole pipeline, shared by the CLI and the service.
+
+``run_pipeline(mesh, params, out_dir, until=...)`` resolves the job's inputs
+(failing fast on bad ones), runs the stages of :mod:`pipeline.stages` in
+order on the unit-cube mesh (Sec. 8.1) and writes every artifact in input
+units with :mod:`pipeline.export`, then ``report.json``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+from mold.assembly import Assembly
+from pipeline import export, report
+from pipeline.fabrication import Fabrication
+from pipeline.inputs import Inputs, resolve_inputs
+from pipeline.meshio import CleanMesh, write_json, write_ply
+from pipeline.options import StageOptions, stage_options
+from pipeline.params import JobParams
+from pipeline.stages import (
+    DeformationStage,
+    FaceSetStage,
+    PrintStage,
+    Progress,
+    SegmentationStage,
+    no_progress,
+    run_deformation,
+    run_facesets,
+    run_pieces,
+    run_print_parts,
+    run_segmentation,
+)
+
+Stage = Literal["facesets", "segment", "deform", "mold"]
+STAGES: tuple[Stage, ...] = ("facesets", "segment", "deform", "mold")
+
+
+@dataclass
+class PipelineResult:
+    """What a run produced; a stage not run is None.
+
+    Attributes
+    ----------
+    mesh : CleanMesh
+    fabrication : Fabrication
+    facesets : FaceSetStage
+    segmentation : SegmentationStage or None
+    deformation : DeformationStage or None
+    pieces : Assembly or None
+        Mold pieces or milled parts.
+    print_parts : PrintStage or None
+    report : dict
+        What ``report.json`` holds.
+    """
+
+    mesh: CleanMesh
+    fabrication: Fabrication
+    facesets: FaceSetStage
+    segmentation: SegmentationStage | None = None
+    deformation: DeformationStage | None = None
+    pieces: Assembly | None = None
+    print_parts: PrintStage | None = None
+    report: dict = field(default_factory=dict)
+
+
+def run_pipeline(
+    mesh: CleanMesh,
+    params: JobParams,
+    out_dir: str,
+    until: Stage = "mold",
+    progress: Progress = no_progress,
+    previous_dir: str | None = None,
+) -> PipelineResult:
+    """Run the pipeline up to stage ``until`` and write its artifacts.
+
+    Parameters
+    ----------
+    mesh : CleanMesh
+        Cleaned input (input units).
+    params : JobParams
+    out_dir : str
+        Created if missing.
+    until : {"facesets", "segment", "deform", "mold"}
+    progress : callable
+        ``progress(stage, fraction, message)``.
+    previous_dir : str, optional
+        Output directory of an earlier run on the same mesh: segmentation
+        starts from its labeling (more expansion moves under the new
+        constraints, as the paper's interface does).
+
+    Returns
+    -------
+    PipelineResult
+
+    Raises
+    ------
+    ValueError
+        Bad constraint regions, build volume or previous labeling (before
+        any long work), and :class:`segment.constraints.InfeasibleConstraints`
+        right after the face sets, before segmentation.
+    """
+    opts = stage_options(params)
+    fab = opts.fabrication
+    inputs = resolve_inputs(mesh, params, fab, previous_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    write_ply(os.path.join(out_dir, "mesh.ply"), mesh.V, mesh.F)
+
+    fss = run_facesets(mesh, opts, inputs, params.seed, progress)
+    fs = fss.facesets
+    timings = dict(fss.timings_s)
+    result = PipelineResult(mesh=mesh, fabrication=fab, facesets=fss)
+    rep: dict = {
+        "params": params.model_dump(),
+        "input": mesh.summary(),
+        "facesets": report.facesets_summary(fs, len(mesh.F)),
+        "constraints": {
+            "no_seam_faces": int(inputs.no_seam.sum()) if inputs.no_seam is not None else 0,
+            "no_deform_faces": int(inputs.no_deform.sum()) if inputs.no_deform is not None else 0,
+            "started_from_previous": previous_dir is not None,
+        },
+    }
+    result.report = rep
+    if until == "facesets":
+        export.write_facesets(out_dir, fs, rep["facesets"])
+        rep["timings_s"] = timings
+        return result
+
+    segs = run_segmentation(mesh, fs, opts, inputs, seed=params.seed, seam_cost=params.seam_cost,
+                            ao_rays=params.ao_rays, hidden_power=params.hidden_power, progress=progress)
+    timings.update(segs.timings_s)
+    result.segmentation = segs
+    labels = report.segmentation_labels(mesh, segs)
+    export.write_segmentation(out_dir, mesh, segs, labels)
+    rep.update(report.segmentation_report(mesh, segs, labels))
+    if until != "segment":
+        _later_stages(result, params, opts, inputs, out_dir, until, progress, timings)
+    export.write_viewer(out_dir, mesh, segs, result.deformation, params.unit, inputs.no_seam, inputs.no_deform)
+    rep["timings_s"] = timings
+    write_json(os.path.join(out_dir, "report.json"), rep)
+    return result
+
+
+def _later_stages(result: PipelineResult, params: JobParams, opts: StageOptions, inputs: Inputs, out_dir: str, until: Stage,
+                  progress: Progress, timings: dict) -> None:
+    """Deformation and pieces (or printed parts) with their artifacts and report sections."""
+    mesh, segs, rep, fab = result.mesh, result.segmentation, result.report, result.fabrication
+    assert segs is not None
+    seg = segs.segmentation
+    if not fab.deform:
+        pp = run_print_parts(mesh, seg, params.overhang_angle, params.seed, progress)
+        files, frames = export.write_print_parts(out_dir, pp)
+        rep["print"] = report.print_report(pp, segs, params.overhang_angle, params.unit, files, frames)
+        write_json(os.path.join(out_dir, "print", "manifest.json"), rep["print"])
+        timings["print"] = pp.timings_s["print"]
+        result.print_parts = pp
+        return
+    dfm = run_deformation(mesh, seg, opts, inputs, progress)
+    timings.update(dfm.timings_s)
+    result.deformation = dfm
+    export.write_deformation(out_dir, dfm, report.deformed_labels(segs, dfm))
+    rep["deformation"] = report.deformation_report(dfm)
+    if until == "deform":
+        return
+    t = time.perf_counter()
+    asm = run_pieces(mesh, seg, dfm, opts, params.wall_thickness, params.contact_width, progress)
+    progress("mold", 0.6, "exporting")
+    fr = result.facesets.facesets.frames
+    artifacts = export.write_pieces(out_dir, asm, dfm, seg.segment_directions, fab, params.unit,
+                                    None if fr is None else fr[seg.seg_label])
+    progress("mold", 1.0, "exported")
+    rep["mold"] = report.mold_report(asm, params.unit, artifacts)
+    result.pieces = asm
+    timings["mold"] = time.perf_counter() - t

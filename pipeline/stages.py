@@ -1,0 +1,237 @@
+"""One function per pipeline stage, each returning a typed result.
+
+Face sets (Sec. 4, 4.1, 4.2) -> segmentation (Sec. 5) -> deformation (Sec. 6)
+-> pieces (Sec. 8.1, 8.2; print parts Sec. 8.5). A stage takes the cleaned
+mesh, the job's :class:`pipeline.options.StageOptions` and the results of
+the stages before it; it writes nothing (:mod:`pipeline.export` does).
+Algorithms run on the unit-cube mesh; deformed surfaces and pieces are
+returned in input units.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from deform.deformation import Deformation, deform_segments
+from deform.deviation import hausdorff
+from mold.assembly import Assembly, AssemblyOptions, build_assembly
+from mold.pieces import machine_transform
+from mold.printparts import PrintPart, best_single_orientation, print_part
+from pipeline.artifacts import compact
+from pipeline.inputs import Inputs
+from pipeline.meshio import CleanMesh
+from pipeline.options import StageOptions
+from segment.ambient import accessibility
+from segment.buildvolume import trim_face_sets
+from segment.constraints import check_feasible, restrict_facesets
+from segment.directions import fibonacci_sphere
+from segment.facesets import FaceSets, compute_face_sets
+from segment.geometry import FaceGraph, face_graph
+from segment.segments import Segmentation, segment_mesh
+
+Progress = Callable[[str, float, str], None]
+
+#: Directions tried for each printed part's least-support orientation.
+PRINT_ORIENTATIONS = 600
+
+
+def no_progress(stage: str, fraction: float, message: str) -> None:
+    return None
+
+
+@dataclass
+class FaceSetStage:
+    """Face sets of the unit-cube mesh, trimmed and restricted by the job's constraints.
+
+    Attributes
+    ----------
+    facesets : FaceSets
+    timings_s : dict
+        ``facesets`` (trimming included) and ``build_volume`` seconds.
+    """
+
+    facesets: FaceSets
+    timings_s: dict = field(default_factory=dict)
+
+
+@dataclass
+class SegmentationStage:
+    """The labeling and what the report needs of it.
+
+    Attributes
+    ----------
+    segmentation : Segmentation
+    graph : FaceGraph
+        Dual graph of the mesh.
+    accessibility : (m,) float64 or None
+        Ambient accessibility per face (hidden seams only).
+    timings_s : dict
+        ``segment`` (and ``ambient_occlusion``) seconds.
+    """
+
+    segmentation: Segmentation
+    graph: FaceGraph
+    accessibility: np.ndarray | None
+    timings_s: dict = field(default_factory=dict)
+
+
+@dataclass
+class DeformationStage:
+    """The deformed surface (Sec. 6) in input units.
+
+    Attributes
+    ----------
+    deformation : Deformation
+        Unit-cube result with per-segment numbers.
+    V : (k, 3) float64
+        Deformed vertices in input units, unreferenced ones dropped.
+    F : (f, 3) int64
+        Deformed faces (remeshed, Sec. 6.4) indexing ``V``; face i is in
+        segment ``deformation.segment_of_face[i]``.
+    hausdorff_fraction : float
+        Two-sided Hausdorff distance to the input over the bbox diagonal.
+    timings_s : dict
+    """
+
+    deformation: Deformation
+    V: np.ndarray
+    F: np.ndarray
+    hausdorff_fraction: float
+    timings_s: dict = field(default_factory=dict)
+
+
+@dataclass
+class PrintStage:
+    """Printed parts (Sec. 8.5), each in its least-support orientation.
+
+    Attributes
+    ----------
+    parts : list of PrintPart
+        One per segment, world frame, input units.
+    print_directions : (S, 3) float64
+        Chosen print direction of each part.
+    print_overhang : (S,) float64
+        Support area in that orientation, input units squared.
+    transforms : list of (4, 4) float64
+        World to print frame (print direction +Z, min corner at 0).
+    best_direction : (3,) float64
+        Best single orientation of the whole model.
+    best_overhang : float
+        Its support area.
+    timings_s : dict
+    """
+
+    parts: list[PrintPart]
+    print_directions: np.ndarray
+    print_overhang: np.ndarray
+    transforms: list[np.ndarray]
+    best_direction: np.ndarray
+    best_overhang: float
+    timings_s: dict = field(default_factory=dict)
+
+
+def run_facesets(mesh: CleanMesh, opts: StageOptions, inputs: Inputs, seed: int,
+                 progress: Progress = no_progress) -> FaceSetStage:
+    """Face sets of every sampled direction, trimmed to the build box and
+    restricted by the no-deformation regions.
+
+    Raises
+    ------
+    segment.constraints.InfeasibleConstraints
+        No labeling satisfies the no-seam and no-deformation regions.
+    """
+    V, F = mesh.V_unit, mesh.F
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    fs = compute_face_sets(V, F, opts.facesets, rng=np.random.default_rng(seed), progress=progress)
+    if inputs.box is not None:
+        t2 = time.perf_counter()
+        fs = trim_face_sets(V, F, fs, inputs.box)
+        timings["build_volume"] = time.perf_counter() - t2
+    timings["facesets"] = time.perf_counter() - t
+    if inputs.no_deform is not None:
+        fs = restrict_facesets(fs, inputs.no_deform)
+    if inputs.no_seam is not None or inputs.no_deform is not None:
+        check_feasible(fs, face_graph(F), len(F), inputs.no_seam, inputs.no_deform,
+                       {"no_seam": inputs.seam_regions, "no_deform": inputs.deform_regions})
+    return FaceSetStage(fs, timings)
+
+
+def run_segmentation(mesh: CleanMesh, fs: FaceSets, opts: StageOptions, inputs: Inputs, *, seed: int,
+                     seam_cost: str, ao_rays: int, hidden_power: float,
+                     progress: Progress = no_progress) -> SegmentationStage:
+    """Alpha-expansion labeling (Sec. 5.2) split into segments.
+
+    ``seam_cost="hidden"`` weighs every seam edge by its faces' ambient
+    accessibility to the power ``hidden_power`` (``ao_rays`` rays per face).
+    """
+    V, F = mesh.V_unit, mesh.F
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    g = face_graph(F)
+    edge_weight = acc = None
+    if seam_cost == "hidden":
+        progress("segment", 0.0, "ambient occlusion")
+        acc = accessibility(V, F, ao_rays, np.random.default_rng(seed))
+        edge_weight = (0.5 * (acc[g.dual_i] + acc[g.dual_j])) ** hidden_power
+        timings["ambient_occlusion"] = time.perf_counter() - t
+    seg = segment_mesh(V, F, fs, opts.energy, opts.expansion, progress=progress, no_seam=inputs.no_seam,
+                       previous=inputs.previous, edge_weight=edge_weight)
+    timings["segment"] = time.perf_counter() - t
+    return SegmentationStage(seg, g, acc, timings)
+
+
+def run_deformation(mesh: CleanMesh, seg: Segmentation, opts: StageOptions, inputs: Inputs,
+                    progress: Progress = no_progress) -> DeformationStage:
+    """Constrained ARAP per segment, residual remeshing and the height-field check (Sec. 6)."""
+    t = time.perf_counter()
+    dfm = deform_segments(mesh.V_unit, mesh.F, seg.segment_of_face, seg.segment_directions, opts.arap,
+                          progress=progress, fixed_faces=inputs.no_deform)
+    elapsed = time.perf_counter() - t
+    Vc, Fc = compact(mesh.to_input(dfm.V), dfm.F)
+    diag = float(np.linalg.norm(mesh.V.max(0) - mesh.V.min(0)))
+    hd = hausdorff(mesh.V, mesh.F, Vc, Fc) / diag
+    return DeformationStage(dfm, Vc, Fc, hd, {"deform": elapsed})
+
+
+def run_pieces(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage, opts: StageOptions,
+               wall_thickness: float | None, contact_width: float | None,
+               progress: Progress = no_progress) -> Assembly:
+    """Mold pieces or milled parts of the deformed surface, with their checks (Sec. 8.1, 8.2)."""
+    fab = opts.fabrication
+    diag = float(np.linalg.norm(dfm.V.max(0) - dfm.V.min(0)))
+    kind = "mold" if fab.pieces == "mold" else "mill"
+    aopts = AssemblyOptions(kind=kind, wall=fab.extent(wall_thickness, diag), contact_width=contact_width)
+    return build_assembly(dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions, aopts,
+                          cast_closed=bool(mesh.watertight), progress=progress)
+
+
+def run_print_parts(mesh: CleanMesh, seg: Segmentation, overhang_angle: float, seed: int,
+                    progress: Progress = no_progress) -> PrintStage:
+    """Close each segment with planar bases (Sec. 8.5) and orient it for least support.
+
+    Each part is printed in the orientation (its segment direction or any of
+    :data:`PRINT_ORIENTATIONS` others) that needs the least support.
+    """
+    t = time.perf_counter()
+    cos_hang = float(np.cos(np.radians(overhang_angle)))
+    diag = float(np.linalg.norm(mesh.V.max(0) - mesh.V.min(0)))
+    plate_tol = 1e-3 * diag
+    dirs = np.concatenate([fibonacci_sphere(PRINT_ORIENTATIONS, np.random.default_rng(seed)), seg.segment_directions])
+    best_d, best_a = best_single_orientation(mesh.V, mesh.F, cos_hang, plate_tol, dirs)
+    parts, pdirs, pareas, transforms = [], [], [], []
+    for s in range(seg.n_segments):
+        d = seg.segment_directions[s]
+        part = print_part(mesh.V, mesh.F[seg.segment_of_face == s], d, cos_hang, plate_tol)
+        pd, pa = best_single_orientation(part.V, part.F, cos_hang, plate_tol, np.concatenate([d[None], dirs]))
+        parts.append(part)
+        pdirs.append(pd)
+        pareas.append(pa)
+        transforms.append(machine_transform(pd, part.V))
+        progress("print", (s + 1) / seg.n_segments, f"part {s + 1}/{seg.n_segments}")
+    return PrintStage(parts, np.array(pdirs).reshape(-1, 3), np.array(pareas, dtype=np.float64), transforms,
+                      best_d, best_a, {"print": time.perf_counter() - t})
