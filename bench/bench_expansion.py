@@ -30,6 +30,7 @@ from pipeline.meshio import load_mesh
 from segment.directions import DirectionOptions
 from segment.energy import EnergyOptions, SegmentationProblem
 from segment.expansion import ExpansionOptions, minimize
+from segment.expansion.multilevel import CLUSTER_SIZE
 from segment.facesets import FaceSetOptions, compute_face_sets
 from segment.geometry import face_graph
 
@@ -69,7 +70,7 @@ def coarse_stages(V, F, directions, seed=1):
     p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
     out["problem_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    c = CoarseProblem(p, cluster_faces(p, ExpansionOptions().cluster_size))
+    c = CoarseProblem(p, cluster_faces(p, CLUSTER_SIZE))
     out["clusters"], out["cluster_s"] = int(c.m), time.perf_counter() - t
     init = greedy_labels(c)
     for limit in (0, None):

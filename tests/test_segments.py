@@ -27,11 +27,12 @@ def _spot_problem(budget, seed):
     return fs, SegmentationProblem(m.V_unit, m.F, face_graph(m.F), fs, EnergyOptions())
 
 
-def _count_calls(monkeypatch, name):
-    """Wrap ``segment.expansion.<name>`` so that every call's result is
-    appended to the returned list."""
-    import segment.expansion as ex
+def _count_calls(monkeypatch, module, name):
+    """Wrap ``<module>.<name>`` (where the optimizer looks it up) so that
+    every call's result is appended to the returned list."""
+    import importlib
 
+    ex = importlib.import_module(module)
     calls = []
     fn = getattr(ex, name)
 
@@ -52,13 +53,13 @@ def _no_memo(monkeypatch):
         def get(self, key, default=None):
             return None
 
-    init_state = ex._State.__init__
+    init_state = ex.State.__init__
 
     def no_memo(self, *args):
         init_state(self, *args)
         self.rejected = NoMemo()
 
-    monkeypatch.setattr(ex._State, "__init__", no_memo)
+    monkeypatch.setattr(ex.State, "__init__", no_memo)
 
 
 def _assert_valid(F, fs, seg):
@@ -226,7 +227,7 @@ def test_screening_skips_only_rejected_moves(strategy):
     heal a violated edge nor take over a piece while the label cost exceeds
     the seam cost) gives bit for bit the labeling of trying every move, on
     spot with violations left, for both strategies; and it does skip."""
-    from segment.expansion import _State, minimize, worth_trying
+    from segment.expansion import State, minimize, worth_trying
 
     fs, p = _spot_problem(60, 2)
     runs = {}
@@ -239,7 +240,7 @@ def test_screening_skips_only_rejected_moves(strategy):
         np.testing.assert_array_equal(a.labels, b.labels)
         assert a.energy.key() == b.energy.key()
     # the screen rules out most unused labels at the greedy start
-    worth = worth_trying(p, _State(p, greedy_labels(p)), None)
+    worth = worth_trying(p, State(p, greedy_labels(p)), None)
     assert worth.sum() < 0.8 * p.L
 
 
@@ -247,15 +248,16 @@ def test_heal_limit_caps_the_new_labels_tried():
     """heal_limit keeps at most that many unused healers per screen (the
     labels in use and takeovers always stay), and the run still returns a
     valid labeling whose energy recomputes."""
-    from segment.expansion import _State, _takeover_pairs, minimize, worth_trying
+    from segment.expansion import State, minimize, worth_trying
+    from segment.expansion.kernels import takeover_pairs
 
     fs, p = _spot_problem(60, 2)
-    st = _State(p, greedy_labels(p))
+    st = State(p, greedy_labels(p))
     full = worth_trying(p, st, None)
     capped = worth_trying(p, st, None, heal_limit=3)
     used = st.count > 0
     takeover = np.zeros(p.L, dtype=bool)
-    takeover[_takeover_pairs(st.labels, np.ones(p.m, dtype=bool), st.count, p.face_indptr, p.face_labels)[0]] = True
+    takeover[takeover_pairs(st.labels, np.ones(p.m, dtype=bool), st.count, p.face_indptr, p.face_labels)[0]] = True
     assert (capped <= full).all() and capped[used].all() and capped[takeover].all()
     assert (full & ~used & ~takeover).sum() > 3  # the cap binds here
     assert (capped & ~used & ~takeover).sum() == 3
@@ -272,19 +274,19 @@ def test_move_caches_stay_exact(level):
     (soft and exact moves, with violations present), on spot's faces and on
     its clusters."""
     from segment.coarse import CoarseProblem, cluster_faces
-    from segment.expansion import _State, expansion_move
+    from segment.expansion import State, expansion_move
 
     fs, p = _spot_problem(40, 1)
     if level == "coarse":
         p = CoarseProblem(p, cluster_faces(p, 24))
-    st = _State(p, greedy_labels(p))
+    st = State(p, greedy_labels(p))
     assert st.hard > 0
     rng = np.random.default_rng(0)
     accepted = 0
     for t, alpha in enumerate(rng.permutation(p.L)[:60]):
         if expansion_move(st, int(alpha), soft=10.0 if t < 30 else None):
             accepted += 1
-            fresh = _State(p, st.labels)
+            fresh = State(p, st.labels)
             np.testing.assert_array_equal(st.code, fresh.code)
             assert st.hard == fresh.hard
             assert st.seam == pytest.approx(fresh.seam, rel=1e-9, abs=1e-12)
@@ -296,7 +298,7 @@ def test_pair_split_reproduces_the_pair_term():
     """The graph form of a move's pair term gives E00, E01, E10, 0 on the four
     assignments with non-negative edge capacities, and a pair that is equally
     hard to cut either way gets no unaries (nothing for the cut to route)."""
-    from segment.expansion import _split_pair
+    from segment.expansion.kernels import split_pair
 
     rng = np.random.default_rng(3)
     cases = [(0.0, 7.0, 7.0), (10.0, 1.0, 12.0), (10.0, 12.0, 1.0), (4.0, 2.0, 2.0), (0.0, 0.0, 0.0), (3.0, 0.0, 3.0)]
@@ -304,14 +306,14 @@ def test_pair_split_reproduces_the_pair_term():
         e01, e10 = rng.exponential(5.0, 2) * (rng.random(2) < 0.8)
         cases.append((rng.random() * (e01 + e10), e01, e10))
     for e00, e01, e10 in cases:
-        a, b, p, q = _split_pair(e00, e01, e10)
+        a, b, p, q = split_pair(e00, e01, e10)
         assert p >= -1e-9 and q >= -1e-9
         for xi in (0, 1):
             for xj in (0, 1):
                 got = e00 + a * xi + b * xj + p * (1 - xi) * xj + q * xi * (1 - xj)
                 want = {(0, 0): e00, (0, 1): e01, (1, 0): e10, (1, 1): 0.0}[xi, xj]
                 assert got == pytest.approx(want, abs=1e-9)
-    assert _split_pair(0.0, 7.0, 7.0) == (0.0, 0.0, 7.0, 7.0)
+    assert split_pair(0.0, 7.0, 7.0) == (0.0, 0.0, 7.0, 7.0)
 
 
 def test_transpose_matches_sorted_pairs():
@@ -342,22 +344,23 @@ def test_local_region_is_rings_within_the_set():
     import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
 
-    from segment.expansion import _local_region, _scatter_alpha, _State
+    from segment.expansion import State
+    from segment.expansion.kernels import local_region, scatter_alpha
 
     fs, p = _spot_problem(20, 0)
-    st = _State(p, greedy_labels(p))
+    st = State(p, greedy_labels(p))
     alpha = int(np.argmax(np.diff(fs.members_indptr)))
     members = fs.faces_of(alpha)
     rng = np.random.default_rng(4)
     seeds = rng.choice(members, size=3, replace=False)
-    _scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, st.amark, True)
+    scatter_alpha(fs.members_indptr, fs.members, fs.marked, alpha, st.amark, True)
     inset = np.zeros(p.m, dtype=bool)
     inset[members] = True
     keep = inset[p.ei] & inset[p.ej]
     A = sp.coo_matrix((np.ones(keep.sum()), (p.ei[keep], p.ej[keep])), shape=(p.m, p.m)).tocsr()
     hops = dijkstra(A, directed=False, unweighted=True, indices=seeds).min(axis=0)
     for rings in (0, 3, 10):
-        got, foot = _local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, st.amark, np.zeros(0, dtype=bool),
+        got, foot = local_region(seeds, rings, p.fe_indptr, p.fe, p.ei, p.ej, st.amark, np.zeros(0, dtype=bool),
                                   st.labels, alpha, st.seen)
         want = np.flatnonzero((hops <= rings) & (st.labels != alpha))
         np.testing.assert_array_equal(got, want)
@@ -375,13 +378,14 @@ def test_local_region_is_rings_within_the_set():
 def test_takeover_pairs_match_brute_force():
     """(label, piece) takeover pairs are exactly the pairs where the label's
     set holds every face of a used piece whose faces are all movable."""
-    from segment.expansion import _State, _takeover_pairs
+    from segment.expansion import State
+    from segment.expansion.kernels import takeover_pairs
 
     fs, p = _spot_problem(40, 2)
-    st = _State(p, greedy_labels(p))
+    st = State(p, greedy_labels(p))
     rng = np.random.default_rng(0)
     for movable in (np.ones(p.m, dtype=bool), rng.random(p.m) < 0.97):
-        lab, piece = _takeover_pairs(st.labels, movable, st.count, p.face_indptr, p.face_labels)
+        lab, piece = takeover_pairs(st.labels, movable, st.count, p.face_indptr, p.face_labels)
         want = set()
         for u in np.flatnonzero(st.count):
             faces = np.flatnonzero(st.labels == u)
@@ -401,13 +405,13 @@ def test_local_moves_seed_whole_pieces_and_keep_energy_monotone(level):
     energy that recomputes and every label in its set (on faces and on
     clusters)."""
     from segment.coarse import CoarseProblem, cluster_faces
-    from segment.expansion import _State, screen_moves
+    from segment.expansion import State, screen_moves
 
     fs, p = _spot_problem(40, 2)
     if level == "coarse":
         p = CoarseProblem(p, cluster_faces(p, 24))
     init = greedy_labels(p)
-    st = _State(p, init)
+    st = State(p, init)
     scr = screen_moves(p, st, None, None, None, seeds=True)
     takers = np.flatnonzero(np.diff(scr.take_indptr) > 0)
     assert len(takers) > 0 and scr.local[takers].all() and not scr.local[st.count > 0].any()
@@ -434,7 +438,7 @@ def test_rejected_move_memo_changes_nothing(monkeypatch):
 
     fs, p = _spot_problem(40, 3)
     init = greedy_labels(p)
-    built = _count_calls(monkeypatch, "_move_terms")
+    built = _count_calls(monkeypatch, "segment.expansion.move", "move_terms")
     a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
     n_memo = len(built)
     _no_memo(monkeypatch)  # every move is built
@@ -452,7 +456,7 @@ def test_local_move_memo_changes_nothing(monkeypatch):
 
     fs, p = _spot_problem(40, 3)
     init = greedy_labels(p, np.random.default_rng(4), 0.3)
-    walks = _count_calls(monkeypatch, "_local_region")
+    walks = _count_calls(monkeypatch, "segment.expansion.move", "local_region")
     kw = {"band_rings": 2, "local_rings": 3, "local_min": 0, "local_heal": "all"}
     a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6, **kw)
     n_memo = len(walks)
@@ -467,12 +471,12 @@ def test_local_move_memo_is_invalidated_by_its_footprint(monkeypatch):
     """A rejected local move is skipped unwalked while nothing changed; a
     label change or band flip on its footprint, other seeds or another phase
     make it walk again."""
-    from segment.expansion import _State, expansion_move, screen_moves
+    from segment.expansion import State, expansion_move, screen_moves
 
     fs, p = _spot_problem(40, 3)
-    st = _State(p, greedy_labels(p))
+    st = State(p, greedy_labels(p))
     scr = screen_moves(p, st, None, None, None, seeds=True)
-    walks = _count_calls(monkeypatch, "_local_region")
+    walks = _count_calls(monkeypatch, "segment.expansion.move", "local_region")
     alpha = next(int(a) for a in np.flatnonzero(scr.local)
                  if not expansion_move(st, int(a), None, seeds=scr.seeds_of(int(a)), rings=3))
     seeds, foot = scr.seeds_of(alpha), walks[-1][1]
@@ -497,11 +501,11 @@ def test_whole_set_move_memo_is_invalidated_by_its_set_and_ends(monkeypatch):
     change on alpha's set (a label or the band, which decide its movers) or
     on a fixed end of its edges makes it build again, a change elsewhere
     does not."""
-    from segment.expansion import _State, expansion_move
+    from segment.expansion import State, expansion_move
 
     fs, p = _spot_problem(40, 3)
-    st = _State(p, greedy_labels(p))
-    built = _count_calls(monkeypatch, "_incident_edges")
+    st = State(p, greedy_labels(p))
+    built = _count_calls(monkeypatch, "segment.expansion.move", "incident_edges")
     alpha = next(int(a) for a in np.flatnonzero(st.count == 0) if not expansion_move(st, int(a), None))
     n = len(built)
     e = built[-1]
@@ -522,7 +526,7 @@ def test_local_heal_first_tries_healers_in_the_first_phase_only(monkeypatch):
     """local_heal="first": after the first phase, every local move tried may
     take over a piece (pure healers are skipped); "all" tries pure healers
     later too. Both runs are monotone in the exact phase and valid."""
-    import segment.expansion as ex
+    import segment.expansion.run as ex
 
     fs, p = _spot_problem(40, 3)
     init = greedy_labels(p, np.random.default_rng(4), 0.3)
@@ -564,7 +568,7 @@ def test_multilevel_refines_the_best_starts_only():
 
     fs, p = _spot_problem(40, 2)
     opts = ExpansionOptions(restarts=3, workers=1, seed=5, strategy="multilevel", refine=1)
-    coarse = coarse_problem(p, opts)
+    coarse = coarse_problem(p)
     starts = [multilevel_start(p, opts, np.random.default_rng([opts.seed, r]), r, coarse=coarse) for r in range(3)]
     best_start = min(range(3), key=lambda r: (starts[r].energy.key(), r))
     res = minimize(p, opts)
