@@ -16,6 +16,7 @@ RUN apt-get update \
 WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY app ./app
+COPY pipeline ./pipeline
 COPY segment ./segment
 COPY deform ./deform
 COPY mold ./mold

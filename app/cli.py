@@ -23,31 +23,69 @@ def _default_mesh() -> str:
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("mesh", nargs="?", default=None, help="input mesh (STL, OBJ, PLY, OFF, GLB/glTF, 3MF); default: the embedded spot.obj")
+    p.add_argument(
+        "mesh",
+        nargs="?",
+        default=None,
+        help="input mesh (STL, OBJ, PLY, OFF, GLB/glTF, 3MF); default: the embedded spot.obj",
+    )
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--direction-budget", "--directions", type=int, dest="direction_budget",
-                   help="directions sampled on the Gauss sphere (default 600)")
+    p.add_argument(
+        "--direction-budget",
+        "--directions",
+        type=int,
+        dest="direction_budget",
+        help="directions sampled on the Gauss sphere (default 600)",
+    )
     p.add_argument("--gamma", type=float, help="relaxation threshold, unit-cube area (default 0.05)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--label-cost", type=float, dest="label_cost", help="lambda per label, unit cube (default 1000)")
     p.add_argument("--restarts", type=int, help="alpha-expansion restarts (default 4)")
-    p.add_argument("--mode", choices=["mold", "mill", "print"], help="mold (shell constraint), mill or print (default mold)")
+    p.add_argument(
+        "--mode", choices=["mold", "mill", "print"], help="mold (shell constraint), mill or print (default mold)"
+    )
     p.add_argument("--overhang-angle", type=float, dest="overhang_angle", help="print mode: degrees (default 45)")
-    p.add_argument("--build-volume", type=float, nargs=3, metavar=("DX", "DY", "DZ"), dest="build_volume",
-                   help="largest piece, input units (DZ along the piece's direction)")
-    p.add_argument("--no-seam", dest="no_seam", metavar="JSON",
-                   help="JSON file: a region {name, faces, strokes: [{points, radius, metric}]} or a list of them")
-    p.add_argument("--no-deform", dest="no_deform", metavar="JSON", help="JSON file: no-deformation region(s), as --no-seam")
-    p.add_argument("--seam-cost", choices=["length", "hidden"], dest="seam_cost",
-                   help="seam cost: length, or hidden in folds by ambient occlusion (default length)")
-    p.add_argument("--hidden-power", type=float, dest="hidden_power", help="exponent of the accessibility weight (default 2)")
+    p.add_argument(
+        "--build-volume",
+        type=float,
+        nargs=3,
+        metavar=("DX", "DY", "DZ"),
+        dest="build_volume",
+        help="largest piece, input units (DZ along the piece's direction)",
+    )
+    p.add_argument(
+        "--no-seam",
+        dest="no_seam",
+        metavar="JSON",
+        help="JSON file: a region {name, faces, strokes: [{points, radius, metric}]} or a list of them",
+    )
+    p.add_argument(
+        "--no-deform", dest="no_deform", metavar="JSON", help="JSON file: no-deformation region(s), as --no-seam"
+    )
+    p.add_argument(
+        "--seam-cost",
+        choices=["length", "hidden"],
+        dest="seam_cost",
+        help="seam cost: length, or hidden in folds by ambient occlusion (default length)",
+    )
+    p.add_argument(
+        "--hidden-power", type=float, dest="hidden_power", help="exponent of the accessibility weight (default 2)"
+    )
     p.add_argument("--workers", type=int, help="CPU workers (default 2)")
     p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
-    p.add_argument("--contact-width", type=float, dest="contact_width",
-                   help="width of the contact walls between mold pieces, input units (default a fifth of the wall)")
+    p.add_argument(
+        "--contact-width",
+        type=float,
+        dest="contact_width",
+        help="width of the contact walls between mold pieces, input units (default a fifth of the wall)",
+    )
     p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
-    p.add_argument("--params", help="JSON file with job parameters, incl. no_seam / no_deform regions (flags override it)")
-    p.add_argument("--from", dest="from_dir", help="start segmentation from the labeling in this earlier output directory")
+    p.add_argument(
+        "--params", help="JSON file with job parameters, incl. no_seam / no_deform regions (flags override it)"
+    )
+    p.add_argument(
+        "--from", dest="from_dir", help="start segmentation from the labeling in this earlier output directory"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -56,8 +94,22 @@ def _params(ns: argparse.Namespace) -> JobParams:
     if ns.params:
         with open(ns.params) as fh:
             base = json.load(fh)
-    for k in ("direction_budget", "gamma", "seed", "label_cost", "restarts", "mode", "workers", "wall_thickness", "contact_width", "unit",
-              "overhang_angle", "build_volume", "seam_cost", "hidden_power"):
+    for k in (
+        "direction_budget",
+        "gamma",
+        "seed",
+        "label_cost",
+        "restarts",
+        "mode",
+        "workers",
+        "wall_thickness",
+        "contact_width",
+        "unit",
+        "overhang_angle",
+        "build_volume",
+        "seam_cost",
+        "hidden_power",
+    ):
         v = getattr(ns, k, None)
         if v is not None:
             base[k] = v
@@ -72,7 +124,9 @@ def _params(ns: argparse.Namespace) -> JobParams:
 
 def _add_service(sub) -> None:
     def data_dir(p):
-        p.add_argument("--data-dir", dest="data_dir", help="data directory (env HEIGHTCUT_DATA_DIR, default ./heightcut-data)")
+        p.add_argument(
+            "--data-dir", dest="data_dir", help="data directory (env HEIGHTCUT_DATA_DIR, default ./heightcut-data)"
+        )
 
     p = sub.add_parser("serve", help="HTTP API with its job workers")
     data_dir(p)
@@ -108,7 +162,9 @@ def _fail(msg: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="heightcut", description="Height-field decomposition for molds and 3-axis milling.")
+    ap = argparse.ArgumentParser(
+        prog="heightcut", description="Height-field decomposition for molds and 3-axis milling."
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     for name, help_ in (
         ("facesets", "sample directions, build face sets and occlusion marks"),
@@ -123,9 +179,9 @@ def main(argv: list[str] | None = None) -> int:
 
         return service_cli.dispatch(ns)
 
-    from pipeline.meshio import MeshError, load_mesh
-    from pipeline.run import run_pipeline
     from app.progress import ConsoleProgress
+    from pipeline.meshio import MeshError, load_mesh
+    from pipeline.run import Stage, run_pipeline
 
     try:
         params = _params(ns)
@@ -142,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         mesh = load_mesh(path, max_triangles=params.max_triangles)
     except MeshError as exc:
         return _fail(f"{path}: {exc}")
-    until = {"facesets": "facesets", "segment": "segment", "run": "mold"}[ns.cmd]
+    until: Stage = {"facesets": "facesets", "segment": "segment", "run": "mold"}[ns.cmd]  # type: ignore[assignment]
     prog = ConsoleProgress(quiet=ns.quiet)
     try:
         res = run_pipeline(mesh, params, ns.out, until=until, progress=prog, previous_dir=ns.from_dir)
@@ -152,9 +208,12 @@ def main(argv: list[str] | None = None) -> int:
     prog.close()
     r = res.report
     if until == "facesets":
-        print(f"{r['facesets']['face_sets']} face sets from {r['facesets']['directions_sampled']} directions -> {ns.out}")
+        print(
+            f"{r['facesets']['face_sets']} face sets from {r['facesets']['directions_sampled']} directions -> {ns.out}"
+        )
     else:
-        line = f"{r['pieces']} pieces, seam length {r['seam_length']:.4g}, hard violations {r['energy']['hard_violations']}"
+        line = (f"{r['pieces']} pieces, seam length {r['seam_length']:.4g}, "
+                f"hard violations {r['energy']['hard_violations']}")
         if "deformation" in r:
             line += f", max deviation {r['deformation']['hausdorff_fraction']:.3%} of diagonal"
         if "mold" in r:

@@ -190,8 +190,9 @@ class Store:
             os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
             kw["connect_args"] = {"timeout": 30, "check_same_thread": False}
         else:
-            kw.update(pool_pre_ping=True, pool_size=5, max_overflow=20, pool_timeout=5,
-                      connect_args={"connect_timeout": 5})
+            kw.update(
+                pool_pre_ping=True, pool_size=5, max_overflow=20, pool_timeout=5, connect_args={"connect_timeout": 5}
+            )
         self.engine = sa.create_engine(url, **kw)
         if self.sqlite:
 
@@ -233,7 +234,9 @@ class Store:
     def revoke_key(self, kid: str) -> bool:
         with self._tx() as c:
             r = c.execute(
-                api_keys.update().where(api_keys.c.id == kid, api_keys.c.revoked_at.is_(None)).values(revoked_at=time.time())
+                api_keys.update()
+                .where(api_keys.c.id == kid, api_keys.c.revoked_at.is_(None))
+                .values(revoked_at=time.time())
             )
         return r.rowcount == 1
 
@@ -252,10 +255,16 @@ class Store:
 
     # -------------------------------------------------------------- meshes
     def add_mesh(self, owner: str, sha256: str, fmt: str, size: int, summary: dict, path: str, mesh_id: str) -> dict:
-        row = dict(
-            id=mesh_id, owner=owner, sha256=sha256, format=fmt, size_bytes=size,
-            summary=json.dumps(summary), path=path, created_at=time.time(),
-        )
+        row = {
+            "id": mesh_id,
+            "owner": owner,
+            "sha256": sha256,
+            "format": fmt,
+            "size_bytes": size,
+            "summary": json.dumps(summary),
+            "path": path,
+            "created_at": time.time(),
+        }
         with self._tx() as c:
             c.execute(meshes.insert().values(**row))
         return row
@@ -269,17 +278,33 @@ class Store:
         return dict(r) if r else None
 
     # ---------------------------------------------------------------- jobs
-    def create_job(self, owner: str, mesh_id: str, params: dict, callback_url: str | None, from_job: str | None = None) -> dict:
+    def create_job(
+        self, owner: str, mesh_id: str, params: dict, callback_url: str | None, from_job: str | None = None
+    ) -> dict:
         now = time.time()
-        row = dict(
-            id="job_" + uuid.uuid4().hex, owner=owner, mesh_id=mesh_id, params=json.dumps(params),
-            status="queued", stage="queued", percent=0.0, message="waiting for a worker", progress_at=now,
-            created_at=now, enqueued_at=now, updated_at=now, attempts=0, cancel_requested=False,
-            callback_url=callback_url, from_job=from_job,
-        )
+        row = {
+            "id": "job_" + uuid.uuid4().hex,
+            "owner": owner,
+            "mesh_id": mesh_id,
+            "params": json.dumps(params),
+            "status": "queued",
+            "stage": "queued",
+            "percent": 0.0,
+            "message": "waiting for a worker",
+            "progress_at": now,
+            "created_at": now,
+            "enqueued_at": now,
+            "updated_at": now,
+            "attempts": 0,
+            "cancel_requested": False,
+            "callback_url": callback_url,
+            "from_job": from_job,
+        }
         with self._tx() as c:
             c.execute(jobs.insert().values(**row))
-        return self.get_job(None, row["id"])
+        job = self.get_job(None, str(row["id"]))
+        assert job is not None
+        return job
 
     def count_active(self, owner: str) -> int:
         with self.engine.connect() as c:
@@ -324,7 +349,14 @@ class Store:
             c.execute(
                 jobs.update()
                 .where(jobs.c.id == job_id, jobs.c.owner == owner, jobs.c.status == "queued")
-                .values(status="canceled", finished_at=now, updated_at=now, stage="canceled", message="canceled while queued", cancel_requested=True)
+                .values(
+                    status="canceled",
+                    finished_at=now,
+                    updated_at=now,
+                    stage="canceled",
+                    message="canceled while queued",
+                    cancel_requested=True,
+                )
             )
             c.execute(
                 jobs.update()
@@ -342,9 +374,17 @@ class Store:
                 jobs.update()
                 .where(jobs.c.id == job_id, jobs.c.status == "queued", jobs.c.cancel_requested.is_(False))
                 .values(
-                    status="running", lease=lease, lease_worker=worker, heartbeat_at=now, attempts=jobs.c.attempts + 1,
-                    started_at=sa.func.coalesce(jobs.c.started_at, now), updated_at=now, stage="starting", percent=0.0,
-                    message="starting", progress_at=now,
+                    status="running",
+                    lease=lease,
+                    lease_worker=worker,
+                    heartbeat_at=now,
+                    attempts=jobs.c.attempts + 1,
+                    started_at=sa.func.coalesce(jobs.c.started_at, now),
+                    updated_at=now,
+                    stage="starting",
+                    percent=0.0,
+                    message="starting",
+                    progress_at=now,
                 )
             )
         if r.rowcount != 1:
@@ -359,7 +399,9 @@ class Store:
         now = time.time()
         with self._tx() as c:
             r = c.execute(
-                jobs.update().where(jobs.c.id == job_id, jobs.c.lease == lease, jobs.c.status == "running").values(heartbeat_at=now)
+                jobs.update()
+                .where(jobs.c.id == job_id, jobs.c.lease == lease, jobs.c.status == "running")
+                .values(heartbeat_at=now)
             )
             if r.rowcount != 1:
                 return False, False
@@ -376,10 +418,26 @@ class Store:
             )
         return r.rowcount == 1
 
-    def finish(self, job_id: str, lease: str, status: str, *, error: dict | None = None, artifacts: list | None = None, message: str = "") -> bool:
+    def finish(
+        self,
+        job_id: str,
+        lease: str,
+        status: str,
+        *,
+        error: dict | None = None,
+        artifacts: list | None = None,
+        message: str = "",
+    ) -> bool:
         assert status in TERMINAL
         now = time.time()
-        vals: dict[str, Any] = dict(status=status, finished_at=now, updated_at=now, lease=None, stage=status, message=message or status)
+        vals: dict[str, Any] = {
+            "status": status,
+            "finished_at": now,
+            "updated_at": now,
+            "lease": None,
+            "stage": status,
+            "message": message or status,
+        }
         if status == "succeeded":
             vals["percent"] = 100.0
         if error is not None:
@@ -387,7 +445,11 @@ class Store:
         if artifacts is not None:
             vals["artifacts"] = json.dumps(artifacts)
         with self._tx() as c:
-            r = c.execute(jobs.update().where(jobs.c.id == job_id, jobs.c.lease == lease, jobs.c.status == "running").values(**vals))
+            r = c.execute(
+                jobs.update()
+                .where(jobs.c.id == job_id, jobs.c.lease == lease, jobs.c.status == "running")
+                .values(**vals)
+            )
         return r.rowcount == 1
 
     def requeue(self, job_id: str, lease: str | None, message: str) -> bool:
@@ -398,7 +460,16 @@ class Store:
             q = q.where(jobs.c.lease == lease)
         with self._tx() as c:
             r = c.execute(
-                q.values(status="queued", lease=None, lease_worker=None, stage="queued", percent=0.0, message=message, enqueued_at=now, updated_at=now)
+                q.values(
+                    status="queued",
+                    lease=None,
+                    lease_worker=None,
+                    stage="queued",
+                    percent=0.0,
+                    message=message,
+                    enqueued_at=now,
+                    updated_at=now,
+                )
             )
         return r.rowcount == 1
 
@@ -408,26 +479,44 @@ class Store:
         if lease is not None:
             q = q.where(jobs.c.lease == lease)
         with self._tx() as c:
-            r = c.execute(q.values(status="failed", lease=None, finished_at=now, updated_at=now, stage="failed", message=error["detail"], error=json.dumps(error)))
+            r = c.execute(
+                q.values(
+                    status="failed",
+                    lease=None,
+                    finished_at=now,
+                    updated_at=now,
+                    stage="failed",
+                    message=error["detail"],
+                    error=json.dumps(error),
+                )
+            )
         return r.rowcount == 1
 
     def stale_running(self, older_than: float) -> list[dict]:
         with self.engine.connect() as c:
-            rows = c.execute(
-                jobs.select().where(jobs.c.status == "running", jobs.c.heartbeat_at < older_than)
-            ).mappings().all()
+            rows = (
+                c.execute(jobs.select().where(jobs.c.status == "running", jobs.c.heartbeat_at < older_than))
+                .mappings()
+                .all()
+            )
         return [dict(r) for r in rows]
 
     def queued_before(self, t: float) -> list[dict]:
         with self.engine.connect() as c:
-            rows = c.execute(
-                sa.select(jobs.c.id, jobs.c.enqueued_at).where(jobs.c.status == "queued", jobs.c.enqueued_at < t)
-            ).mappings().all()
+            rows = (
+                c.execute(
+                    sa.select(jobs.c.id, jobs.c.enqueued_at).where(jobs.c.status == "queued", jobs.c.enqueued_at < t)
+                )
+                .mappings()
+                .all()
+            )
         return [dict(r) for r in rows]
 
     def touch_enqueued(self, job_id: str) -> None:
         with self._tx() as c:
-            c.execute(jobs.update().where(jobs.c.id == job_id, jobs.c.status == "queued").values(enqueued_at=time.time()))
+            c.execute(
+                jobs.update().where(jobs.c.id == job_id, jobs.c.status == "queued").values(enqueued_at=time.time())
+            )
 
     def set_callback_status(self, job_id: str, status: str) -> None:
         with self._tx() as c:
@@ -441,7 +530,11 @@ class Store:
     # --------------------------------------------------------- idempotency
     def idempotent_get(self, owner: str, key: str) -> dict | None:
         with self.engine.connect() as c:
-            r = c.execute(idempotency.select().where(idempotency.c.owner == owner, idempotency.c.key == key)).mappings().first()
+            r = (
+                c.execute(idempotency.select().where(idempotency.c.owner == owner, idempotency.c.key == key))
+                .mappings()
+                .first()
+            )
         return dict(r) if r else None
 
     def idempotent_put(self, owner: str, key: str, body_hash: str, status_code: int, response: dict) -> bool:
@@ -450,8 +543,12 @@ class Store:
             with self._tx() as c:
                 c.execute(
                     idempotency.insert().values(
-                        owner=owner, key=key, body_hash=body_hash, status_code=status_code,
-                        response=json.dumps(response), created_at=time.time(),
+                        owner=owner,
+                        key=key,
+                        body_hash=body_hash,
+                        status_code=status_code,
+                        response=json.dumps(response),
+                        created_at=time.time(),
                     )
                 )
             return True
@@ -464,7 +561,11 @@ class Store:
         with self._tx() as c:
             r = c.execute(workers.update().where(workers.c.id == wid).values(heartbeat_at=now))
             if r.rowcount == 0:
-                c.execute(workers.insert().values(id=wid, host=host, pid=pid, threads=threads, started_at=started, heartbeat_at=now))
+                c.execute(
+                    workers.insert().values(
+                        id=wid, host=host, pid=pid, threads=threads, started_at=started, heartbeat_at=now
+                    )
+                )
 
     def worker_gone(self, wid: str) -> None:
         with self._tx() as c:
@@ -472,4 +573,6 @@ class Store:
 
     def live_workers(self, since: float) -> list[dict]:
         with self.engine.connect() as c:
-            return [dict(r) for r in c.execute(workers.select().where(workers.c.heartbeat_at >= since)).mappings().all()]
+            return [
+                dict(r) for r in c.execute(workers.select().where(workers.c.heartbeat_at >= since)).mappings().all()
+            ]

@@ -26,7 +26,7 @@ class DbProgress:
     def __init__(self, store, job_id: str, lease: str, min_interval: float = 0.25):
         self.store, self.job_id, self.lease = store, job_id, lease
         self.min_interval = min_interval
-        self.stage = None
+        self.stage: str | None = None
         self.last = 0.0
         self.last_pct = -1.0
 
@@ -55,13 +55,13 @@ def main(argv: list[str] | None = None) -> int:
         return code
 
     try:
+        import sqlalchemy as sa
+
         from app.db import Store
+        from app.settings import Settings
         from pipeline.meshio import MeshError, load_mesh
         from pipeline.params import JobParams
         from pipeline.run import run_pipeline
-        from app.settings import Settings
-
-        import sqlalchemy as sa
 
         settings = Settings.from_env()
         store = Store(settings.db_url)
@@ -74,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         if job is None:
             return fail(EXIT_INPUT, problem("not-found", "Job not found", 404, f"job {ns.job} no longer exists"))
         if mesh_row is None:
-            return fail(EXIT_INPUT, problem("not-found", "Mesh not found", 404, f"mesh {job['mesh_id']} no longer exists"))
+            return fail(
+                EXIT_INPUT, problem("not-found", "Mesh not found", 404, f"mesh {job['mesh_id']} no longer exists")
+            )
         params = JobParams(**json.loads(job["params"]))
         progress = DbProgress(store, ns.job, ns.lease)
         progress("load", 0.0, "loading mesh")

@@ -7,6 +7,7 @@ restarted if it dies and killed with the server (PR_SET_PDEATHSIG).
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import os
 import signal
@@ -88,17 +89,17 @@ def _keys(ns) -> int:
         return 0
     for k in store.list_keys():
         state = "revoked" if k["revoked_at"] else "active"
-        sys.stdout.write(f"{k['id']}\t{k['name']}\t{state}\t{time.strftime('%Y-%m-%d %H:%M', time.gmtime(k['created_at']))}\n")
+        sys.stdout.write(
+            f"{k['id']}\t{k['name']}\t{state}\t{time.strftime('%Y-%m-%d %H:%M', time.gmtime(k['created_at']))}\n"
+        )
     return 0
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     import ctypes
 
-    try:
+    with contextlib.suppress(OSError):
         ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)
-    except OSError:
-        pass
 
 
 class _WorkerKeeper(threading.Thread):
@@ -116,7 +117,8 @@ class _WorkerKeeper(threading.Thread):
         while not self.stop.is_set():
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "app.cli", "worker", "--threads", str(self.threads)],
-                env=env, preexec_fn=_die_with_parent,
+                env=env,
+                preexec_fn=_die_with_parent,
             )
             while self.proc.poll() is None and not self.stop.is_set():
                 self.stop.wait(0.5)
@@ -139,12 +141,15 @@ def _serve(ns) -> int:
 
     s = _settings(
         ns,
-        host=ns.host, port=ns.port,
+        host=ns.host,
+        port=ns.port,
         workers=0 if ns.no_workers else ns.workers,
         auth=False if ns.no_auth else None,
     )
     if not s.auth and not _is_loopback(s.host):
-        return _fail(f"--no-auth is only allowed on loopback addresses, not {s.host}; create a key with `heightcut keys create`")
+        return _fail(
+            f"--no-auth is only allowed on loopback addresses, not {s.host}; create a key with `heightcut keys create`"
+        )
     from app.api import create_app
     from app.db import Store
 

@@ -81,7 +81,7 @@ class Settings:
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
-    def from_env(cls, environ: dict[str, str] | None = None, **overrides: Any) -> "Settings":
+    def from_env(cls, environ: dict[str, str] | None = None, **overrides: Any) -> Settings:
         """Settings from ``HEIGHTCUT_*`` variables, then ``overrides`` (None is skipped).
 
         Raises
@@ -104,7 +104,7 @@ class Settings:
                         raise ValueError
                     values[f.name] = raw.lower() in ("1", "true", "yes")
                 else:
-                    values[f.name] = typ(raw)
+                    values[f.name] = typ(raw)  # type: ignore[misc]  # the field types are int/float/str
             except ValueError:
                 raise ValueError(
                     f"HEIGHTCUT_{f.name.upper()} must be a {typ.__name__}, got {raw!r}"
@@ -132,7 +132,7 @@ class Settings:
             if not ok:
                 raise ValueError(f"setting {name} must be {want}, got {getattr(self, name)!r}")
 
-    def replace(self, **kw: Any) -> "Settings":
+    def replace(self, **kw: Any) -> Settings:
         return dataclasses.replace(self, **kw)
 
     @property

@@ -10,8 +10,8 @@ from __future__ import annotations
 import hashlib
 import os
 import uuid
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
-from typing import AsyncIterator
 
 from python_multipart.multipart import MultipartParser, parse_options_header
 

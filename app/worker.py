@@ -19,6 +19,7 @@ missing from the queue (a crash between the record and the enqueue).
 from __future__ import annotations
 
 import base64
+import contextlib
 import ctypes
 import hashlib
 import hmac
@@ -40,9 +41,9 @@ from huey import RedisHuey, SqliteHuey
 from huey.api import Huey
 
 from app.db import Store
-from pipeline.artifacts import sha256_file
 from app.settings import Settings
 from app.views import job_view, problem, rfc3339
+from pipeline.artifacts import sha256_file
 
 log = logging.getLogger("heightcut.worker")
 
@@ -147,14 +148,18 @@ class Runtime:
         for job in self.store.stale_running(now - s.heartbeat_timeout_s):
             if job["attempts"] >= s.max_attempts:
                 err = problem(
-                    "worker-died", "Worker died", 500,
+                    "worker-died",
+                    "Worker died",
+                    500,
                     f"the worker running this job stopped responding {job['attempts']} times "
                     f"(limit {s.max_attempts}); the job was given up",
                 )
                 if self.store.fail_unleased(job["id"], job["lease"], err):
                     failed += 1
                     self.notify(job["id"])
-            elif self.store.requeue(job["id"], job["lease"], f"re-queued: worker {job['lease_worker']} stopped responding"):
+            elif self.store.requeue(
+                job["id"], job["lease"], f"re-queued: worker {job['lease_worker']} stopped responding"
+            ):
                 requeued += 1
                 self.enqueue(job["id"])
         pending = None
@@ -218,10 +223,8 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     Job processes also run at a lower priority (nice 10), so CPU-bound jobs do
     not slow down the API's answers on the same machine.
     """
-    try:
+    with contextlib.suppress(OSError):
         os.nice(10)
-    except OSError:
-        pass
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
@@ -231,10 +234,8 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
-    try:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
     try:
         proc.wait(timeout=10)
     except subprocess.TimeoutExpired:  # pragma: no cover
@@ -251,13 +252,15 @@ def list_artifacts(out_dir: str) -> list[dict]:
             if name.startswith("_"):
                 continue
             ext = os.path.splitext(fn)[1].lower()
-            arts.append({
-                "name": name,
-                "media_type": MEDIA_TYPES.get(ext, "application/octet-stream"),
-                "size": os.path.getsize(p),
-                "sha256": sha256_file(p),
-            })
-    arts.sort(key=lambda a: a["name"])
+            arts.append(
+                {
+                    "name": name,
+                    "media_type": MEDIA_TYPES.get(ext, "application/octet-stream"),
+                    "size": os.path.getsize(p),
+                    "sha256": sha256_file(p),
+                }
+            )
+    arts.sort(key=lambda a: str(a["name"]))
     return arts
 
 
@@ -310,9 +313,16 @@ def supervise(rt: Runtime, job_id: str) -> str:
             _kill_group(proc)
             shutil.rmtree(work, ignore_errors=True)
             _retrying(
-                store.finish, job_id, claim.lease, "failed",
-                error=problem("time-limit", "Time limit exceeded", 500,
-                              f"the job ran longer than the limit of {s.job_timeout_s:g} s and was stopped"),
+                store.finish,
+                job_id,
+                claim.lease,
+                "failed",
+                error=problem(
+                    "time-limit",
+                    "Time limit exceeded",
+                    500,
+                    f"the job ran longer than the limit of {s.job_timeout_s:g} s and was stopped",
+                ),
             )
             rt.notify(job_id)
             return "timeout"
@@ -333,15 +343,26 @@ def supervise(rt: Runtime, job_id: str) -> str:
     else:
         how = f"signal {-rc}" if rc < 0 else ("database unreachable" if rc == EXIT_TRANSIENT else f"exit code {rc}")
         if claim.attempt < s.max_attempts:
-            _retrying(store.requeue, job_id, claim.lease,
-                      f"re-queued: job process died ({how}), attempt {claim.attempt}/{s.max_attempts}")
+            _retrying(
+                store.requeue,
+                job_id,
+                claim.lease,
+                f"re-queued: job process died ({how}), attempt {claim.attempt}/{s.max_attempts}",
+            )
             rt.enqueue(job_id)
             outcome = "requeued"
         else:
             _retrying(
-                store.finish, job_id, claim.lease, "failed",
-                error=problem("worker-died", "Worker died", 500,
-                              f"the job process died ({how}) on each of {claim.attempt} attempts"),
+                store.finish,
+                job_id,
+                claim.lease,
+                "failed",
+                error=problem(
+                    "worker-died",
+                    "Worker died",
+                    500,
+                    f"the job process died ({how}) on each of {claim.attempt} attempts",
+                ),
             )
             outcome = "failed"
         shutil.rmtree(work, ignore_errors=True)
@@ -361,7 +382,9 @@ class _Beat(threading.Thread):
         period = max(0.5, min(self.rt.settings.heartbeat_s, self.rt.settings.heartbeat_timeout_s / 4))
         while not self.stop.is_set():
             try:
-                self.rt.store.worker_beat(self.rt.worker_id, socket.gethostname(), os.getpid(), self.threads, self.started)
+                self.rt.store.worker_beat(
+                    self.rt.worker_id, socket.gethostname(), os.getpid(), self.threads, self.started
+                )
                 self.rt.reap_once()
             except Exception as exc:  # keep reaping after a database outage
                 log.warning("reaper: %s", exc)
@@ -375,14 +398,17 @@ def run_worker(settings: Settings, threads: int) -> None:
     beat = _Beat(rt, threads)
     beat.start()
     consumer = rt.huey.create_consumer(
-        workers=max(1, threads), worker_type="thread", periodic=False, initial_delay=0.05, backoff=1.5, max_delay=0.5,
+        workers=max(1, threads),
+        worker_type="thread",
+        periodic=False,
+        initial_delay=0.05,
+        backoff=1.5,
+        max_delay=0.5,
         check_worker_health=True,
     )
     try:
         consumer.run()
     finally:
         beat.stop.set()
-        try:
+        with contextlib.suppress(Exception):
             rt.store.worker_gone(rt.worker_id)
-        except Exception:
-            pass

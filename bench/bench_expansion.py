@@ -11,7 +11,8 @@ directions with the default 4 restarts.
 ``--big N --coarse-only`` times just the stages up to the coarse level there (problem
 build, clustering, coarse expansion with and without new-label healing moves).
 
-Usage: python bench/bench_expansion.py [--directions 100] [--restarts 4] [--big 400000 --big-directions 600 [--coarse-only]]
+Usage: python bench/bench_expansion.py [--directions 100] [--restarts 4]
+       [--big 400000 --big-directions 600 [--coarse-only]]
        python bench/bench_expansion.py --meshes --big 400000   (the 400k target alone)
 """
 
@@ -26,13 +27,13 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 
-from pipeline.meshio import load_mesh
-from segment.directions import DirectionOptions
-from segment.energy import EnergyOptions, SegmentationProblem
-from segment.expansion import ExpansionOptions, minimize
-from segment.expansion.multilevel import CLUSTER_SIZE
-from segment.facesets import FaceSetOptions, compute_face_sets
-from segment.geometry import face_graph
+from pipeline.meshio import load_mesh  # noqa: E402
+from segment.directions import DirectionOptions  # noqa: E402
+from segment.energy import EnergyOptions, SegmentationProblem  # noqa: E402
+from segment.expansion import ExpansionOptions, minimize  # noqa: E402
+from segment.expansion.multilevel import CLUSTER_SIZE  # noqa: E402
+from segment.facesets import FaceSetOptions, compute_face_sets  # noqa: E402
+from segment.geometry import face_graph  # noqa: E402
 
 
 def run(V, F, directions, restarts, strategies):
@@ -46,12 +47,21 @@ def run(V, F, directions, restarts, strategies):
         t = time.perf_counter()
         r = minimize(p, ExpansionOptions(restarts=restarts, workers=2, strategy=s))
         e = r.best.energy
-        out[s] = {"seconds": time.perf_counter() - t, "phases_s": r.timings_s, "hard_violations": e.hard_violations,
-                  "finite_energy": e.seam + e.label_cost, "seam": e.seam, "labels_used": int(e.label_cost / 1000),
-                  "per_restart": [(x.energy.hard_violations, round(x.energy.seam + x.energy.label_cost, 3), x.refined)
-                                  for x in r.runs]}
+        out[s] = {
+            "seconds": time.perf_counter() - t,
+            "phases_s": r.timings_s,
+            "hard_violations": e.hard_violations,
+            "finite_energy": e.seam + e.label_cost,
+            "seam": e.seam,
+            "labels_used": int(e.label_cost / 1000),
+            "per_restart": [
+                (x.energy.hard_violations, round(x.energy.seam + x.energy.label_cost, 3), x.refined) for x in r.runs
+            ],
+        }
     if "flat" in out and "multilevel" in out:
-        out["finite_energy_ratio_multilevel_over_flat"] = out["multilevel"]["finite_energy"] / out["flat"]["finite_energy"]
+        out["finite_energy_ratio_multilevel_over_flat"] = (
+            out["multilevel"]["finite_energy"] / out["flat"]["finite_energy"]
+        )
         out["speedup"] = out["flat"]["seconds"] / out["multilevel"]["seconds"]
     return out
 
@@ -77,8 +87,12 @@ def coarse_stages(V, F, directions, seed=1):
         t = time.perf_counter()
         r = run_expansion(c, init, np.random.default_rng(seed), ExpansionOptions().max_sweeps, heal_limit=limit)
         e = r.energy
-        out[f"coarse_heal_limit_{limit}"] = {"seconds": time.perf_counter() - t, "sweeps": r.sweeps,
-                                             "hard_violations": e.hard_violations, "finite_energy": e.seam + e.label_cost}
+        out[f"coarse_heal_limit_{limit}"] = {
+            "seconds": time.perf_counter() - t,
+            "sweeps": r.sweeps,
+            "hard_violations": e.hard_violations,
+            "finite_energy": e.seam + e.label_cost,
+        }
         print(json.dumps(out), flush=True)
     return out
 

@@ -12,12 +12,11 @@ import json
 import os
 import sys
 
-
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from pipeline.meshio import load_mesh  # noqa: E402
 from deform.arap import ArapOptions  # noqa: E402
 from deform.deformation import deform_segments  # noqa: E402
+from pipeline.meshio import load_mesh  # noqa: E402
 from segment.directions import DirectionOptions  # noqa: E402
 from segment.energy import EnergyOptions  # noqa: E402
 from segment.expansion import ExpansionOptions  # noqa: E402

@@ -23,12 +23,19 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from mold.pieces import (  # noqa: E402
+    Solid,
+    _manifold,
+    cavity_check,
+    contact_walls,
+    removal_analysis,
+    signed_volume,
+    solid_checks,
+    sweep_solid,
+)
 from pipeline.meshio import load_mesh  # noqa: E402
 from pipeline.params import JobParams  # noqa: E402
 from pipeline.run import run_pipeline  # noqa: E402
-from mold.pieces import (  # noqa: E402
-    Solid, _manifold, cavity_check, contact_walls, removal_analysis, signed_volume, solid_checks, sweep_solid,
-)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -79,13 +86,20 @@ def main():
         walled = [sweep_solid(cw.patch_V[s], cw.patch_faces[s], D[s], wall) for s in range(S)]
         tw = time.perf_counter() - t
         row = {
-            "mesh": name, "faces": int(len(mesh.F)), "pieces": S, "closed": bool(mesh.watertight),
+            "mesh": name,
+            "faces": int(len(mesh.F)),
+            "pieces": S,
+            "closed": bool(mesh.watertight),
             "hard_violations": rep["energy"]["hard_violations"],
-            "contact_width_fraction_of_diag": width / diag, "widths_tried": rep["mold"]["contact_walls"]["tried"],
-            "blocking_wall_edges": int(cw.blocking_edges.sum()), "line_contact_edges": int(cw.line_edges.sum()), "seam_edges": cw.seam_edges,
+            "contact_width_fraction_of_diag": width / diag,
+            "widths_tried": rep["mold"]["contact_walls"]["tried"],
+            "blocking_wall_edges": int(cw.blocking_edges.sum()),
+            "line_contact_edges": int(cw.line_edges.sum()),
+            "seam_edges": cw.seam_edges,
             "bare": {**evaluate(V, F, D, bare, mesh.watertight, diag), "build_s": tb},
             "walls": {**evaluate(V, F, D, walled, mesh.watertight, diag), "build_s": tw},
-            "pipeline_s": total, "mold_stage_s": rep["timings_s"]["mold"],
+            "pipeline_s": total,
+            "mold_stage_s": rep["timings_s"]["mold"],
         }
         rows.append(row)
         print(json.dumps(row), flush=True)

@@ -54,13 +54,19 @@ def main():
     ap.add_argument("--time-limit", type=float, default=120.0)
     ap.add_argument("--restarts", type=int, default=4)
     ap.add_argument("--lambdas", type=float, nargs="+", default=[1000.0, 1.0])
-    ap.add_argument("--meshes", nargs="+", default=["fandisk.obj", "rocker-arm.obj", "homer.obj", "spot.obj", "cow.obj"])
+    ap.add_argument(
+        "--meshes", nargs="+", default=["fandisk.obj", "rocker-arm.obj", "homer.obj", "spot.obj", "cow.obj"]
+    )
     a = ap.parse_args()
     rows = []
     for name, nf in [(m, f) for m in a.meshes for f in a.faces]:
         V, F = decimated(name, nf)
-        fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=a.directions), workers=1),
-                               rng=np.random.default_rng(0))
+        fs = compute_face_sets(
+            V,
+            F,
+            FaceSetOptions(sampling=DirectionOptions(budget=a.directions), workers=1),
+            rng=np.random.default_rng(0),
+        )
         for lam in a.lambdas:
             p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions(label_cost=lam))
             t = time.perf_counter()
@@ -75,20 +81,49 @@ def main():
             infeasible = "infeasible" in ex.status
             gap = None if (ref is None or e.hard_violations or ref <= 0) else (e_exp - ref) / ref
             row = {
-                "mesh": name, "faces": int(len(F)), "labels": int(p.L), "lambda": lam,
-                "expansion": {"energy": e_exp, "hard_violations": e.hard_violations, "labels_used": int(len(np.unique(res.best.labels))),
-                              "seconds": t_exp, "per_restart": [round(r.energy.seam + r.energy.label_cost, 4) for r in res.runs]},
-                "exact": {"energy": ex.energy, "lower_bound": ex.lower_bound, "optimal": ex.optimal, "status": ex.status,
-                          "labels_used": None if ex.labels is None else int(len(np.unique(ex.labels))),
-                          "seconds": t_ex, "variables": ex.variables, "constraints": ex.constraints},
-                "gap": gap, "gap_kind": ("none: no labeling satisfies every hard term" if infeasible else
-                                         "to optimum" if ex.optimal else "to lower bound (upper bound on the gap)"),
+                "mesh": name,
+                "faces": int(len(F)),
+                "labels": int(p.L),
+                "lambda": lam,
+                "expansion": {
+                    "energy": e_exp,
+                    "hard_violations": e.hard_violations,
+                    "labels_used": int(len(np.unique(res.best.labels))),
+                    "seconds": t_exp,
+                    "per_restart": [round(r.energy.seam + r.energy.label_cost, 4) for r in res.runs],
+                },
+                "exact": {
+                    "energy": ex.energy,
+                    "lower_bound": ex.lower_bound,
+                    "optimal": ex.optimal,
+                    "status": ex.status,
+                    "labels_used": None if ex.labels is None else int(len(np.unique(ex.labels))),
+                    "seconds": t_ex,
+                    "variables": ex.variables,
+                    "constraints": ex.constraints,
+                },
+                "gap": gap,
+                "gap_kind": (
+                    "none: no labeling satisfies every hard term"
+                    if infeasible
+                    else "to optimum"
+                    if ex.optimal
+                    else "to lower bound (upper bound on the gap)"
+                ),
             }
             rows.append(row)
             print(json.dumps(row), flush=True)
     gaps = [r["gap"] for r in rows if r["gap"] is not None]
-    print(json.dumps({"bench": "optimality", "rows": len(rows), "median_gap": float(np.median(gaps)) if gaps else None,
-                      "max_gap": float(max(gaps)) if gaps else None}))
+    print(
+        json.dumps(
+            {
+                "bench": "optimality",
+                "rows": len(rows),
+                "median_gap": float(np.median(gaps)) if gaps else None,
+                "max_gap": float(max(gaps)) if gaps else None,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

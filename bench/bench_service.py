@@ -108,8 +108,13 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--clients", type=int, default=100)
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--interval", type=float, nargs="+", default=[1.0, 0.5, 0.1],
-                    help="pause of each client between two polls, seconds (one run per value)")
+    ap.add_argument(
+        "--interval",
+        type=float,
+        nargs="+",
+        default=[1.0, 0.5, 0.1],
+        help="pause of each client between two polls, seconds (one run per value)",
+    )
     ap.add_argument("--upload-mb", type=int, nargs="*", default=[10, 100])
     ns = ap.parse_args()
     out: dict = {"machine_cores": os.cpu_count()}
@@ -123,8 +128,10 @@ def main() -> None:
             with httpx.Client(base_url=srv.url, headers=h, timeout=600) as c:
                 with open(os.path.join(ROOT, "tests", "data", "stanford-bunny.obj"), "rb") as fh:
                     mid = c.post("/v1/meshes", content=fh.read()).json()["id"]
-                jobs = [c.post("/v1/jobs", json={"mesh_id": mid, "params": {"directions": 600, "seed": s}}).json()["id"]
-                        for s in range(2)]
+                jobs = [
+                    c.post("/v1/jobs", json={"mesh_id": mid, "params": {"directions": 600, "seed": s}}).json()["id"]
+                    for s in range(2)
+                ]
                 t0 = time.monotonic()
                 while any(c.get(f"/v1/jobs/{j}").json()["status"] != "running" for j in jobs):
                     time.sleep(0.2)
@@ -139,8 +146,14 @@ def main() -> None:
                 states = [c.get(f"/v1/jobs/{j}").json()["status"] for j in jobs]
                 for j in jobs:
                     c.post(f"/v1/jobs/{j}/cancel")
-                out["polling"] = {"clients": ns.clients, "seconds": ns.seconds, "jobs_running_at_end": states,
-                                  "single_client": baseline, "loaded_by_interval_s": loaded, "target_p99_ms": 50}
+                out["polling"] = {
+                    "clients": ns.clients,
+                    "seconds": ns.seconds,
+                    "jobs_running_at_end": states,
+                    "single_client": baseline,
+                    "loaded_by_interval_s": loaded,
+                    "target_p99_ms": 50,
+                }
                 pid = srv.proc.pid
                 uploads = []
                 rng = np.random.default_rng(0)
@@ -153,12 +166,19 @@ def main() -> None:
                     with open(path, "rb") as fh:
                         r = c.post("/v1/meshes", content=fh, headers={"Content-Type": "model/stl"})
                     wall = time.perf_counter() - t
-                    uploads.append({
-                        "mb": mb, "triangles": n, "status": r.status_code, "seconds": wall,
-                        "server_hwm_mb_before": before_hwm / 1024, "server_hwm_mb_after": proc_status_kb(pid, "VmHWM") / 1024,
-                        "server_rss_mb_before": before_rss / 1024, "server_rss_mb_after": proc_status_kb(pid, "VmRSS") / 1024,
-                        "detail": r.json().get("detail") if r.status_code >= 400 else None,
-                    })
+                    uploads.append(
+                        {
+                            "mb": mb,
+                            "triangles": n,
+                            "status": r.status_code,
+                            "seconds": wall,
+                            "server_hwm_mb_before": before_hwm / 1024,
+                            "server_hwm_mb_after": proc_status_kb(pid, "VmHWM") / 1024,
+                            "server_rss_mb_before": before_rss / 1024,
+                            "server_rss_mb_after": proc_status_kb(pid, "VmRSS") / 1024,
+                            "detail": r.json().get("detail") if r.status_code >= 400 else None,
+                        }
+                    )
                     os.unlink(path)
                 out["uploads"] = uploads
         finally:

@@ -237,8 +237,23 @@ def _local_kernel(Vd, J, K, W, Erest, N, d, use_d, margin, max_rot_iter, Q, R, c
         c0, c1, c2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
         cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
         if cn > 0:
-            sc = np.sqrt(0.5 * (a00 * a00 + a01 * a01 + a02 * a02 + a10 * a10 + a11 * a11 + a12 * a12
-                                + a20 * a20 + a21 * a21 + a22 * a22)) / cn
+            sc = (
+                np.sqrt(
+                    0.5
+                    * (
+                        a00 * a00
+                        + a01 * a01
+                        + a02 * a02
+                        + a10 * a10
+                        + a11 * a11
+                        + a12 * a12
+                        + a20 * a20
+                        + a21 * a21
+                        + a22 * a22
+                    )
+                )
+                / cn
+            )
             # (v2 - v0) x (v0 - v1) = (v1 - v0) x (v2 - v0): the same orientation as N
             c0, c1, c2 = sc * c0, sc * c1, sc * c2
             n0, n1, n2 = N[t, 0], N[t, 1], N[t, 2]
@@ -425,9 +440,13 @@ class ArapSolver:
         # symmetric matrix: a symmetric fill-reducing ordering (MMD on A^T + A)
         # gives sparser factors, hence faster solves, than the default COLAMD
         self._lu = (
-            splu((self.L_ff + reg * sp.eye(len(fi), format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
-                 options={"SymmetricMode": True})
-            if len(fi) else None
+            splu(
+                (self.L_ff + reg * sp.eye(len(fi), format="csc")).tocsc(),
+                permc_spec="MMD_AT_PLUS_A",
+                options={"SymmetricMode": True},
+            )
+            if len(fi)
+            else None
         )
 
     def energy(self, Vd: np.ndarray, R: np.ndarray) -> float:
@@ -447,7 +466,10 @@ class ArapSolver:
         n = len(self.V)
         rhs_e = (self.W[..., None] * (self.Erest @ R.transpose(0, 2, 1))).reshape(-1, 3)  # (3m, 3)
         b = np.stack(
-            [np.bincount(self.J.ravel(), rhs_e[:, c], n) - np.bincount(self.K.ravel(), rhs_e[:, c], n) for c in range(3)],
+            [
+                np.bincount(self.J.ravel(), rhs_e[:, c], n) - np.bincount(self.K.ravel(), rhs_e[:, c], n)
+                for c in range(3)
+            ],
             axis=1,
         )
         Vd = targets.copy()
@@ -500,9 +522,22 @@ class ArapSolver:
         dd = np.zeros(3) if d is None else d
         fixed_term = self.L_fc @ targets[self.fixed_idx] if self._lu is not None else None
         it = 0
-        for it in range(1, options.max_iter + 1):
-            _local_kernel(Vd, self.J, self.K, self.W, self.Erest, self.N, dd, d is not None, options.margin,
-                          options.rotation_iterations, Q, R, constrained)
+        for it in range(1, options.max_iter + 1):  # noqa: B007 (the count is reported after the loop)
+            _local_kernel(
+                Vd,
+                self.J,
+                self.K,
+                self.W,
+                self.Erest,
+                self.N,
+                dd,
+                d is not None,
+                options.margin,
+                options.rotation_iterations,
+                Q,
+                R,
+                constrained,
+            )
             Vd = self.global_step_fast(R, targets, fixed_term)
             # energy at the new vertices with the rotations that produced them
             e = float(_energy_kernel(Vd, self.J, self.K, self.W, self.Erest, R))

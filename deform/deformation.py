@@ -8,8 +8,8 @@ height-field check of :mod:`deform.validate`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 

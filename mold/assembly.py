@@ -167,13 +167,14 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
     if options.kind == "mold":
         widths = ([options.contact_width] if options.contact_width is not None
                   else [CONTACT_FRACTION * options.wall * 0.5**k for k in range(CONTACT_HALVINGS)])
-        best, best_rank = None, None
+        best: dict | None = None
+        best_rank: tuple[int, int] = (0, 0)
         for k, w in enumerate(widths):
             b = _pieces(V, F, segment_of_face, directions, options, w, diag, cast)
             n_rem = sum(r["removable"] for r in b["rem"])
             tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
             rank = (len(b["overlaps"]), -n_rem)  # ties keep the wider walls
-            if best is None or rank < best_rank:
+            if best is None or rank < best_rank:  # noqa: SIM102
                 best, best_rank = b, rank
             if progress is not None:
                 progress("mold", 0.5 * (k + 1) / len(widths), f"contact walls {w:.3g}")

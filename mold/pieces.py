@@ -31,8 +31,6 @@ order repeatedly takes a piece whose blockers have all been removed.
 
 from __future__ import annotations
 
-import json
-import os
 from dataclasses import dataclass
 from typing import Literal
 
@@ -43,6 +41,7 @@ from segment.geometry import connected_components, face_normals_areas
 #: Largest relative difference between the assembled mold's cavity and the cast
 #: volume counted as a match (manifold3d works in float32).
 CAVITY_TOLERANCE = 1e-4
+
 
 @dataclass(frozen=True)
 class Solid:
@@ -151,8 +150,15 @@ class ContactWalls:
     widths: np.ndarray
 
 
-def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
-                  width: float, tol: float = 1e-6, where_blocking: Literal["line", "wall"] = "line") -> ContactWalls:
+def contact_walls(
+    V: np.ndarray,
+    F: np.ndarray,
+    segment_of_face: np.ndarray,
+    directions: np.ndarray,
+    width: float,
+    tol: float = 1e-6,
+    where_blocking: Literal["line", "wall"] = "line",
+) -> ContactWalls:
     """Build the shared contact walls of a segmented closed (or open) surface.
 
     Parameters
@@ -200,8 +206,16 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
     sv = np.unique(he[seam])
     # wall direction per seam vertex: the mean of its seam edges' best directions
     one = np.flatnonzero(seam & (he[:, 0] < he[:, 1]))
-    we = _edge_wall_directions(V, F, N, hf[one], hf[twin[one]], he[one], directions[segment_of_face[hf[one]]],
-                               directions[segment_of_face[hf[twin[one]]]])
+    we = _edge_wall_directions(
+        V,
+        F,
+        N,
+        hf[one],
+        hf[twin[one]],
+        he[one],
+        directions[segment_of_face[hf[one]]],
+        directions[segment_of_face[hf[twin[one]]]],
+    )
     wv = vn.copy()
     acc = np.zeros((n, 3))
     np.add.at(acc, he[one, 0], we)
@@ -267,13 +281,19 @@ def contact_walls(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, dir
         Vs = np.concatenate([V[fan_vertex], Vall[rim[fan_vertex[rim_fans]]]])
         lo_ = he[mine, 0] < he[mine, 1]
         a1 = np.where(lo_[:, None], np.stack([fq, fp, rim_local[fq]], 1), np.stack([fq, fp, rim_local[fp]], 1))
-        a2 = np.where(lo_[:, None], np.stack([rim_local[fq], fp, rim_local[fp]], 1),
-                      np.stack([fq, rim_local[fp], rim_local[fq]], 1))
+        a2 = np.where(
+            lo_[:, None],
+            np.stack([rim_local[fq], fp, rim_local[fp]], 1),
+            np.stack([fq, rim_local[fp], rim_local[fq]], 1),
+        )
         patch_V.append(Vs)
         patch.append(np.concatenate([local.reshape(-1, 3), a1, a2]))
         patch_global.append(np.r_[fan_vertex, rim[fan_vertex[rim_fans]]])
     return ContactWalls(
-        V=Vall, patch_V=patch_V, patch_faces=patch, patch_global=patch_global,
+        V=Vall,
+        patch_V=patch_V,
+        patch_faces=patch,
+        patch_global=patch_global,
         blocking_edges=np.bincount(seg_of[blocking & ~line], minlength=S).astype(np.int64),
         blocking_pairs=pairs,
         line_edges=np.bincount(seg_of[line], minlength=S).astype(np.int64),
@@ -377,7 +397,10 @@ def cavity_check(pieces: list, cast_volume: float) -> dict:
 def _manifold(s: Solid):
     import manifold3d as m3d
 
-    mesh = m3d.Mesh(vert_properties=np.ascontiguousarray(s.V, dtype=np.float32), tri_verts=np.ascontiguousarray(s.F, dtype=np.uint32))
+    mesh = m3d.Mesh(
+        vert_properties=np.ascontiguousarray(s.V, dtype=np.float32),
+        tri_verts=np.ascontiguousarray(s.F, dtype=np.uint32),
+    )
     return m3d.Manifold(mesh)
 
 
@@ -392,8 +415,15 @@ def solid_checks(s: Solid) -> dict:
     return {"watertight": watertight, "volume": signed_volume(s.V, s.F)}
 
 
-def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | None, eps: float, max_points: int = 4000,
-                     rng=None, known_blockers: np.ndarray | None = None) -> list[dict]:
+def removal_analysis(
+    pieces: list[Solid],
+    directions: np.ndarray,
+    cast: Solid | None,
+    eps: float,
+    max_points: int = 4000,
+    rng=None,
+    known_blockers: np.ndarray | None = None,
+) -> list[dict]:
     """Blockers of every piece and a removal order.
 
     ``known_blockers`` (k, 2) int64 rows (a, b) add "b blocks a" found
@@ -431,7 +461,7 @@ def removal_analysis(pieces: list[Solid], directions: np.ndarray, cast: Solid | 
         return bool(caster.any_hit(origins, D, tmin=eps, enter_only=True).any())
 
     k = len(pieces)
-    blocked = [set() for _ in range(k)]
+    blocked: list[set[int]] = [set() for _ in range(k)]
     by_cast = [False] * k
     for i in range(k):
         d = np.asarray(directions[i], dtype=np.float64)

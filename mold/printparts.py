@@ -131,9 +131,9 @@ def cap_loop(V: np.ndarray, loop: np.ndarray, d: np.ndarray, fan: bool = False) 
             if ok and tris:
                 return loop[np.array(tris, dtype=np.int64)], None
     # fan around the centroid: b -> a -> centre for each loop edge a -> b
-    c = len(V)
+    centre = len(V)
     a, b = loop, np.roll(loop, -1)
-    return np.stack([b, a, np.full(len(loop), c)], 1), V[loop].mean(0)
+    return np.stack([b, a, np.full(len(loop), centre)], 1), V[loop].mean(0)
 
 
 def overhang_area(V: np.ndarray, F: np.ndarray, d: np.ndarray, cos_hang: float, plate_tol: float) -> float:
@@ -176,7 +176,8 @@ def _close(V, F, d, cos_hang, plate_tol, fan: bool) -> PrintPart:
     remap[used] = np.arange(len(used))
     P = V[used].copy()
     Fl = remap[F]
-    caps, extra = [], []
+    caps: list[np.ndarray] = []
+    extra: list[np.ndarray] = []
     fans = 0
     loops = boundary_loops(Fl)
     for loop in loops:

@@ -132,8 +132,8 @@ def write_viewer(out_dir: str, mesh: CleanMesh, seg_stage: SegmentationStage, df
     seg = seg_stage.segmentation
     kw = {}
     if dfm is not None:
-        kw = dict(V_deformed=mesh.to_input(dfm.deformation.V), F_deformed=dfm.deformation.F,
-                  segment_deformed=dfm.deformation.segment_of_face)
+        kw = {"V_deformed": mesh.to_input(dfm.deformation.V), "F_deformed": dfm.deformation.F,
+                  "segment_deformed": dfm.deformation.segment_of_face}
     write_viewer_data(out_dir, mesh.V, mesh.F, seg.segment_of_face, seg.segment_directions,
                       segment_colors(seg.n_segments), unit, UNIT_TO_M[unit],
                       no_seam=no_seam, no_deform=no_deform, **kw)

@@ -47,7 +47,9 @@ class Inputs:
     box: BuildBox | None
 
 
-def region_masks(mesh: CleanMesh, regions: list[Region], kind: str) -> tuple[np.ndarray | None, list[tuple[str, np.ndarray]]]:
+def region_masks(
+    mesh: CleanMesh, regions: list[Region], kind: str
+) -> tuple[np.ndarray | None, list[tuple[str, np.ndarray]]]:
     """Resolve constraint regions (face indices, brush strokes) to one (m,) bool mask.
 
     Raises

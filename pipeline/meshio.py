@@ -125,7 +125,7 @@ def sniff_format(data: bytes) -> Format:
             return "stl"
     if stripped[:5].lower() == b"solid" and b"facet" in data[:4096]:
         return "stl"
-    if len(data) >= 84 and not stripped[:5].lower() == b"solid":
+    if len(data) >= 84 and stripped[:5].lower() != b"solid":
         # binary STL with a truncated or padded body
         n = int.from_bytes(data[80:84], "little")
         if n > 0 and 84 + 50 * n != len(data) and _looks_binary(head):
@@ -228,7 +228,7 @@ def load_mesh(
             with open(data, "rb") as fh:
                 data = fh.read()
         except OSError as exc:
-            raise MeshError(f"cannot read {data}: {exc.strerror}") from None
+            raise MeshError(f"cannot read {data!s}: {exc.strerror}") from None
     fmt = sniff_format(data)
     V, F = _load_raw(data, fmt)
     if len(V) == 0:

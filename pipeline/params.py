@@ -22,10 +22,12 @@ class Stroke(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     points: list[tuple[float, float, float]] = Field(
-        min_length=1, max_length=100_000, description="Stroke samples (x, y, z), input units.")
+        min_length=1, max_length=100_000, description="Stroke samples (x, y, z), input units."
+    )
     radius: float = Field(gt=0.0, le=1e12, description="Brush radius, input units.")
     metric: Literal["euclidean", "geodesic"] = Field(
-        "euclidean", description="Face centroids within radius of the stroke in space, or along the surface.")
+        "euclidean", description="Face centroids within radius of the stroke in space, or along the surface."
+    )
 
 
 class Region(BaseModel):
@@ -33,8 +35,9 @@ class Region(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     name: str | None = Field(None, max_length=200, description="Named in error messages.")
-    faces: list[Annotated[int, Field(ge=0)]] = Field(default_factory=list, max_length=20_000_000,
-                             description="Face indices into mesh.ply (the cleaned mesh).")
+    faces: list[Annotated[int, Field(ge=0)]] = Field(
+        default_factory=list, max_length=20_000_000, description="Face indices into mesh.ply (the cleaned mesh)."
+    )
     strokes: list[Stroke] = Field(default_factory=list, max_length=10_000)
 
 
@@ -50,40 +53,62 @@ class JobParams(BaseModel):
         "print: limited overhang (Sec. 8.5, Eq. 17-18), printable parts with planar bases.",
     )
     overhang_angle: float = Field(
-        45.0, ge=1.0, le=89.0,
-        description="print mode: largest overhang printed without support, degrees from the horizontal.")
+        45.0,
+        ge=1.0,
+        le=89.0,
+        description="print mode: largest overhang printed without support, degrees from the horizontal.",
+    )
     direction_budget: int = Field(
-        600, ge=6, le=5000, validation_alias=AliasChoices("direction_budget", "directions"),
-        description="Directions sampled on the Gauss sphere (Sec. 4.3); also accepted as `directions`.")
+        600,
+        ge=6,
+        le=5000,
+        validation_alias=AliasChoices("direction_budget", "directions"),
+        description="Directions sampled on the Gauss sphere (Sec. 4.3); also accepted as `directions`.",
+    )
     adaptive_fraction: float = Field(0.3, ge=0.0, le=0.9, description="Share of the budget spent near area maxima.")
-    gamma: float = Field(0.05, ge=0.0, le=1.0, description="Relaxation threshold, projected area, unit cube (Sec. 4.1).")
+    gamma: float = Field(
+        0.05, ge=0.0, le=1.0, description="Relaxation threshold, projected area, unit cube (Sec. 4.1)."
+    )
     label_cost: float = Field(1000.0, ge=0.0, le=1e9, description="Cost lambda per label used, unit cube (Sec. 5.1).")
     restarts: int = Field(4, ge=1, le=64, description="Alpha-expansion restarts with random label orders (Sec. 5.2).")
     max_sweeps: int = Field(8, ge=1, le=100, description="Expansion sweeps per restart at most.")
     seed: int = Field(0, ge=0, le=2**32 - 1, description="Seed of every random choice.")
-    min_set_area: float = Field(1e-3, ge=0.0, le=1.0, description="Drop face sets smaller than this when covered elsewhere (unit cube area).")
+    min_set_area: float = Field(
+        1e-3, ge=0.0, le=1.0, description="Drop face sets smaller than this when covered elsewhere (unit cube area)."
+    )
     arap_iterations: int = Field(30, ge=0, le=500, description="ARAP iteration cap (Sec. 6.4).")
     arap_tol: float = Field(1e-5, gt=0.0, le=1.0, description="ARAP stop on relative energy change.")
     wall_thickness: float | None = Field(
         None, gt=0.0, description="Mold wall beyond the cast, input units (default 10% of the bbox diagonal)."
     )
     contact_width: float | None = Field(
-        None, gt=0.0, description="Width of the contact walls between neighbouring mold pieces, along the surface "
-        "normal at the seam, input units (default a fifth of the wall thickness; narrower where a seam bends).")
+        None,
+        gt=0.0,
+        description="Width of the contact walls between neighbouring mold pieces, along the surface "
+        "normal at the seam, input units (default a fifth of the wall thickness; narrower where a seam bends).",
+    )
     seam_cost: Literal["length", "hidden"] = Field(
-        "length", description="Seam cost per edge: its length (Eq. 6), or length times accessibility ** hidden_power "
-        "so seams hide in folds and cavities (ambient occlusion, after Filoscia et al.).")
+        "length",
+        description="Seam cost per edge: its length (Eq. 6), or length times accessibility ** hidden_power "
+        "so seams hide in folds and cavities (ambient occlusion, after Filoscia et al.).",
+    )
     hidden_power: float = Field(2.0, ge=0.0, le=8.0, description="Exponent of the accessibility weight (hidden seams).")
     ao_rays: int = Field(32, ge=4, le=1024, description="Ambient-occlusion rays per face (hidden seams).")
     build_volume: tuple[float, float, float] | None = Field(
-        None, description="Largest piece (dx, dy, dz), input units: dz along the piece's direction, dx and dy across "
-        "it in either order (C4, Sec. 4.2). Face sets are trimmed so that every piece, wall or base included, fits.")
+        None,
+        description="Largest piece (dx, dy, dz), input units: dz along the piece's direction, dx and dy across "
+        "it in either order (C4, Sec. 4.2). Face sets are trimmed so that every piece, wall or base included, fits.",
+    )
     unit: Unit = Field("mm", description="Unit of the input file's coordinates.")
     workers: int = Field(2, ge=1, le=64, description="CPU workers for parallel stages.")
     max_triangles: int = Field(2_000_000, ge=4, le=20_000_000, description="Refuse larger meshes.")
     no_seam: list[Region] = Field(
-        default_factory=list, max_length=1000,
-        description="Regions no seam may touch (Sec. 5.3); checked for feasibility before segmentation.")
+        default_factory=list,
+        max_length=1000,
+        description="Regions no seam may touch (Sec. 5.3); checked for feasibility before segmentation.",
+    )
     no_deform: list[Region] = Field(
-        default_factory=list, max_length=1000,
-        description="Regions kept exactly as they are: only labels they satisfy without deformation, vertices fixed.")
+        default_factory=list,
+        max_length=1000,
+        description="Regions kept exactly as they are: only labels they satisfy without deformation, vertices fixed.",
+    )

@@ -128,8 +128,17 @@ def run_pipeline(
         rep["timings_s"] = timings
         return result
 
-    segs = run_segmentation(mesh, fs, opts, inputs, seed=params.seed, seam_cost=params.seam_cost,
-                            ao_rays=params.ao_rays, hidden_power=params.hidden_power, progress=progress)
+    segs = run_segmentation(
+        mesh,
+        fs,
+        opts,
+        inputs,
+        seed=params.seed,
+        seam_cost=params.seam_cost,
+        ao_rays=params.ao_rays,
+        hidden_power=params.hidden_power,
+        progress=progress,
+    )
     timings.update(segs.timings_s)
     result.segmentation = segs
     labels = report.segmentation_labels(mesh, segs)
@@ -143,8 +152,16 @@ def run_pipeline(
     return result
 
 
-def _later_stages(result: PipelineResult, params: JobParams, opts: StageOptions, inputs: Inputs, out_dir: str, until: Stage,
-                  progress: Progress, timings: dict) -> None:
+def _later_stages(
+    result: PipelineResult,
+    params: JobParams,
+    opts: StageOptions,
+    inputs: Inputs,
+    out_dir: str,
+    until: Stage,
+    progress: Progress,
+    timings: dict,
+) -> None:
     """Deformation and pieces (or printed parts) with their artifacts and report sections."""
     mesh, segs, rep, fab = result.mesh, result.segmentation, result.report, result.fabrication
     assert segs is not None
@@ -168,8 +185,9 @@ def _later_stages(result: PipelineResult, params: JobParams, opts: StageOptions,
     asm = run_pieces(mesh, seg, dfm, opts, params.wall_thickness, params.contact_width, progress)
     progress("mold", 0.6, "exporting")
     fr = result.facesets.facesets.frames
-    artifacts = export.write_pieces(out_dir, asm, dfm, seg.segment_directions, fab, params.unit,
-                                    None if fr is None else fr[seg.seg_label])
+    artifacts = export.write_pieces(
+        out_dir, asm, dfm, seg.segment_directions, fab, params.unit, None if fr is None else fr[seg.seg_label]
+    )
     progress("mold", 1.0, "exported")
     rep["mold"] = report.mold_report(asm, params.unit, artifacts)
     result.pieces = asm

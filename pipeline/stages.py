@@ -18,7 +18,7 @@ import numpy as np
 
 from deform.deformation import Deformation, deform_segments
 from deform.deviation import hausdorff
-from mold.assembly import Assembly, AssemblyOptions, build_assembly
+from mold.assembly import Assembly, AssemblyOptions, PieceKind, build_assembly
 from mold.pieces import machine_transform
 from mold.printparts import PrintPart, best_single_orientation, print_part
 from pipeline.artifacts import compact
@@ -204,7 +204,7 @@ def run_pieces(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage, opts: 
     """Mold pieces or milled parts of the deformed surface, with their checks (Sec. 8.1, 8.2)."""
     fab = opts.fabrication
     diag = float(np.linalg.norm(dfm.V.max(0) - dfm.V.min(0)))
-    kind = "mold" if fab.pieces == "mold" else "mill"
+    kind: PieceKind = "mold" if fab.pieces == "mold" else "mill"
     aopts = AssemblyOptions(kind=kind, wall=fab.extent(wall_thickness, diag), contact_width=contact_width)
     return build_assembly(dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions, aopts,
                           cast_closed=bool(mesh.watertight), progress=progress)

@@ -162,19 +162,35 @@ class RayCaster:
         self.E2 = np.ascontiguousarray(T[:, 2] - T[:, 0])
         self.bvh = _build_bvh(T.min(1), T.max(1), T.mean(1))
 
-    def any_hit(self, origins: np.ndarray, directions: np.ndarray, tmax: float = np.inf, tmin: float = 0.0,
-                enter_only: bool = False) -> np.ndarray:
+    def any_hit(
+        self,
+        origins: np.ndarray,
+        directions: np.ndarray,
+        tmax: float = np.inf,
+        tmin: float = 0.0,
+        enter_only: bool = False,
+    ) -> np.ndarray:
         """(k,) bool: whether each ray origin + t direction hits a triangle at tmin < t <= tmax.
 
         With ``enter_only`` only hits of triangles facing against the ray
         (d . n < -0.01 for the unit outward normal) count.
         """
-        return _any_hit(np.ascontiguousarray(origins, dtype=np.float64), np.ascontiguousarray(directions, dtype=np.float64),
-                        float(tmin), float(tmax), bool(enter_only), self.V0, self.E1, self.E2, *self.bvh)
+        return _any_hit(
+            np.ascontiguousarray(origins, dtype=np.float64),
+            np.ascontiguousarray(directions, dtype=np.float64),
+            float(tmin),
+            float(tmax),
+            bool(enter_only),
+            self.V0,
+            self.E1,
+            self.E2,
+            *self.bvh,
+        )
 
 
-def accessibility(V: np.ndarray, F: np.ndarray, rays: int = 32, rng: np.random.Generator | None = None,
-                  offset: float = 1e-5) -> np.ndarray:
+def accessibility(
+    V: np.ndarray, F: np.ndarray, rays: int = 32, rng: np.random.Generator | None = None, offset: float = 1e-5
+) -> np.ndarray:
     """Per-face accessibility (1 - ambient occlusion): (m,) float64 in [0, 1].
 
     Parameters

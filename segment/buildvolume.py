@@ -121,7 +121,7 @@ def trim_face_set(V: np.ndarray, F: np.ndarray, faces: np.ndarray, d: np.ndarray
         if ar > best_area:
             best_keep, best_area = faces[inside], ar
             best_R = R if k == 0 else np.stack([R[1], -R[0], R[2]])  # (dx, dy, dz) along rows 0, 1, 2
-    return best_keep, best_R
+    return best_keep, best_R  # type: ignore[return-value]  # best_keep is set on the first pass
 
 
 def trim_face_sets(V: np.ndarray, F: np.ndarray, fs: FaceSets, box: BuildBox) -> FaceSets:
@@ -152,7 +152,7 @@ def trim_face_sets(V: np.ndarray, F: np.ndarray, fs: FaceSets, box: BuildBox) ->
         frames.append(R)
         covered[keep] = True
     marked, flipped = [], []
-    for mset, d in zip(members, dirs):
+    for mset, d in zip(members, dirs, strict=False):
         flipped.append(N[mset] @ d < 0)
         marked.append(occlusion_marks(V, F[mset], N[mset], d))
     indptr = np.zeros(len(members) + 1, dtype=np.int64)

@@ -99,9 +99,16 @@ def restrict_facesets(fs: FaceSets, no_deform: np.ndarray) -> FaceSets:
     indptr = np.zeros(len(fs.members_indptr), dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
     return FaceSets(
-        label_directions=fs.label_directions, direction_index=fs.direction_index, sampled=fs.sampled,
-        members_indptr=indptr, members=fs.members[keep], marked=fs.marked[keep], flipped=fs.flipped[keep],
-        area=fs.area, timings_s=fs.timings_s, frames=fs.frames,
+        label_directions=fs.label_directions,
+        direction_index=fs.direction_index,
+        sampled=fs.sampled,
+        members_indptr=indptr,
+        members=fs.members[keep],
+        marked=fs.marked[keep],
+        flipped=fs.flipped[keep],
+        area=fs.area,
+        timings_s=fs.timings_s,
+        frames=fs.frames,
     )
 
 
@@ -148,8 +155,12 @@ def check_feasible(
     sel = no_seam[fs.members]
     key = comp[fs.members[sel]] * fs.n_labels + lab[sel]
     uk, cnt = np.unique(key, return_counts=True)
-    size_of = dict(zip(comp_ids.tolist(), comp_size.tolist()))
-    ok = {int(k // fs.n_labels) for k, c in zip(uk.tolist(), cnt.tolist()) if c == size_of[int(k // fs.n_labels)]}
+    size_of = dict(zip(comp_ids.tolist(), comp_size.tolist(), strict=False))
+    ok = {
+        int(k // fs.n_labels)
+        for k, c in zip(uk.tolist(), cnt.tolist(), strict=False)
+        if c == size_of[int(k // fs.n_labels)]
+    }
     for c in comp_ids.tolist():
         if c not in ok:
             bad = faces[comp[faces] == c]

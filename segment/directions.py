@@ -129,7 +129,7 @@ def refine_directions(
     share[: n_new - share.sum()] += 1  # distribute the remainder to the best peaks
     spacing = np.sqrt(4.0 * np.pi / len(D))  # mean angular spacing (radians)
     out = []
-    for p, s in zip(peaks, share):
+    for p, s in zip(peaks, share, strict=False):
         if s == 0:
             continue
         out.append(_cap_samples(D[p], spacing, int(s), rng))

@@ -170,8 +170,14 @@ def _shell_fails(ed, la, lb, ti, tj, D, shell, eps):
     and lb (face ej)."""
     if shell == 0:
         return False
-    return _shell_fails_dots(shell, eps, (D[la, 0], D[la, 1], D[la, 2]), (D[lb, 0], D[lb, 1], D[lb, 2]),
-                             (ti[ed, 0], ti[ed, 1], ti[ed, 2]), (tj[ed, 0], tj[ed, 1], tj[ed, 2]))
+    return _shell_fails_dots(
+        shell,
+        eps,
+        (D[la, 0], D[la, 1], D[la, 2]),
+        (D[lb, 0], D[lb, 1], D[lb, 2]),
+        (ti[ed, 0], ti[ed, 1], ti[ed, 2]),
+        (tj[ed, 0], tj[ed, 1], tj[ed, 2]),
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -294,8 +300,16 @@ class SegmentationProblem:
         finite energy this problem can have.
     """
 
-    def __init__(self, V: np.ndarray, F: np.ndarray, g: FaceGraph, facesets: FaceSets, options: EnergyOptions,
-                 no_seam: np.ndarray | None = None, edge_weight: np.ndarray | None = None):
+    def __init__(
+        self,
+        V: np.ndarray,
+        F: np.ndarray,
+        g: FaceGraph,
+        facesets: FaceSets,
+        options: EnergyOptions,
+        no_seam: np.ndarray | None = None,
+        edge_weight: np.ndarray | None = None,
+    ):
         self.options = options
         # (e,) float64 or None: factor on each dual edge's seam cost (hidden seams)
         self.edge_weight = None if edge_weight is None else np.asarray(edge_weight, dtype=np.float64)
@@ -315,12 +329,14 @@ class SegmentationProblem:
         # per-face label lists (CSR by face, labels increasing) for membership /
         # mark lookups: a counting-sort transpose of the face sets, O(nnz)
         self.face_indptr, self.face_labels, self.face_label_marked = _transpose(
-            facesets.members_indptr, facesets.members, facesets.marked, self.m)
+            facesets.members_indptr, facesets.members, facesets.marked, self.m
+        )
         self.D = np.ascontiguousarray(self.D)
         # the marked members of each face set (CSR like the members): a move
         # that needs only the marks scatters these, a few per cent of the members
-        self.marked_indptr, self.marked_members = _marked_rows(facesets.members_indptr, facesets.members,
-                                                               facesets.marked)
+        self.marked_indptr, self.marked_members = _marked_rows(
+            facesets.members_indptr, facesets.members, facesets.marked
+        )
         # incident dual edges per face (CSR)
         self.fe_indptr, self.fe = incidence_csr(self.ei, self.ej, self.m)
         self.big = 10.0 * (float(self.length.sum()) + options.label_cost * max(1, min(self.L, self.m))) + 1.0
@@ -344,10 +360,21 @@ class SegmentationProblem:
         """Fine-level arrays of the pairwise term, as the compiled kernels take them:
         ``(ei, ej, ti, tj, D, shell code, eps, no_seam, edge_weight, length,
         edge_vec, print mode, user priority)``; unused ones are empty."""
-        return (self.ei, self.ej, self.ti, self.tj, self.D, self.options.shell_code, TOL.front_dot,
-                _EMPTY_BOOL if self.no_seam is None else self.no_seam,
-                _EMPTY_F64 if self.edge_weight is None else self.edge_weight, self.length, self.edge_vec,
-                self.options.kind == "overhang", USER_PRIORITY)
+        return (
+            self.ei,
+            self.ej,
+            self.ti,
+            self.tj,
+            self.D,
+            self.options.shell_code,
+            TOL.front_dot,
+            _EMPTY_BOOL if self.no_seam is None else self.no_seam,
+            _EMPTY_F64 if self.edge_weight is None else self.edge_weight,
+            self.length,
+            self.edge_vec,
+            self.options.kind == "overhang",
+            USER_PRIORITY,
+        )
 
     # -- lookups ---------------------------------------------------------
     def lookup(self, faces: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -365,8 +392,15 @@ class SegmentationProblem:
         """
         member = np.empty(len(faces), dtype=np.bool_)
         marked = np.empty(len(faces), dtype=np.bool_)
-        _lookup(self.face_indptr, self.face_labels, self.face_label_marked,
-                np.ascontiguousarray(faces, dtype=np.int64), np.ascontiguousarray(labels, dtype=np.int64), member, marked)
+        _lookup(
+            self.face_indptr,
+            self.face_labels,
+            self.face_label_marked,
+            np.ascontiguousarray(faces, dtype=np.int64),
+            np.ascontiguousarray(labels, dtype=np.int64),
+            member,
+            marked,
+        )
         return member, marked
 
     def pairwise_hard(self, e: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -386,10 +420,20 @@ class SegmentationProblem:
         out = np.zeros(len(e), dtype=np.bool_)
         if self.options.kind != "overhang":  # no C2/C3 terms (Sec. 8.5)
             _pairwise_hard(
-                np.ascontiguousarray(e, dtype=np.int64), np.ascontiguousarray(a, dtype=np.int64),
-                np.ascontiguousarray(b, dtype=np.int64), self.ei, self.ej, self.ti, self.tj, self.D,
-                self.face_indptr, self.face_labels, self.face_label_marked,
-                self.options.shell_code, TOL.front_dot, out,
+                np.ascontiguousarray(e, dtype=np.int64),
+                np.ascontiguousarray(a, dtype=np.int64),
+                np.ascontiguousarray(b, dtype=np.int64),
+                self.ei,
+                self.ej,
+                self.ti,
+                self.tj,
+                self.D,
+                self.face_indptr,
+                self.face_labels,
+                self.face_label_marked,
+                self.options.shell_code,
+                TOL.front_dot,
+                out,
             )
         if self.no_seam is not None:
             e = np.asarray(e, dtype=np.int64)

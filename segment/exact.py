@@ -62,8 +62,13 @@ class ExactResult:
     hard_violations: int | None = None
 
 
-def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6,
-                  hard: Literal["strict", "lexicographic"] = "strict", max_violations: int | None = None) -> ExactResult:
+def exact_minimum(
+    problem,
+    time_limit: float = 120.0,
+    mip_rel_gap: float = 1e-6,
+    hard: Literal["strict", "lexicographic"] = "strict",
+    max_violations: int | None = None,
+) -> ExactResult:
     """Solve the segmentation energy exactly (small instances only).
 
     Parameters
@@ -141,10 +146,14 @@ def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6,
         n_rows = len(e_rep)
         rr = np.arange(n_rows)
         has = p_oth >= 0
-        add(np.r_[rr, rr[has], rr],
+        add(
+            np.r_[rr, rr[has], rr],
             np.r_[X + p_own, X + p_oth[has], Z + e_rep],
             np.r_[np.ones(n_rows), -np.ones(int(has.sum())), -np.ones(n_rows)],
-            -np.inf, 0.0, n_rows)
+            -np.inf,
+            0.0,
+            n_rows,
+        )
     # hard pairwise terms: every (a, b), a != b, of each edge
     cnt = deg_i * deg_j
     e_rep = np.repeat(np.arange(E), cnt)
@@ -164,31 +173,48 @@ def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6,
     if hard == "strict":
         add(np.r_[rr, rr], np.r_[X + pa[hard_pair], X + pb[hard_pair]], np.ones(2 * nh), -np.inf, 1.0, nh)
         A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, nvar))
-        res = milp(c, integrality=np.ones(nvar), bounds=(0, 1),
-                   constraints=LinearConstraint(A, np.concatenate(lo), np.concatenate(hi)), options=opts)
+        res = milp(
+            c,
+            integrality=np.ones(nvar),
+            bounds=(0, 1),
+            constraints=LinearConstraint(A, np.concatenate(lo), np.concatenate(hi)),
+            options=opts,
+        )
     else:
         # one violation indicator per edge with a hard pair: x_ia + x_jb - v_e <= 1
         he_edges, v_of = np.unique(e_rep[hard_pair], return_inverse=True)
         V0 = nvar
         nvar += len(he_edges)
-        add(np.r_[rr, rr, rr], np.r_[X + pa[hard_pair], X + pb[hard_pair], V0 + v_of],
-            np.r_[np.ones(2 * nh), -np.ones(nh)], -np.inf, 1.0, nh)
+        add(
+            np.r_[rr, rr, rr],
+            np.r_[X + pa[hard_pair], X + pb[hard_pair], V0 + v_of],
+            np.r_[np.ones(2 * nh), -np.ones(nh)],
+            -np.inf,
+            1.0,
+            nh,
+        )
         A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, nvar))
         lo_, hi_ = np.concatenate(lo), np.concatenate(hi)
         c1 = np.r_[np.zeros(V0), np.ones(len(he_edges))]
         if max_violations is None:
-            res1 = milp(c1, integrality=np.ones(nvar), bounds=(0, 1), constraints=LinearConstraint(A, lo_, hi_),
-                        options=opts)
+            res1 = milp(
+                c1, integrality=np.ones(nvar), bounds=(0, 1), constraints=LinearConstraint(A, lo_, hi_), options=opts
+            )
         else:
             res1 = None
         if res1 is not None and res1.x is None:
             res = res1
         else:
-            vmin = float(np.round(res1.fun)) if res1 is not None else float(max_violations)
+            vmin = float(np.round(res1.fun)) if res1 is not None else float(max_violations)  # type: ignore[arg-type]
             cap = sp.csr_matrix(c1[None, :])
             A2 = sp.vstack([A, cap]).tocsr()
-            res = milp(np.r_[c, np.zeros(len(he_edges))], integrality=np.ones(nvar), bounds=(0, 1),
-                       constraints=LinearConstraint(A2, np.r_[lo_, -np.inf], np.r_[hi_, vmin]), options=opts)
+            res = milp(
+                np.r_[c, np.zeros(len(he_edges))],
+                integrality=np.ones(nvar),
+                bounds=(0, 1),
+                constraints=LinearConstraint(A2, np.r_[lo_, -np.inf], np.r_[hi_, vmin]),
+                options=opts,
+            )
             r += 1
             if res1 is not None and res1.status != 0:
                 res.message = f"violations not proven minimal ({res1.message}); {res.message}"
@@ -207,8 +233,12 @@ def exact_minimum(problem, time_limit: float = 120.0, mip_rel_gap: float = 1e-6,
         energy = en.seam + en.label_cost if (en.hard_violations == 0 or hard == "lexicographic") else None
     bound = getattr(res, "mip_dual_bound", None)
     return ExactResult(
-        labels=labels, energy=energy,
+        labels=labels,
+        energy=energy,
         lower_bound=None if bound is None or not np.isfinite(bound) else float(bound),
-        optimal=res.status == 0, status=str(res.message), variables=nvar, constraints=r,
+        optimal=res.status == 0,
+        status=str(res.message),
+        variables=nvar,
+        constraints=r,
         hard_violations=violations,
     )

@@ -645,7 +645,7 @@ def compute_face_sets(
         res: list[DirectionSets | None] = [None] * len(D)
         extra = (gamma, marks, front_dot, nbr, options.min_set_area)
         with ThreadPoolExecutor(max_workers=max(1, options.workers)) as ex:
-            futs = {}
+            futs: dict = {}
             for i, j in _antipodal_pairs(D):
                 if j is None:
                     futs[ex.submit(direction_face_sets, V, F, N, A, g, D[i], *extra)] = (i,)
@@ -654,7 +654,7 @@ def compute_face_sets(
             done = 0
             for fut in as_completed(futs):
                 out = fut.result()
-                for i, r in zip(futs[fut], out if isinstance(out, tuple) else (out,)):
+                for i, r in zip(futs[fut], out if isinstance(out, tuple) else (out,), strict=False):
                     res[i] = r
                     done += 1
                 progress("facesets", min(1.0, (done0 + done) / budget), f"direction {done0 + done}/{budget}")

@@ -63,9 +63,7 @@ def triangles_overlap(T, i, j, eps):
     """Positive-area overlap of counter-clockwise 2D triangles T[i] and T[j]."""
     if _separated_by_edges(T, i, T, j, eps):
         return False
-    if _separated_by_edges(T, j, T, i, eps):
-        return False
-    return True
+    return not _separated_by_edges(T, j, T, i, eps)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -408,7 +406,9 @@ def winding_marks(uv, F, nbr, area2, flipped, faces, eps, slot, out):
         slot[faces[a]] = -1
 
 
-def project_triangles(V: np.ndarray, F: np.ndarray, d: np.ndarray, uv: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def project_triangles(
+    V: np.ndarray, F: np.ndarray, d: np.ndarray, uv: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Project triangles along d into the plane's (u, v) frame, counter-clockwise.
 
     Parameters
@@ -439,8 +439,9 @@ def project_triangles(V: np.ndarray, F: np.ndarray, d: np.ndarray, uv: np.ndarra
     return T, area2
 
 
-def overlapped_faces(V: np.ndarray, F: np.ndarray, d: np.ndarray, eps: float | None = None,
-                     uv: np.ndarray | None = None) -> np.ndarray:
+def overlapped_faces(
+    V: np.ndarray, F: np.ndarray, d: np.ndarray, eps: float | None = None, uv: np.ndarray | None = None
+) -> np.ndarray:
     """Faces whose projection along d overlaps another face's projection.
 
     Parameters
@@ -506,8 +507,15 @@ def occlusion_marks(
     return subset_marks(V, F, N, face_neighbours(F).consistent, d, np.arange(len(F)), uv)
 
 
-def subset_marks(V: np.ndarray, F: np.ndarray, N: np.ndarray, nbr: np.ndarray, d: np.ndarray,
-                 faces: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
+def subset_marks(
+    V: np.ndarray,
+    F: np.ndarray,
+    N: np.ndarray,
+    nbr: np.ndarray,
+    d: np.ndarray,
+    faces: np.ndarray,
+    uv: np.ndarray | None = None,
+) -> np.ndarray:
     """:func:`winding_marks` of the face set ``faces`` of a whole mesh.
 
     Parameters
@@ -531,8 +539,17 @@ def subset_marks(V: np.ndarray, F: np.ndarray, N: np.ndarray, nbr: np.ndarray, d
         uv = V @ projection_frame(d).T
     _, area2 = project_triangles(V, F, d, uv)
     out = np.zeros(len(faces), dtype=np.bool_)
-    winding_marks(np.ascontiguousarray(uv), F, nbr, area2, N @ d < -TOL.front_dot, np.ascontiguousarray(faces),
-                  TOL.overlap_area, np.full(len(F), -1, dtype=np.int32), out)
+    winding_marks(
+        np.ascontiguousarray(uv),
+        F,
+        nbr,
+        area2,
+        N @ d < -TOL.front_dot,
+        np.ascontiguousarray(faces),
+        TOL.overlap_area,
+        np.full(len(F), -1, dtype=np.int32),
+        out,
+    )
     return out
 
 

@@ -73,7 +73,9 @@ class Segmentation:
         return len(self.seg_label)
 
 
-def segments_from_labels(F: np.ndarray | None, g: FaceGraph, labels: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def segments_from_labels(
+    F: np.ndarray | None, g: FaceGraph, labels: np.ndarray, A: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Connected components of equal labels, numbered by decreasing area.
 
     Parameters
@@ -102,8 +104,14 @@ def segments_from_labels(F: np.ndarray | None, g: FaceGraph, labels: np.ndarray,
     return seg, seg_label
 
 
-def merge_fragments(problem: SegmentationProblem, g: FaceGraph, labels: np.ndarray, A: np.ndarray,
-                    max_merges: int = 10_000, tolerate_area: float = 0.0) -> tuple[np.ndarray, int]:
+def merge_fragments(
+    problem: SegmentationProblem,
+    g: FaceGraph,
+    labels: np.ndarray,
+    A: np.ndarray,
+    max_merges: int = 10_000,
+    tolerate_area: float = 0.0,
+) -> tuple[np.ndarray, int]:
     """Give small pieces to a neighbouring piece's label where that is allowed.
 
     A label may fall apart into several connected pieces, each of which is a

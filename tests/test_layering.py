@@ -117,3 +117,15 @@ def test_no_import_from_a_higher_layer():
 def test_no_import_cycles(layer):
     cycles = [c for c in _cycles(import_graph()) if any(m.split(".")[0] == layer for m in c)]
     assert not cycles, f"import cycles: {cycles}"
+
+
+def test_every_package_is_installed_and_shipped():
+    """pyproject's package list and the Dockerfile's COPY lines name every layer
+    (a package left out installs and tests fine from a checkout, then fails in the image)."""
+    with open(os.path.join(ROOT, "pyproject.toml")) as fh:
+        pyproject = fh.read()
+    with open(os.path.join(ROOT, "Dockerfile")) as fh:
+        dockerfile = fh.read()
+    for pkg in LAYERS:
+        assert f'"{pkg}*"' in pyproject, f"pyproject.toml does not install {pkg}"
+        assert f"COPY {pkg} ./{pkg}" in dockerfile, f"the Dockerfile does not copy {pkg}"

@@ -35,11 +35,19 @@ async def receive_upload(request, settings: Settings):
     """
     cl = request.headers.get("content-length")
     if cl is not None and cl.isdigit() and int(cl) > settings.max_upload_bytes:
-        raise ApiError(413, "too-large", "Upload too large",
-                       f"the upload is {cl} bytes, more than the limit of {settings.max_upload_bytes}")
+        raise ApiError(
+            413,
+            "too-large",
+            "Upload too large",
+            f"the upload is {cl} bytes, more than the limit of {settings.max_upload_bytes}",
+        )
     try:
-        return await receive(request.stream(), request.headers.get("content-type", ""),
-                             settings.max_upload_bytes, os.path.join(settings.meshes_dir, "_incoming"))
+        return await receive(
+            request.stream(),
+            request.headers.get("content-type", ""),
+            settings.max_upload_bytes,
+            os.path.join(settings.meshes_dir, "_incoming"),
+        )
     except UploadTooLarge as exc:
         raise ApiError(413, "too-large", "Upload too large", str(exc)) from None
     except BadUpload as exc:
@@ -72,8 +80,12 @@ async def store_mesh(up, who: str, store: Store, settings: Settings, pool: Parse
             raise ApiError(422, "invalid-mesh", "Invalid mesh", str(exc)) from None
         except BrokenProcessPool:
             pool.reset()
-            raise ApiError(422, "invalid-mesh", "Invalid mesh",
-                           "the mesh could not be parsed (the parser ran out of memory or crashed)") from None
+            raise ApiError(
+                422,
+                "invalid-mesh",
+                "Invalid mesh",
+                "the mesh could not be parsed (the parser ran out of memory or crashed)",
+            ) from None
         mesh_id = "mesh_" + up.sha256[:12] + os.urandom(4).hex()
         d = os.path.join(settings.meshes_dir, mesh_id)
         os.makedirs(d, exist_ok=True)
@@ -91,15 +103,25 @@ def _check_regions(params: JobParams, triangles: int) -> None:
         for i, r in enumerate(getattr(params, kind)):
             bad = [f for f in r.faces if f >= triangles]
             if bad:
-                errs = [{"loc": ["params", kind, str(i), "faces"], "msg": f"face index {bad[0]} >= {triangles} triangles",
-                         "type": "value_error"}]
-                raise ApiError(422, "validation", "Invalid request",
-                               f"params.{kind}[{i}].faces: face index {bad[0]} is out of range [0, {triangles - 1}]",
-                               errors=errs)
+                errs = [
+                    {
+                        "loc": ["params", kind, str(i), "faces"],
+                        "msg": f"face index {bad[0]} >= {triangles} triangles",
+                        "type": "value_error",
+                    }
+                ]
+                raise ApiError(
+                    422,
+                    "validation",
+                    "Invalid request",
+                    f"params.{kind}[{i}].faces: face index {bad[0]} is out of range [0, {triangles - 1}]",
+                    errors=errs,
+                )
 
 
-def create_job(rt: Runtime, who: str, mesh_id: str, params: JobParams, callback_url: str | None,
-               from_job: str | None = None) -> dict:
+def create_job(
+    rt: Runtime, who: str, mesh_id: str, params: JobParams, callback_url: str | None, from_job: str | None = None
+) -> dict:
     """Check a new job against its mesh, earlier job and the key's quota; record and enqueue it."""
     store, settings = rt.store, rt.settings
     mesh = store.get_mesh(who, mesh_id)
@@ -111,13 +133,21 @@ def create_job(rt: Runtime, who: str, mesh_id: str, params: JobParams, callback_
         if prev is None:
             raise ApiError(404, "not-found", "Not found", f"no job {from_job} (from_job)")
         if prev["status"] != "succeeded" or prev["mesh_id"] != mesh_id:
-            raise ApiError(422, "bad-from-job", "Unusable from_job",
-                           f"from_job must be a succeeded job on mesh {mesh_id}; {from_job} is {prev['status']} "
-                           f"on mesh {prev['mesh_id']}")
+            raise ApiError(
+                422,
+                "bad-from-job",
+                "Unusable from_job",
+                f"from_job must be a succeeded job on mesh {mesh_id}; {from_job} is {prev['status']} "
+                f"on mesh {prev['mesh_id']}",
+            )
     if store.count_active(who) >= settings.max_active_jobs:
-        raise ApiError(429, "too-many-jobs", "Too many jobs",
-                       f"this key already has {settings.max_active_jobs} queued or running jobs (the limit)",
-                       {"Retry-After": "10"})
+        raise ApiError(
+            429,
+            "too-many-jobs",
+            "Too many jobs",
+            f"this key already has {settings.max_active_jobs} queued or running jobs (the limit)",
+            {"Retry-After": "10"},
+        )
     job = store.create_job(who, mesh_id, params.model_dump(), callback_url, from_job)
     rt.enqueue(job["id"])
     return job_view(job)

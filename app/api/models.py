@@ -81,14 +81,18 @@ class JobCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     mesh_id: str = Field(min_length=1, max_length=64)
-    params: JobParams = Field(default_factory=JobParams)
+    params: JobParams = Field(default_factory=lambda: JobParams())
     callback_url: str | None = Field(
-        None, max_length=2000, pattern=r"^https?://",
+        None,
+        max_length=2000,
+        pattern=r"^https?://",
         description="Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256).",
     )
     from_job: str | None = Field(
-        None, max_length=64,
-        description="A succeeded job on the same mesh: segmentation starts from its labeling (re-run with new constraints).",
+        None,
+        max_length=64,
+        description="A succeeded job on the same mesh: segmentation starts from its labeling "
+        "(re-run with new constraints).",
     )
 
 

@@ -23,8 +23,15 @@ class ApiError(Exception):
         self.errors = errors
 
 
-def problem_response(status: int, kind: str, title: str, detail: str, instance: str | None = None,
-                     headers: dict | None = None, errors=None) -> JSONResponse:
+def problem_response(
+    status: int,
+    kind: str,
+    title: str,
+    detail: str,
+    instance: str | None = None,
+    headers: dict | None = None,
+    errors=None,
+) -> JSONResponse:
     body = problem(kind, title, status, detail)
     if instance:
         body["instance"] = instance
@@ -36,7 +43,9 @@ def problem_response(status: int, kind: str, title: str, detail: str, instance: 
 def field_errors(exc: ValidationError | RequestValidationError) -> list[dict]:
     out = []
     for e in exc.errors():
-        out.append({"loc": [str(x) for x in e.get("loc", ())], "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))})
+        out.append(
+            {"loc": [str(x) for x in e.get("loc", ())], "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+        )
     return out
 
 
@@ -64,8 +73,14 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException):
         titles = {404: "Not found", 405: "Method not allowed"}
-        return problem_response(exc.status_code, "http", titles.get(exc.status_code, "HTTP error"), str(exc.detail),
-                                request.url.path, getattr(exc, "headers", None))
+        return problem_response(
+            exc.status_code,
+            "http",
+            titles.get(exc.status_code, "HTTP error"),
+            str(exc.detail),
+            request.url.path,
+            getattr(exc, "headers", None),
+        )
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError):
@@ -86,5 +101,11 @@ def install_handlers(app: FastAPI) -> None:
 
 
 def _unavailable(request: Request) -> JSONResponse:
-    return problem_response(503, "unavailable", "Service unavailable",
-                            "the job database is not reachable; retry shortly", request.url.path, {"Retry-After": "5"})
+    return problem_response(
+        503,
+        "unavailable",
+        "Service unavailable",
+        "the job database is not reachable; retry shortly",
+        request.url.path,
+        {"Retry-After": "5"},
+    )

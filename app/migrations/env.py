@@ -16,7 +16,7 @@ def run_migrations() -> None:
     if conn is None:  # `alembic` on the command line: connect to sqlalchemy.url
         import sqlalchemy as sa
 
-        engine = sa.create_engine(config.get_main_option("sqlalchemy.url"))
+        engine = sa.create_engine(str(config.get_main_option("sqlalchemy.url")))
         with engine.begin() as conn:
             context.configure(connection=conn, target_metadata=target_metadata, render_as_batch=True)
             with context.begin_transaction():

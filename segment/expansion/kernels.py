@@ -95,9 +95,9 @@ def split_pair(E00, E01, E10):
     a, b, p, q : float
     """
     half = 0.5 * E00
-    if E01 >= half and E10 >= half:
+    if half <= E01 and half <= E10:
         a, b = -half, -half
-    elif E01 < half:
+    elif half > E01:
         a, b = -E01, E01 - E00
     else:
         a, b = E10 - E00, -E10

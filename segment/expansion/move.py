@@ -80,7 +80,9 @@ def _skip_early(state: State, alpha: int, early: tuple, whole: np.ndarray, local
     """The last rejection of alpha still holds: same key, alpha's set (whole-set
     moves) and the footprint unchanged, same vanishing pattern (see :class:`Rejected`)."""
     last = state.rejected.get(alpha)
-    return (last is not None and last.early == early
+    if last is None or last.footprint is None or last.vanish is None:
+        return False
+    return (last.early == early
             and (local or len(whole) == 0 or state.changed_at[whole].max() <= last.version)
             and (len(last.footprint) == 0 or state.changed_at[last.footprint].max() <= last.version)
             and bool(np.array_equal(state.count[last.present] == last.mcount, last.vanish)))

@@ -66,7 +66,7 @@ def run_expansion(
     phases.append(None)
     n_total = max_sweeps + len(phases) - 1
     for phase, soft in enumerate(phases):
-        for sweep in range(max_sweeps if soft is None else max(1, max_sweeps // 2)):
+        for _sweep in range(max_sweeps if soft is None else max(1, max_sweeps // 2)):
             if soft is not None and state.hard == 0:
                 break
             sweeps += 1
@@ -85,13 +85,14 @@ def run_expansion(
                 is_local = False
                 if local and scr.local[alpha]:  # local when alpha's set within the band is large
                     whole = problem.facesets.faces_of(alpha)
-                    is_local = (len(whole) if movable is None else np.count_nonzero(movable[whole])) > local_min
+                    is_local = bool((len(whole) if movable is None else np.count_nonzero(movable[whole])) > local_min)
                 if is_local:
                     if phase > 0 and local_heal == "first" and not scr.takes(int(alpha)):
                         skipped += 1
                         continue
-                    moved = expansion_move(state, int(alpha), soft, seeds=scr.seeds_of(int(alpha)), rings=local_rings,
-                                           movable=movable)
+                    moved = expansion_move(
+                        state, int(alpha), soft, seeds=scr.seeds_of(int(alpha)), rings=local_rings or 0, movable=movable
+                    )
                 else:  # alpha's set within the band
                     moved = expansion_move(state, int(alpha), soft, movable=movable)
                 if moved:
@@ -103,7 +104,9 @@ def run_expansion(
                     if soft is None:
                         history.append(state.key())
                 if progress is not None and t % 64 == 0:
-                    progress(min(1.0, (sweeps - 1 + t / problem.L) / n_total), f"sweep {sweeps}, energy {state.key()[1]:.4g}")
+                    progress(
+                        min(1.0, (sweeps - 1 + t / problem.L) / n_total), f"sweep {sweeps}, energy {state.key()[1]:.4g}"
+                    )
             if not changed:
                 break
         if soft is not None:

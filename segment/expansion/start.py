@@ -19,7 +19,9 @@ def _uncover(take, indptr, labs, w, A, score, count):
             score[lab] = score[lab] - w[p] * A[f] if count[lab] > 0 else 0.0
 
 
-def greedy_labels(problem: SegmentationProblem, rng: np.random.Generator | None = None, jitter: float = 0.0) -> np.ndarray:
+def greedy_labels(
+    problem: SegmentationProblem, rng: np.random.Generator | None = None, jitter: float = 0.0
+) -> np.ndarray:
     """Initial labeling by greedy set cover.
 
     Repeatedly takes the face set that covers the most still-uncovered area
@@ -45,13 +47,14 @@ def greedy_labels(problem: SegmentationProblem, rng: np.random.Generator | None 
     # per label: marked-discounted uncovered area and uncovered face count,
     # decremented as faces get covered (each face's label list is read once)
     w = np.where(problem.face_label_marked, 0.1, 1.0)
-    score = np.bincount(problem.face_labels, weights=w * np.repeat(A, np.diff(problem.face_indptr)),
-                        minlength=problem.L)
+    score: np.ndarray = np.bincount(
+        problem.face_labels, weights=w * np.repeat(A, np.diff(problem.face_indptr)), minlength=problem.L
+    )
     count = np.bincount(problem.face_labels, minlength=problem.L).astype(np.float64)
     labels = np.full(problem.m, -1, dtype=np.int64)
     remaining = np.ones(problem.m, dtype=bool)
     while remaining.any():
-        s = score
+        s: np.ndarray = score
         if rng is not None and jitter > 0:
             s = score * rng.uniform(1 - jitter, 1 + jitter, size=len(score))
         best = int(np.argmax(s))

@@ -19,20 +19,42 @@ from app.settings import Settings
 router = APIRouter(tags=["jobs"])
 
 
-@router.get("/v1/jobs/{job_id}/report", summary="report.json of a finished job",
-            responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}}, 404: NOT_FOUND, **ERR})
-def get_report(job_id: str, who: str = Depends(owner), store: Store = Depends(get_store),
-               settings: Settings = Depends(get_settings)):
+@router.get(
+    "/v1/jobs/{job_id}/report",
+    summary="report.json of a finished job",
+    responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}}, 404: NOT_FOUND, **ERR},
+)
+def get_report(
+    job_id: str,
+    who: str = Depends(owner),
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+):
     _, out = crud.finished_job(store, settings, who, job_id)
     return FileResponse(os.path.join(out, "report.json"), media_type="application/json")
 
 
-@router.get("/v1/jobs/{job_id}/artifacts/{name:path}", summary="Download one artifact",
-            responses={200: {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
-                             "description": "The file, streamed."},
-                       304: {"description": "Not modified."}, 404: NOT_FOUND, **ERR})
-def get_artifact(job_id: str, name: str, who: str = Depends(owner), if_none_match: str | None = Header(None),
-                 store: Store = Depends(get_store), settings: Settings = Depends(get_settings)):
+@router.get(
+    "/v1/jobs/{job_id}/artifacts/{name:path}",
+    summary="Download one artifact",
+    responses={
+        200: {
+            "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
+            "description": "The file, streamed.",
+        },
+        304: {"description": "Not modified."},
+        404: NOT_FOUND,
+        **ERR,
+    },
+)
+def get_artifact(
+    job_id: str,
+    name: str,
+    who: str = Depends(owner),
+    if_none_match: str | None = Header(None),
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+):
     job, out = crud.finished_job(store, settings, who, job_id)
     arts = {a["name"]: a for a in json.loads(job["artifacts"] or "[]")}
     a = arts.get(name)
@@ -41,15 +63,29 @@ def get_artifact(job_id: str, name: str, who: str = Depends(owner), if_none_matc
     tag = f'"{a["sha256"]}"'
     if etag_matches(if_none_match, tag):
         return Response(status_code=304, headers={"ETag": tag})
-    return FileResponse(os.path.join(out, name), media_type=a["media_type"], headers={"ETag": tag},
-                        filename=os.path.basename(name))
+    return FileResponse(
+        os.path.join(out, name), media_type=a["media_type"], headers={"ETag": tag}, filename=os.path.basename(name)
+    )
 
 
-@router.get("/v1/jobs/{job_id}/bundle.zip", summary="All artifacts as one zip",
-            responses={200: {"content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}},
-                             "description": "The zip."}, 404: NOT_FOUND, **ERR})
-def get_bundle(job_id: str, who: str = Depends(owner), store: Store = Depends(get_store),
-               settings: Settings = Depends(get_settings)):
+@router.get(
+    "/v1/jobs/{job_id}/bundle.zip",
+    summary="All artifacts as one zip",
+    responses={
+        200: {
+            "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}},
+            "description": "The zip.",
+        },
+        404: NOT_FOUND,
+        **ERR,
+    },
+)
+def get_bundle(
+    job_id: str,
+    who: str = Depends(owner),
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+):
     job, out = crud.finished_job(store, settings, who, job_id)
     path = os.path.join(settings.jobs_dir, job_id, "bundle.zip")
     if not os.path.exists(path):

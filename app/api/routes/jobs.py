@@ -36,7 +36,8 @@ JOB_BODY = {
             "application/json": {"schema": {"$ref": "#/components/schemas/JobCreate"}},
             "multipart/form-data": {
                 "schema": {
-                    "type": "object", "required": ["file"],
+                    "type": "object",
+                    "required": ["file"],
                     "properties": {
                         "file": {"type": "string", "format": "binary", "description": "The mesh file."},
                         "params": {"type": "string", "description": "JobParams as a JSON string."},
@@ -79,7 +80,11 @@ def _multipart_fields(up) -> tuple[JobParams, str | None]:
         return params, cb
     except (ValidationError, json.JSONDecodeError, TypeError) as exc:
         up.discard()
-        errs = field_errors(exc) if isinstance(exc, ValidationError) else [{"loc": ["params"], "msg": str(exc), "type": "json"}]
+        errs = (
+            field_errors(exc)
+            if isinstance(exc, ValidationError)
+            else [{"loc": ["params"], "msg": str(exc), "type": "json"}]
+        )
         raise ApiError(422, "validation", "Invalid request", first_error(errs), errors=errs) from None
     except ApiError:
         up.discard()
@@ -89,31 +94,49 @@ def _multipart_fields(up) -> tuple[JobParams, str | None]:
 def _replay(prev: dict, body_hash: str) -> JSONResponse:
     """The first response of an idempotent request; 422 for another body under the same key."""
     if prev["body_hash"] != body_hash:
-        raise ApiError(422, "idempotency-key-reused", "Idempotency key reused",
-                       "this Idempotency-Key was used with a different request body")
+        raise ApiError(
+            422,
+            "idempotency-key-reused",
+            "Idempotency key reused",
+            "this Idempotency-Key was used with a different request body",
+        )
     body = json.loads(prev["response"])
-    return JSONResponse(body, status_code=prev["status_code"],
-                        headers={"Location": body["links"]["self"], "Retry-After": "2", "Idempotent-Replayed": "true"})
+    return JSONResponse(
+        body,
+        status_code=prev["status_code"],
+        headers={"Location": body["links"]["self"], "Retry-After": "2", "Idempotent-Replayed": "true"},
+    )
 
 
-@router.post("/v1/jobs", status_code=202, response_model=JobOut, summary="Create a job",
-             description=(
-                 "JSON `{mesh_id, params, callback_url}`, or multipart with the mesh as `file` and `params` as a "
-                 "JSON string (upload and job in one call). An `Idempotency-Key` header replays the first "
-                 "response for the same key and body; the same key with another body is refused with 422."
-             ),
-             openapi_extra=JOB_BODY,
-             responses={400: {"model": ProblemModel, "description": "Malformed body."},
-                        404: NOT_FOUND,
-                        413: {"model": ProblemModel, "description": "Upload larger than the limit."},
-                        415: {"model": ProblemModel, "description": "Not a known mesh format."},
-                        422: {"model": ProblemModel, "description": "Invalid params or mesh, or idempotency key reused."},
-                        429: {"model": ProblemModel, "description": "Too many active jobs for this key."},
-                        **ERR})
-async def create_job(request: Request, who: str = Depends(owner),
-                     idempotency_key: str | None = Header(None, max_length=200),
-                     rt: Runtime = Depends(get_runtime), settings: Settings = Depends(get_settings),
-                     pool: ParsePool = Depends(get_parse_pool)):
+@router.post(
+    "/v1/jobs",
+    status_code=202,
+    response_model=JobOut,
+    summary="Create a job",
+    description=(
+        "JSON `{mesh_id, params, callback_url}`, or multipart with the mesh as `file` and `params` as a "
+        "JSON string (upload and job in one call). An `Idempotency-Key` header replays the first "
+        "response for the same key and body; the same key with another body is refused with 422."
+    ),
+    openapi_extra=JOB_BODY,
+    responses={
+        400: {"model": ProblemModel, "description": "Malformed body."},
+        404: NOT_FOUND,
+        413: {"model": ProblemModel, "description": "Upload larger than the limit."},
+        415: {"model": ProblemModel, "description": "Not a known mesh format."},
+        422: {"model": ProblemModel, "description": "Invalid params or mesh, or idempotency key reused."},
+        429: {"model": ProblemModel, "description": "Too many active jobs for this key."},
+        **ERR,
+    },
+)
+async def create_job(
+    request: Request,
+    who: str = Depends(owner),
+    idempotency_key: str | None = Header(None, max_length=200),
+    rt: Runtime = Depends(get_runtime),
+    settings: Settings = Depends(get_settings),
+    pool: ParsePool = Depends(get_parse_pool),
+):
     store = rt.store
     multipart = request.headers.get("content-type", "").lower().startswith("multipart/form-data")
     if multipart:
@@ -140,17 +163,23 @@ async def create_job(request: Request, who: str = Depends(owner),
             raise ApiError(422, "validation", "Invalid request", first_error(errs), errors=errs) from None
         mesh_id, params, cb, fj = jc.mesh_id, jc.params, jc.callback_url, jc.from_job
     view = await asyncio.to_thread(crud.create_job, rt, who, mesh_id, params, cb, fj)
-    if idempotency_key:
-        if not await asyncio.to_thread(store.idempotent_put, who, idempotency_key, body_hash, 202, view):
-            prev = await asyncio.to_thread(store.idempotent_get, who, idempotency_key)
-            view = json.loads(prev["response"])
+    stored = not idempotency_key or await asyncio.to_thread(
+        store.idempotent_put, who, idempotency_key, body_hash, 202, view)
+    if not stored:  # a concurrent request with the same key won: answer as it did
+        prev = await asyncio.to_thread(store.idempotent_get, who, str(idempotency_key))
+        view = json.loads(prev["response"])
     return JSONResponse(view, status_code=202, headers={"Location": view["links"]["self"], "Retry-After": "2"})
 
 
-@router.get("/v1/jobs/{job_id}", response_model=JobOut, summary="A job's status, progress and artifacts",
-            responses={304: {"description": "Not modified (If-None-Match)."}, 404: NOT_FOUND, **ERR})
-async def get_job(job_id: str, who: str = Depends(owner), if_none_match: str | None = Header(None),
-                  store: Store = Depends(get_store)):
+@router.get(
+    "/v1/jobs/{job_id}",
+    response_model=JobOut,
+    summary="A job's status, progress and artifacts",
+    responses={304: {"description": "Not modified (If-None-Match)."}, 404: NOT_FOUND, **ERR},
+)
+async def get_job(
+    job_id: str, who: str = Depends(owner), if_none_match: str | None = Header(None), store: Store = Depends(get_store)
+):
     view = job_view(await asyncio.to_thread(crud.job_or_404, store, who, job_id))
     tag = _etag(view)
     headers = {"ETag": tag, "Cache-Control": "no-cache"}
@@ -169,12 +198,19 @@ def _decode_cursor(cursor: str) -> tuple[float, str]:
         raise ApiError(400, "bad-cursor", "Bad cursor", "the cursor is not one this API returned") from None
 
 
-@router.get("/v1/jobs", response_model=JobList, summary="List jobs, newest first",
-            responses={400: {"model": ProblemModel, "description": "Bad cursor."}, **ERR})
-def list_jobs(who: str = Depends(owner),
-              status: Literal["queued", "running", "succeeded", "failed", "canceled"] | None = Query(None),
-              limit: int = Query(20, ge=1, le=200), cursor: str | None = Query(None, max_length=500),
-              store: Store = Depends(get_store)):
+@router.get(
+    "/v1/jobs",
+    response_model=JobList,
+    summary="List jobs, newest first",
+    responses={400: {"model": ProblemModel, "description": "Bad cursor."}, **ERR},
+)
+def list_jobs(
+    who: str = Depends(owner),
+    status: Literal["queued", "running", "succeeded", "failed", "canceled"] | None = Query(None),
+    limit: int = Query(20, ge=1, le=200),
+    cursor: str | None = Query(None, max_length=500),
+    store: Store = Depends(get_store),
+):
     after = _decode_cursor(cursor) if cursor else None
     rows = store.list_jobs(who, status, after, limit + 1)
     nxt = None
@@ -185,21 +221,34 @@ def list_jobs(who: str = Depends(owner),
     return {"items": [job_view(r) for r in rows], "next_cursor": nxt}
 
 
-@router.post("/v1/jobs/{job_id}/cancel", response_model=JobOut, status_code=202, summary="Cancel a job",
-             description="A queued job is canceled at once; a running one is stopped by its worker within seconds.",
-             responses={404: NOT_FOUND, 409: {"model": ProblemModel, "description": "The job already finished."}, **ERR})
+@router.post(
+    "/v1/jobs/{job_id}/cancel",
+    response_model=JobOut,
+    status_code=202,
+    summary="Cancel a job",
+    description="A queued job is canceled at once; a running one is stopped by its worker within seconds.",
+    responses={404: NOT_FOUND, 409: {"model": ProblemModel, "description": "The job already finished."}, **ERR},
+)
 def cancel_job(job_id: str, who: str = Depends(owner), store: Store = Depends(get_store)):
     job = crud.job_or_404(store, who, job_id)
     if job["status"] in TERMINAL:
         raise ApiError(409, "finished", "Job finished", f"the job is already {job['status']}")
-    view = job_view(store.request_cancel(who, job_id))
+    canceled = store.request_cancel(who, job_id)
+    if canceled is None:  # deleted meanwhile
+        raise ApiError(404, "not-found", "Not found", f"no job {job_id}")
+    view = job_view(canceled)
     return JSONResponse(view, status_code=202, headers={"Location": view["links"]["self"]})
 
 
-@router.delete("/v1/jobs/{job_id}", status_code=204, summary="Delete a job and its files",
-               responses={404: NOT_FOUND, **ERR})
-def delete_job(job_id: str, who: str = Depends(owner), store: Store = Depends(get_store),
-               settings: Settings = Depends(get_settings)):
+@router.delete(
+    "/v1/jobs/{job_id}", status_code=204, summary="Delete a job and its files", responses={404: NOT_FOUND, **ERR}
+)
+def delete_job(
+    job_id: str,
+    who: str = Depends(owner),
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+):
     job = store.delete_job(who, job_id)
     if job is None:
         raise ApiError(404, "not-found", "Not found", f"no job {job_id}")

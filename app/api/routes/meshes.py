@@ -26,30 +26,46 @@ UPLOAD_BODY = {
         "content": {
             "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
             "multipart/form-data": {
-                "schema": {"type": "object", "required": ["file"],
-                           "properties": {"file": {"type": "string", "format": "binary"}}}
+                "schema": {
+                    "type": "object",
+                    "required": ["file"],
+                    "properties": {"file": {"type": "string", "format": "binary"}},
+                }
             },
         },
     }
 }
 
 
-@router.post("/v1/meshes", status_code=201, response_model=MeshOut, summary="Upload a mesh",
-             openapi_extra=UPLOAD_BODY,
-             responses={400: {"model": ProblemModel, "description": "Empty or malformed body."},
-                        413: {"model": ProblemModel, "description": "Larger than the upload limit."},
-                        415: {"model": ProblemModel, "description": "Not a known mesh format."},
-                        422: {"model": ProblemModel, "description": "Unparsable, no triangles, non-finite, over the triangle cap."},
-                        **ERR})
-async def upload_mesh(request: Request, who: str = Depends(owner), store: Store = Depends(get_store),
-                      settings: Settings = Depends(get_settings), pool: ParsePool = Depends(get_parse_pool)):
+@router.post(
+    "/v1/meshes",
+    status_code=201,
+    response_model=MeshOut,
+    summary="Upload a mesh",
+    openapi_extra=UPLOAD_BODY,
+    responses={
+        400: {"model": ProblemModel, "description": "Empty or malformed body."},
+        413: {"model": ProblemModel, "description": "Larger than the upload limit."},
+        415: {"model": ProblemModel, "description": "Not a known mesh format."},
+        422: {"model": ProblemModel, "description": "Unparsable, no triangles, non-finite, over the triangle cap."},
+        **ERR,
+    },
+)
+async def upload_mesh(
+    request: Request,
+    who: str = Depends(owner),
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+    pool: ParsePool = Depends(get_parse_pool),
+):
     up = await crud.receive_upload(request, settings)
     view = await crud.store_mesh(up, who, store, settings, pool)
     return JSONResponse(view, status_code=201, headers={"Location": f"/v1/meshes/{view['id']}"})
 
 
-@router.get("/v1/meshes/{mesh_id}", response_model=MeshOut, summary="A mesh's summary",
-            responses={404: NOT_FOUND, **ERR})
+@router.get(
+    "/v1/meshes/{mesh_id}", response_model=MeshOut, summary="A mesh's summary", responses={404: NOT_FOUND, **ERR}
+)
 def get_mesh(mesh_id: str, who: str = Depends(owner), store: Store = Depends(get_store)):
     row = store.get_mesh(who, mesh_id)
     if row is None:

@@ -27,7 +27,7 @@ def _viewer_page(viewer_dir: str) -> dict:
     with open(os.path.join(viewer_dir, "index.html"), "rb") as fh:
         html = fh.read()
     maps = re.findall(rb'<script type="importmap">(.*?)</script>', html, re.S)
-    hashes = " ".join("'sha256-%s'" % base64.b64encode(hashlib.sha256(m).digest()).decode() for m in maps)
+    hashes = " ".join(f"'sha256-{base64.b64encode(hashlib.sha256(m).digest()).decode()}'" for m in maps)
     csp = (f"default-src 'self'; script-src 'self' {hashes}; style-src 'self' 'unsafe-inline'; "
            "img-src 'self' data: blob:; connect-src 'self' blob: data:; object-src 'none'; base-uri 'none'; "
            "frame-ancestors 'none'")

@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 import trimesh
+from helpers.meshes import data_path
 
+from mold.printparts import boundary_loops, overhang_area, print_part
 from pipeline.meshio import load_mesh
 from pipeline.params import JobParams
 from pipeline.run import run_pipeline
-from conftest import data_path
-from mold.printparts import boundary_loops, overhang_area, print_part
-from segment.facesets import FaceSetOptions, compute_face_sets
 from segment.directions import DirectionOptions
+from segment.facesets import FaceSetOptions, compute_face_sets
 from segment.geometry import face_normals_areas
 
 
@@ -38,8 +38,12 @@ def test_overhang_face_sets_follow_eq17():
     s = trimesh.creation.icosphere(2)
     V, F = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
     d = np.array([0.0, 0.0, 1.0])
-    fs = compute_face_sets(V, F, FaceSetOptions(kind="overhang", overhang_angle=30, sampling=DirectionOptions(budget=6)),
-                           fixed_directions=d[None])
+    fs = compute_face_sets(
+        V,
+        F,
+        FaceSetOptions(kind="overhang", overhang_angle=30, sampling=DirectionOptions(budget=6)),
+        fixed_directions=d[None],
+    )
     N, _ = face_normals_areas(V, F)
     members = fs.faces_of(0)
     expect = np.flatnonzero(N @ d >= -np.cos(np.radians(30)))
@@ -54,8 +58,16 @@ def test_print_mode_on_bunny(tmp_path):
     pr = run_pipeline(mesh, JobParams(**common, mode="print"), str(tmp_path / "print"), until="mold")
     mo = run_pipeline(mesh, JobParams(**common, mode="mold"), str(tmp_path / "mold"), until="segment")
     rep = pr.report["print"]
-    print("pieces: print", pr.report["pieces"], "mold", mo.report["pieces"], "| part overhang",
-          [round(p["overhang_area"], 6) for p in rep["parts"]], "best single", rep["best_single_orientation"])
+    print(
+        "pieces: print",
+        pr.report["pieces"],
+        "mold",
+        mo.report["pieces"],
+        "| part overhang",
+        [round(p["overhang_area"], 6) for p in rep["parts"]],
+        "best single",
+        rep["best_single_orientation"],
+    )
     assert pr.report["pieces"] < mo.report["pieces"]
     best = rep["best_single_orientation"]["overhang_area"]
     assert best > 0

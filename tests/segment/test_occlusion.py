@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 import trimesh
-from conftest import fold_surface, unit
+from helpers.meshes import fold_surface, unit
 
 from segment.geometry import face_normals_areas
 from segment.occlusion import (
@@ -71,7 +71,7 @@ def test_torus_matches_bruteforce():
 
 
 def test_flat_grid_has_no_marks():
-    from conftest import height_grid
+    from helpers.meshes import height_grid
 
     V, F = height_grid(12, lambda x, y: 0.1 * np.sin(3 * x) * np.cos(2 * y))
     N, _ = face_normals_areas(V, F)
@@ -113,7 +113,7 @@ def test_winding_fold_and_torus_match_bruteforce():
 def test_winding_matches_pairwise_on_real_meshes(name):
     """The winding-number marks equal the all-overlapping-pairs grid marks on
     real meshes, for the front half and for the whole mesh."""
-    from conftest import data_path
+    from helpers.meshes import data_path
 
     from pipeline.meshio import load_mesh
 

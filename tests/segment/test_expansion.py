@@ -1,173 +1,16 @@
+"""Alpha-expansion with label costs (segment.expansion, Sec. 5.2)."""
+
 import numpy as np
 import pytest
-import trimesh
-from conftest import data_path, unit
+from helpers.meshes import data_path
+from helpers.segmentation import assert_valid, count_calls, no_memo, spot_problem
 
 from segment.directions import DirectionOptions
 from segment.energy import EnergyOptions, SegmentationProblem
 from segment.expansion import ExpansionOptions, greedy_labels, run_expansion
 from segment.facesets import FaceSetOptions, compute_face_sets
-from segment.geometry import connected_components, face_graph
+from segment.geometry import face_graph
 from segment.segments import segment_mesh
-
-
-def _segment(V, F, budget=60, gamma=0.05, lam=1000.0, shell="eq4", restarts=2, seed=0, workers=1):
-    fs = compute_face_sets(V, F, FaceSetOptions(gamma=gamma, sampling=DirectionOptions(budget=budget)), rng=np.random.default_rng(seed))
-    seg = segment_mesh(V, F, fs, EnergyOptions(label_cost=lam, shell=shell), ExpansionOptions(restarts=restarts, workers=workers, seed=seed))
-    return fs, seg
-
-
-def _spot_problem(budget, seed):
-    """Spot's face sets for ``budget`` directions (seeded) and its segmentation problem."""
-    from pipeline.meshio import load_mesh
-
-    m = load_mesh(data_path("spot.obj"))
-    fs = compute_face_sets(m.V_unit, m.F, FaceSetOptions(sampling=DirectionOptions(budget=budget)),
-                           rng=np.random.default_rng(seed))
-    return fs, SegmentationProblem(m.V_unit, m.F, face_graph(m.F), fs, EnergyOptions())
-
-
-def _count_calls(monkeypatch, module, name):
-    """Wrap ``<module>.<name>`` (where the optimizer looks it up) so that
-    every call's result is appended to the returned list."""
-    import importlib
-
-    ex = importlib.import_module(module)
-    calls = []
-    fn = getattr(ex, name)
-
-    def wrapper(*args):
-        out = fn(*args)
-        calls.append(out)
-        return out
-
-    monkeypatch.setattr(ex, name, wrapper)
-    return calls
-
-
-def _no_memo(monkeypatch):
-    """Make every optimizer state forget its rejected moves (each move is built)."""
-    import segment.expansion as ex
-
-    class NoMemo(dict):
-        def get(self, key, default=None):
-            return None
-
-    init_state = ex.State.__init__
-
-    def no_memo(self, *args):
-        init_state(self, *args)
-        self.rejected = NoMemo()
-
-    monkeypatch.setattr(ex.State, "__init__", no_memo)
-
-
-def _assert_valid(F, fs, seg):
-    g = face_graph(F)
-    for s in range(seg.n_segments):
-        faces = np.flatnonzero(seg.segment_of_face == s)
-        keep = (seg.segment_of_face[g.dual_i] == s) & (seg.segment_of_face[g.dual_j] == s)
-        n, lab = connected_components(len(F), g.dual_i[keep], g.dual_j[keep])
-        assert len(np.unique(lab[faces])) == 1, f"segment {s} is not connected"
-    for f in range(len(F)):
-        assert np.isin(f, fs.faces_of(int(seg.labels[f])))
-
-
-def test_sphere_two_pieces(sphere):
-    V, F = sphere
-    fs, seg = _segment(V, F)
-    assert seg.n_segments == 2
-    assert seg.violations.count == 0
-    d0, d1 = seg.segment_directions
-    assert d0 @ d1 == pytest.approx(-1.0)
-    assert seg.seg_flipped.sum() == 0
-    _assert_valid(F, fs, seg)
-
-
-def test_cube_two_corner_pieces():
-    m = trimesh.creation.box((1, 1, 1))
-    V, F = np.asarray(m.vertices) + 0.5, np.asarray(m.faces, dtype=np.int64)
-    fs, seg = _segment(V, F, budget=100)
-    assert seg.n_segments == 2 and seg.violations.count == 0
-    N = np.asarray(m.face_normals)
-    for s in range(2):
-        d = seg.segment_directions[s]
-        normals = np.unique(np.round(N[seg.segment_of_face == s]), axis=0)
-        assert len(normals) == 3  # three cube faces per piece ...
-        assert np.all(normals @ d > 0)  # ... all seen from a corner direction
-        assert np.all(np.abs(d) > 0.05)  # strictly inside an octant
-    assert seg.segment_directions[0] @ seg.segment_directions[1] < -0.99
-    # the seam is the skew hexagon of 6 cube edges of length 1 (in the unit cube)
-    assert seg.energy.seam == pytest.approx(6.0)
-
-
-def _pocket_block():
-    """Unit block with a blind square pocket in the top face (depth 0.5)."""
-    outer = trimesh.creation.box((1, 1, 1))
-    pocket = trimesh.creation.box((0.4, 0.4, 0.5))
-    pocket.apply_translation((0, 0, 0.25 + 1e-9))
-    m = outer.difference(pocket, engine="manifold")
-    V, F = trimesh.remesh.subdivide_to_size(m.vertices, m.faces, max_edge=0.08)
-    return unit(V), np.asarray(F, dtype=np.int64)
-
-
-def test_pocket_block_needs_a_core():
-    """Lower bound 3, by hand. At gamma 0 a face with normal n may take a label
-    only if d . n >= 0. The outer box has normals +-x, +-y, +-z and the sampled
-    directions are generic (no zero component), so two labels d1, d2 can cover
-    all faces only if they lie in opposite octants. Say d1_z > 0: the top face
-    and the pocket floor (+z) take d1. The pocket wall facing -x then needs a
-    label with d_x < 0; if d1_x > 0 that is d2 (d2_z < 0). At the wall/floor
-    seam the floor's outward tangent is +x and the wall's is -z, so Eq. 4 asks
-    d2 . (+x) >= 0, which fails. The same holds for the wall facing -y or +x,
-    whichever disagrees with d1: two pieces are impossible, three needed (a
-    core for the pocket). Known gap: the optimizer does not always find a
-    labeling without violations here; when it leaves some they are reported
-    (counted and located), which this test checks too."""
-    V, F = _pocket_block()
-    fs, seg = _segment(V, F, budget=120, gamma=0.0, restarts=3, lam=1e6)
-    print("pocket block pieces:", seg.n_segments, "violations:", seg.violations.count)
-    assert seg.n_segments >= 3
-    assert seg.seg_flipped.sum() == 0  # gamma 0: no relaxation, no flipped faces
-    assert seg.violations.count == seg.energy.hard_violations
-    _assert_valid(F, fs, seg)
-    # in mill mode (no shell constraint) the two-octant argument does not apply
-    fs2, seg2 = _segment(V, F, budget=120, gamma=0.0, restarts=2, shell="none")
-    assert seg2.violations.count == seg2.energy.hard_violations
-
-
-@pytest.mark.slow
-def test_label_cost_reduces_pieces_on_bunny():
-    from pipeline.meshio import load_mesh
-
-    m = load_mesh(data_path("stanford-bunny.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=40)))
-    counts = {}
-    for lam in (0.0, 1000.0):
-        seg = segment_mesh(V, F, fs, EnergyOptions(label_cost=lam), ExpansionOptions(restarts=1, max_sweeps=4, workers=1))
-        counts[lam] = seg.n_segments
-    print("bunny pieces: lambda 0 ->", counts[0.0], ", lambda 1000 ->", counts[1000.0])
-    assert counts[0.0] > counts[1000.0]
-
-
-def test_same_seed_same_result_and_energy_recomputes():
-    from pipeline.meshio import load_mesh
-
-    m = load_mesh(data_path("spot.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=40)), rng=np.random.default_rng(5))
-    a = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=2, workers=2, seed=5, max_sweeps=3))
-    b = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=2, workers=2, seed=5, max_sweeps=3))
-    np.testing.assert_array_equal(a.labels, b.labels)
-    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
-    fresh = p.energy(a.labels)
-    assert fresh.key() == pytest.approx(a.energy.key())
-    run = a.expansion.best
-    assert fresh.key()[0] == run.energy.key()[0]
-    assert fresh.key()[1] == pytest.approx(run.energy.key()[1], rel=1e-9)
-    _assert_valid(F, fs, a)
-    assert a.violations.count == a.energy.hard_violations
 
 
 def test_energy_never_rises(sphere):
@@ -182,7 +25,7 @@ def test_energy_never_rises(sphere):
     r = run_expansion(p, init, rng, max_sweeps=3)
     keys = r.history
     assert len(keys) > 2
-    for k0, k1 in zip(keys, keys[1:]):
+    for k0, k1 in zip(keys, keys[1:], strict=False):
         assert k1 < k0  # lexicographic (violations, energy): strictly down per accepted move
     assert r.energy.key()[0] == p.energy(r.labels).key()[0]
     assert r.energy.key()[1] == pytest.approx(p.energy(r.labels).key()[1])
@@ -195,30 +38,7 @@ def test_multilevel_sphere_two_pieces_and_monotone(sphere):
     fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=60)), rng=np.random.default_rng(0))
     seg = segment_mesh(V, F, fs, EnergyOptions(), ExpansionOptions(restarts=2, workers=1, strategy="multilevel"))
     assert seg.n_segments == 2 and seg.violations.count == 0
-    _assert_valid(F, fs, seg)
-
-
-def test_coarse_energy_is_fine_energy_and_clusters_valid():
-    from pipeline.meshio import load_mesh
-    from segment.coarse import CoarseProblem, cluster_faces
-
-    m = load_mesh(data_path("spot.obj"))
-    V, F = m.V_unit, m.F
-    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=40)))
-    p = SegmentationProblem(V, F, face_graph(F), fs, EnergyOptions())
-    cl = cluster_faces(p, size=32)
-    assert 0 < cl.n < p.m and np.bincount(cl.of_face).max() <= 32
-    cp = CoarseProblem(p, cl)
-    # every cluster may take every label of its set, and only labels all its faces may take
-    for lab in range(0, p.L, max(1, p.L // 25)):
-        clusters = cp.facesets.faces_of(lab)
-        faces = np.flatnonzero(np.isin(cl.of_face, clusters))
-        assert np.isin(faces, fs.faces_of(lab)).all()
-    rng = np.random.default_rng(2)
-    init = greedy_labels(cp, rng, 0.3)
-    r = run_expansion(cp, init, rng, max_sweeps=3)
-    fine = cp.expand(r.labels)
-    assert p.energy(fine) == r.energy  # coarse energies are exact fine energies
+    assert_valid(F, fs, seg)
 
 
 @pytest.mark.parametrize("strategy", ["flat", "multilevel"])
@@ -229,14 +49,14 @@ def test_screening_skips_only_rejected_moves(strategy):
     spot with violations left, for both strategies; and it does skip."""
     from segment.expansion import State, minimize, worth_trying
 
-    fs, p = _spot_problem(60, 2)
+    fs, p = spot_problem(60, 2)
     runs = {}
     for screen in (True, False):
         # whole-set moves: local moves exist only with the screen
         opts = ExpansionOptions(restarts=2, workers=1, seed=3, strategy=strategy, screen=screen, max_sweeps=4,
                                 coarse_heal_limit=None, local_rings=None)
         runs[screen] = minimize(p, opts)
-    for a, b in zip(runs[True].runs, runs[False].runs):
+    for a, b in zip(runs[True].runs, runs[False].runs, strict=False):
         np.testing.assert_array_equal(a.labels, b.labels)
         assert a.energy.key() == b.energy.key()
     # the screen rules out most unused labels at the greedy start
@@ -251,7 +71,7 @@ def test_heal_limit_caps_the_new_labels_tried():
     from segment.expansion import State, minimize, worth_trying
     from segment.expansion.kernels import takeover_pairs
 
-    fs, p = _spot_problem(60, 2)
+    fs, p = spot_problem(60, 2)
     st = State(p, greedy_labels(p))
     full = worth_trying(p, st, None)
     capped = worth_trying(p, st, None, heal_limit=3)
@@ -276,7 +96,7 @@ def test_move_caches_stay_exact(level):
     from segment.coarse import CoarseProblem, cluster_faces
     from segment.expansion import State, expansion_move
 
-    fs, p = _spot_problem(40, 1)
+    fs, p = spot_problem(40, 1)
     if level == "coarse":
         p = CoarseProblem(p, cluster_faces(p, 24))
     st = State(p, greedy_labels(p))
@@ -316,25 +136,6 @@ def test_pair_split_reproduces_the_pair_term():
     assert split_pair(0.0, 7.0, 7.0) == (0.0, 0.0, 7.0, 7.0)
 
 
-def test_transpose_matches_sorted_pairs():
-    """The blocked counting-sort transpose equals sorting the (face, label)
-    pairs, with marks carried along."""
-    from segment.energy import _transpose
-
-    rng = np.random.default_rng(5)
-    m, L = 5000, 37
-    rows = [np.sort(rng.choice(m, size=rng.integers(0, m), replace=False)) for _ in range(L)]
-    indptr = np.r_[0, np.cumsum([len(r) for r in rows])].astype(np.int64)
-    members = np.concatenate(rows).astype(np.int64)
-    marked = rng.random(len(members)) < 0.3
-    fptr, labs, mk = _transpose(indptr, members, marked, m)
-    lab_of = np.repeat(np.arange(L), np.diff(indptr))
-    order = np.lexsort((lab_of, members))
-    np.testing.assert_array_equal(fptr, np.r_[0, np.cumsum(np.bincount(members, minlength=m))])
-    np.testing.assert_array_equal(labs, lab_of[order])
-    np.testing.assert_array_equal(mk, marked[order])
-
-
 def test_local_region_is_rings_within_the_set():
     """A local healing move offers alpha to exactly the faces of alpha's set
     within k dual rings of the seeds, walking only through the set (checked
@@ -347,7 +148,7 @@ def test_local_region_is_rings_within_the_set():
     from segment.expansion import State
     from segment.expansion.kernels import local_region, scatter_alpha
 
-    fs, p = _spot_problem(20, 0)
+    fs, p = spot_problem(20, 0)
     st = State(p, greedy_labels(p))
     alpha = int(np.argmax(np.diff(fs.members_indptr)))
     members = fs.faces_of(alpha)
@@ -381,7 +182,7 @@ def test_takeover_pairs_match_brute_force():
     from segment.expansion import State
     from segment.expansion.kernels import takeover_pairs
 
-    fs, p = _spot_problem(40, 2)
+    fs, p = spot_problem(40, 2)
     st = State(p, greedy_labels(p))
     rng = np.random.default_rng(0)
     for movable in (np.ones(p.m, dtype=bool), rng.random(p.m) < 0.97):
@@ -394,7 +195,7 @@ def test_takeover_pairs_match_brute_force():
             for lb in range(p.L):
                 if lb != u and np.isin(faces, fs.faces_of(lb)).all():
                     want.add((lb, int(u)))
-        assert set(zip(lab.tolist(), piece.tolist())) == want
+        assert set(zip(lab.tolist(), piece.tolist(), strict=False)) == want
         assert len(want) > 0
 
 
@@ -407,7 +208,7 @@ def test_local_moves_seed_whole_pieces_and_keep_energy_monotone(level):
     from segment.coarse import CoarseProblem, cluster_faces
     from segment.expansion import State, screen_moves
 
-    fs, p = _spot_problem(40, 2)
+    fs, p = spot_problem(40, 2)
     if level == "coarse":
         p = CoarseProblem(p, cluster_faces(p, 24))
     init = greedy_labels(p)
@@ -436,12 +237,12 @@ def test_rejected_move_memo_changes_nothing(monkeypatch):
     result of building it again (flat, spot with violations, soft and exact
     phases)."""
 
-    fs, p = _spot_problem(40, 3)
+    fs, p = spot_problem(40, 3)
     init = greedy_labels(p)
-    built = _count_calls(monkeypatch, "segment.expansion.move", "move_terms")
+    built = count_calls(monkeypatch, "segment.expansion.move", "move_terms")
     a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
     n_memo = len(built)
-    _no_memo(monkeypatch)  # every move is built
+    no_memo(monkeypatch)  # every move is built
     b = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6)
     np.testing.assert_array_equal(a.labels, b.labels)
     assert a.history == b.history
@@ -454,13 +255,13 @@ def test_local_move_memo_changes_nothing(monkeypatch):
     label or band, same vanishing labels) and skipping built moves gives bit
     for bit the run that builds every move; and the early skip happens."""
 
-    fs, p = _spot_problem(40, 3)
+    fs, p = spot_problem(40, 3)
     init = greedy_labels(p, np.random.default_rng(4), 0.3)
-    walks = _count_calls(monkeypatch, "segment.expansion.move", "local_region")
+    walks = count_calls(monkeypatch, "segment.expansion.move", "local_region")
     kw = {"band_rings": 2, "local_rings": 3, "local_min": 0, "local_heal": "all"}
     a = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6, **kw)
     n_memo = len(walks)
-    _no_memo(monkeypatch)
+    no_memo(monkeypatch)
     b = run_expansion(p, init, np.random.default_rng(1), max_sweeps=6, **kw)
     np.testing.assert_array_equal(a.labels, b.labels)
     assert a.history == b.history
@@ -473,10 +274,10 @@ def test_local_move_memo_is_invalidated_by_its_footprint(monkeypatch):
     make it walk again."""
     from segment.expansion import State, expansion_move, screen_moves
 
-    fs, p = _spot_problem(40, 3)
+    fs, p = spot_problem(40, 3)
     st = State(p, greedy_labels(p))
     scr = screen_moves(p, st, None, None, None, seeds=True)
-    walks = _count_calls(monkeypatch, "segment.expansion.move", "local_region")
+    walks = count_calls(monkeypatch, "segment.expansion.move", "local_region")
     alpha = next(int(a) for a in np.flatnonzero(scr.local)
                  if not expansion_move(st, int(a), None, seeds=scr.seeds_of(int(a)), rings=3))
     seeds, foot = scr.seeds_of(alpha), walks[-1][1]
@@ -503,9 +304,9 @@ def test_whole_set_move_memo_is_invalidated_by_its_set_and_ends(monkeypatch):
     does not."""
     from segment.expansion import State, expansion_move
 
-    fs, p = _spot_problem(40, 3)
+    fs, p = spot_problem(40, 3)
     st = State(p, greedy_labels(p))
-    built = _count_calls(monkeypatch, "segment.expansion.move", "incident_edges")
+    built = count_calls(monkeypatch, "segment.expansion.move", "incident_edges")
     alpha = next(int(a) for a in np.flatnonzero(st.count == 0) if not expansion_move(st, int(a), None))
     n = len(built)
     e = built[-1]
@@ -528,7 +329,7 @@ def test_local_heal_first_tries_healers_in_the_first_phase_only(monkeypatch):
     later too. Both runs are monotone in the exact phase and valid."""
     import segment.expansion.run as ex
 
-    fs, p = _spot_problem(40, 3)
+    fs, p = spot_problem(40, 3)
     init = greedy_labels(p, np.random.default_rng(4), 0.3)
     tried = []
     move, screen = ex.expansion_move, ex.screen_moves
@@ -566,7 +367,7 @@ def test_multilevel_refines_the_best_starts_only():
     result is the same in one process and in two workers."""
     from segment.expansion import coarse_problem, minimize, multilevel_start
 
-    fs, p = _spot_problem(40, 2)
+    fs, p = spot_problem(40, 2)
     opts = ExpansionOptions(restarts=3, workers=1, seed=5, strategy="multilevel", refine=1)
     coarse = coarse_problem(p)
     starts = [multilevel_start(p, opts, np.random.default_rng([opts.seed, r]), r, coarse=coarse) for r in range(3)]
@@ -582,5 +383,5 @@ def test_multilevel_refines_the_best_starts_only():
         assert run.energy.key()[0] == p.energy(run.labels).key()[0]
     assert res.best.energy.key() == min(r.energy.key() for r in res.runs)
     two = minimize(p, ExpansionOptions(restarts=3, workers=2, seed=5, strategy="multilevel", refine=1))
-    for a, b in zip(res.runs, two.runs):
+    for a, b in zip(res.runs, two.runs, strict=False):
         np.testing.assert_array_equal(a.labels, b.labels)

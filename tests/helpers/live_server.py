@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -40,16 +41,31 @@ class LiveServer:
     def create_key(self, name: str = "test") -> str:
         out = subprocess.run(
             [sys.executable, "-m", "app.cli", "keys", "create", "--data-dir", self.data_dir, "--name", name],
-            capture_output=True, text=True, check=True, env=self.env,
+            capture_output=True,
+            text=True,
+            check=True,
+            env=self.env,
         )
         return out.stdout.strip().splitlines()[-1]
 
-    def start(self, timeout: float = 30.0) -> "LiveServer":
-        cmd = [sys.executable, "-m", "app.cli", "serve", "--data-dir", self.data_dir, "--port", str(self.port),
-               "--log-level", "warning"]
+    def start(self, timeout: float = 30.0) -> LiveServer:
+        cmd = [
+            sys.executable,
+            "-m",
+            "app.cli",
+            "serve",
+            "--data-dir",
+            self.data_dir,
+            "--port",
+            str(self.port),
+            "--log-level",
+            "warning",
+        ]
         cmd += ["--no-workers"] if self.no_workers else ["--workers", str(self.workers)]
         self.log = open(self.log_path, "ab")
-        self.proc = subprocess.Popen(cmd, env=self.env, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.proc = subprocess.Popen(
+            cmd, env=self.env, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True
+        )
         t0 = time.monotonic()
         while time.monotonic() - t0 < timeout:
             if self.proc.poll() is not None:
@@ -65,31 +81,34 @@ class LiveServer:
     def kill9(self) -> None:
         """SIGKILL the whole process group: server, worker, job processes."""
         if self.proc is not None:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(self.proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
             self.proc.wait(timeout=10)
             self.proc = None
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                pass
         self.kill9()
         if getattr(self, "log", None):
             self.log.close()
 
 
-def wait_for(client: httpx.Client, job_id: str, statuses=("succeeded", "failed", "canceled"), timeout: float = 240.0,
-             seen_stages: list | None = None) -> dict:
+def wait_for(
+    client: httpx.Client,
+    job_id: str,
+    statuses=("succeeded", "failed", "canceled"),
+    timeout: float = 240.0,
+    seen_stages: list | None = None,
+) -> dict:
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         j = client.get(f"/v1/jobs/{job_id}").json()
-        if seen_stages is not None and (not seen_stages or seen_stages[-1] != (j["progress"]["stage"], j["progress"]["percent"])):
+        if seen_stages is not None and (
+            not seen_stages or seen_stages[-1] != (j["progress"]["stage"], j["progress"]["percent"])
+        ):
             seen_stages.append((j["progress"]["stage"], j["progress"]["percent"]))
         if j["status"] in statuses:
             return j
@@ -111,7 +130,10 @@ class WorkerProc:
         self.log = open(os.path.join(data_dir, f"worker-{time.monotonic_ns()}.log"), "ab")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "app.cli", "worker", "--data-dir", data_dir, "--threads", str(threads)],
-            env={**os.environ, **FAST_ENV, **env}, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True,
+            env={**os.environ, **FAST_ENV, **env},
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
         )
 
     @property
@@ -119,18 +141,14 @@ class WorkerProc:
         return self.proc.pid
 
     def kill9(self) -> None:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(self.proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
         self.proc.wait(timeout=10)
 
     def stop(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                pass
         self.kill9()
         self.log.close()

@@ -7,21 +7,22 @@ import os
 import pytest
 import trimesh
 from fastapi.testclient import TestClient
+from helpers.bad_inputs import NAN_OBJ, NOT_A_MESH, TRUNCATED_STL, ply_tristrips, zip_bomb_3mf
+from helpers.meshes import data_path
 
 from app.api import create_app, write_openapi
 from app.settings import Settings
 from app.worker import Runtime, sign_webhook
-from conftest import data_path
-from helpers_bad import NAN_OBJ, NOT_A_MESH, TRUNCATED_STL, ply_tristrips, zip_bomb_3mf
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PROBLEM = "application/problem+json"
 
 
 @pytest.fixture()
 def svc(tmp_path):
-    s = Settings(data_dir=str(tmp_path), max_upload_bytes=3_000_000, max_triangles=100_000, max_active_jobs=3,
-                 auth_cache_s=0)
+    s = Settings(
+        data_dir=str(tmp_path), max_upload_bytes=3_000_000, max_triangles=100_000, max_active_jobs=3, auth_cache_s=0
+    )
     rt = Runtime(s)
     _, key_a = rt.store.create_key("a")
     _, key_b = rt.store.create_key("b")
@@ -115,8 +116,12 @@ def test_auth_and_tenants(svc):
         _is_problem(r, 401)
         assert r.headers["www-authenticate"].startswith("Bearer")
     other = {"Authorization": f"Bearer {key_b}"}
-    for method, url in (("GET", f"/v1/jobs/{job['id']}"), ("POST", f"/v1/jobs/{job['id']}/cancel"),
-                        ("DELETE", f"/v1/jobs/{job['id']}"), ("GET", f"/v1/meshes/{mid}")):
+    for method, url in (
+        ("GET", f"/v1/jobs/{job['id']}"),
+        ("POST", f"/v1/jobs/{job['id']}/cancel"),
+        ("DELETE", f"/v1/jobs/{job['id']}"),
+        ("GET", f"/v1/meshes/{mid}"),
+    ):
         _is_problem(c.request(method, url, headers=other), 404)
     _is_problem(c.post("/v1/jobs", json={"mesh_id": mid}, headers=other), 404)
     assert c.get("/v1/jobs", headers=other).json()["items"] == []
@@ -233,8 +238,9 @@ def test_openapi_yaml_is_current(tmp_path):
 
 
 def test_webhook_signature_matches_standard_vector():
-    h = sign_webhook("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw", "msg_p5jXN8AQM9LWM0D4loKWxJek", 1614265330,
-                     b'{"test": 2432232314}')
+    h = sign_webhook(
+        "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw", "msg_p5jXN8AQM9LWM0D4loKWxJek", 1614265330, b'{"test": 2432232314}'
+    )
     assert h["webhook-signature"] == "v1,g0hM9SsE+OTPJTGt/tmIKtSyZlE3uFJELVlNIOLJ1OE="
     assert h["webhook-id"] == "msg_p5jXN8AQM9LWM0D4loKWxJek" and h["webhook-timestamp"] == "1614265330"
     assert len(base64.b64decode(h["webhook-signature"][3:])) == 32
@@ -245,7 +251,12 @@ def test_constraint_params_and_from_job_validated_at_creation(svc):
     mid = _upload(c, _cube_stl()).json()["id"]
     b = _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "params": {"no_seam": [{"faces": [0, 12]}]}}), 422)
     assert "out of range [0, 11]" in b["detail"] and b["errors"][0]["loc"][:2] == ["params", "no_seam"]
-    _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "params": {"no_deform": [{"strokes": [{"points": [], "radius": 1}]}]}}), 422)
+    _is_problem(
+        c.post(
+            "/v1/jobs", json={"mesh_id": mid, "params": {"no_deform": [{"strokes": [{"points": [], "radius": 1}]}]}}
+        ),
+        422,
+    )
     ok = c.post("/v1/jobs", json={"mesh_id": mid, "params": {"no_seam": [{"name": "top", "faces": [0, 1]}]}})
     assert ok.status_code == 202 and ok.json()["params"]["no_seam"][0]["name"] == "top"
     _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "from_job": "job_nope"}), 404)

@@ -4,14 +4,28 @@ import subprocess
 import sys
 
 import numpy as np
+from helpers.meshes import data_path
 
 from app.cli import main
-from conftest import data_path
 
 
 def test_facesets_cli_outputs(tmp_path, capsys):
     out = tmp_path / "fs"
-    rc = main(["facesets", data_path("spot.obj"), "--out", str(out), "--directions", "30", "--gamma", "0.05", "--seed", "3", "--quiet"])
+    rc = main(
+        [
+            "facesets",
+            data_path("spot.obj"),
+            "--out",
+            str(out),
+            "--directions",
+            "30",
+            "--gamma",
+            "0.05",
+            "--seed",
+            "3",
+            "--quiet",
+        ]
+    )
     assert rc == 0
     z = np.load(out / "facesets.npz")
     L = len(z["directions"])
@@ -56,10 +70,18 @@ def test_run_cli_sphere(tmp_path):
 def test_bad_input_exit_2_one_line(tmp_path):
     bad = tmp_path / "bad.stl"
     bad.write_bytes(b"")
-    r = subprocess.run([sys.executable, "-m", "app.cli", "segment", str(bad), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "app.cli", "segment", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "empty" in r.stderr and "Traceback" not in r.stderr
-    r = subprocess.run([sys.executable, "-m", "app.cli", "segment", "--out", str(tmp_path / "o"), "--gamma", "-1"], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "app.cli", "segment", "--out", str(tmp_path / "o"), "--gamma", "-1"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "gamma" in r.stderr and r.stderr.count("\n") == 1
 
 
@@ -89,8 +111,19 @@ def test_keys_create_list_revoke(tmp_path, capsys):
 def test_constraint_flags(tmp_path, capsys):
     region = tmp_path / "r.json"
     region.write_text(json.dumps({"name": "everything", "faces": list(range(5856))}))
-    rc = main(["segment", data_path("spot.obj"), "--out", str(tmp_path / "o"), "--directions", "30",
-               "--no-seam", str(region), "--quiet"])
+    rc = main(
+        [
+            "segment",
+            data_path("spot.obj"),
+            "--out",
+            str(tmp_path / "o"),
+            "--directions",
+            "30",
+            "--no-seam",
+            str(region),
+            "--quiet",
+        ]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "no-seam region everything" in err[0]
     bad = tmp_path / "bad.json"

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
+from helpers.facesets import make_facesets
 from shapely import Polygon
 from shapely.affinity import translate
 
-from helpers_fs import make_facesets
 from segment.energy import EnergyOptions, SegmentationProblem, check_labeling
 from segment.geometry import face_graph
 

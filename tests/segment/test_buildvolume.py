@@ -4,11 +4,11 @@ import json
 
 import numpy as np
 import trimesh
+from helpers.meshes import data_path, grid_faces
 
 from pipeline.meshio import load_mesh
 from pipeline.params import JobParams
 from pipeline.run import run_pipeline
-from conftest import data_path, grid_faces
 from segment.buildvolume import BuildBox, _best_window, frame, trim_face_set
 from segment.geometry import face_normals_areas
 
@@ -49,13 +49,17 @@ def test_every_piece_fits_the_build_volume(tmp_path):
     mesh = load_mesh(big)
     box = (80.0, 80.0, 80.0)
     assert (np.ptp(mesh.V, axis=0) > box[0]).any()
-    res = run_pipeline(mesh, JobParams(direction_budget=40, restarts=1, workers=2, build_volume=box, wall_thickness=5.0),
-                       str(tmp_path), until="mold")
+    res = run_pipeline(
+        mesh,
+        JobParams(direction_budget=40, restarts=1, workers=2, build_volume=box, wall_thickness=5.0),
+        str(tmp_path),
+        until="mold",
+    )
     man = json.loads((tmp_path / "mill" / "manifest.json").read_text())
     pieces = man["pieces"] if isinstance(man, dict) else man
     assert len(pieces) == res.report["pieces"] >= 3
     for p in pieces:
         sx, sy, sz = p["stock_size"]
-        assert all(a <= b + 1e-6 for a, b in zip(sorted([sx, sy]), sorted(box[:2]))), p
+        assert all(a <= b + 1e-6 for a, b in zip(sorted([sx, sy]), sorted(box[:2]), strict=False)), p
         assert sz <= box[2] + 1e-6, p
     print("pieces in an 80 mm box:", len(pieces), [np.round(p["stock_size"], 1).tolist() for p in pieces])

@@ -40,9 +40,11 @@ def test_sphere_two_half_shells():
 def test_interlocking_pieces_are_reported():
     """Two flat strips side by side (plane z = 0), the left one pulled toward +x,
     the right one toward -x (both tilted up): each piece runs into the other."""
+
     def strip(x0, x1):
         V = np.array([[x0, 0, 0], [x1, 0, 0], [x1, 1, 0], [x0, 1, 0]], float)
         return V, np.array([[0, 1, 2], [0, 2, 3]])
+
     VL, FL = strip(-1, 0)
     VR, FR = strip(0, 1)
     dl = np.array([0.6, 0, 1.0]) / np.linalg.norm([0.6, 0, 1.0])
@@ -112,6 +114,7 @@ def test_sphere_contact_walls_seal_the_cavity():
     assert cav["relative_difference"] < 1e-6 and cav["trapped_gaps"] == 0
     # each wall triangle of one piece is a wall triangle of the other, wound the other way
     ka, kb = int((seg == 0).sum()), int((seg == 1).sum())
+
     def canon(t):
         return tuple(int(x) for x in np.roll(t, -np.argmin(t)))
 
@@ -151,7 +154,7 @@ def test_contact_wall_sign_follows_eq4():
     assert ok.blocking_edges.tolist() == [0, 0]
     assert bad.blocking_edges.tolist() == [1, 1]  # the one seam edge, for both pieces
     # the wall runs up from the seam, square to the surface where both can slide off
-    rim = ok.V[len(V):]
+    rim = ok.V[len(V) :]
     np.testing.assert_allclose(rim[:, 0], 0.0, atol=0.3 * np.sin(np.deg2rad(3)) + 1e-12)
     assert np.all(rim[:, 2] > 0)
 
@@ -162,7 +165,9 @@ def _run_mold(tmp_path, mesh_path, **params):
     from pipeline.run import run_pipeline
 
     mesh = load_mesh(str(mesh_path))
-    run_pipeline(mesh, JobParams(**{"restarts": 1, "workers": 1, "arap_iterations": 10, **params}), str(tmp_path / "out"))
+    run_pipeline(
+        mesh, JobParams(**{"restarts": 1, "workers": 1, "arap_iterations": 10, **params}), str(tmp_path / "out")
+    )
     import json
 
     return json.loads((tmp_path / "out" / "report.json").read_text())
@@ -189,7 +194,7 @@ def test_cube_mold_pieces(tmp_path):
 def test_bunny_mold_pieces_or_honest_report(tmp_path):
     """The open bunny (no cavity to check): every piece is reported valid or not,
     every blocked piece names what blocks it, and overlaps are listed by pair."""
-    from conftest import data_path
+    from helpers.meshes import data_path
 
     rep = _run_mold(tmp_path, data_path("stanford-bunny.obj"), directions=60)
     mold = rep["mold"]
@@ -202,8 +207,10 @@ def test_bunny_mold_pieces_or_honest_report(tmp_path):
             assert p["piece"] not in mold["removal_order"]
     assert set(mold["removal_order"]) == {p["piece"] for p in mold["pieces"] if p["removable"]}
     assert mold["all_removable"] == (len(mold["removal_order"]) == rep["pieces"])
-    print(f"bunny: {rep['pieces']} pieces, {mold['valid_pieces']} valid, removal order {mold['removal_order']}, "
-          f"overlaps {mold['piece_overlaps']}, contact walls {mold['contact_walls']['width']:.4g}")
+    print(
+        f"bunny: {rep['pieces']} pieces, {mold['valid_pieces']} valid, removal order {mold['removal_order']}, "
+        f"overlaps {mold['piece_overlaps']}, contact walls {mold['contact_walls']['width']:.4g}"
+    )
     # most of the pieces are usable
     assert mold["valid_pieces"] >= rep["pieces"] - 1
 
@@ -224,7 +231,7 @@ def test_blocking_walls_make_pieces_blocked():
     # by default the wall shrinks to a sliver there: line contact, the pieces come apart
     cl = contact_walls(V, F, seg, toward, 0.3)
     assert cl.line_edges.tolist() == [1, 1] and cl.blocking_edges.tolist() == [0, 0] and len(cl.blocking_pairs) == 0
-    np.testing.assert_allclose(np.linalg.norm(cl.V[len(V):] - V[[2, 7]], axis=1), 0.3e-4, rtol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(cl.V[len(V) :] - V[[2, 7]], axis=1), 0.3e-4, rtol=1e-6)
 
 
 def test_mill_mode_reports_no_removal(tmp_path):

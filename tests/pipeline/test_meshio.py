@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 import trimesh
-from conftest import data_path
-from helpers_bad import NAN_OBJ, NOT_A_MESH, TRUNCATED_STL, ply_tristrips, zip_bomb_3mf
+from helpers.bad_inputs import NAN_OBJ, NOT_A_MESH, TRUNCATED_STL, ply_tristrips, zip_bomb_3mf
+from helpers.meshes import data_path
 
 from pipeline.meshio import MeshError, clean_mesh, load_mesh, sniff_format
 

@@ -12,15 +12,16 @@ import time
 import httpx
 import pytest
 import sqlalchemy as sa
-
-from service_helpers import LiveServer, WorkerProc, job_pids, wait_for
-from services import PrivatePostgres, PrivateRedis, have_postgres, have_redis
-from conftest import data_path
+from helpers.live_server import LiveServer, WorkerProc, job_pids, wait_for
+from helpers.meshes import data_path
+from helpers.services import PrivatePostgres, PrivateRedis, have_postgres, have_redis
 
 pytestmark = [
     pytest.mark.slow,
-    pytest.mark.skipif(not (have_postgres() and have_redis()),
-                       reason="needs PostgreSQL and redis-server binaries (.ci/run installs them)"),
+    pytest.mark.skipif(
+        not (have_postgres() and have_redis()),
+        reason="needs PostgreSQL and redis-server binaries (.ci/run installs them)",
+    ),
 ]
 
 TINY = {"directions": 12, "restarts": 1, "arap_iterations": 3, "workers": 1}
@@ -116,7 +117,9 @@ def test_twelve_jobs_two_apis_three_workers_one_killed(cluster):
         time.sleep(0.05)
     assert victim_job is not None
     with sa.create_engine(cluster["pg"].url).connect() as conn:
-        lease_worker = conn.execute(sa.text("SELECT lease_worker FROM jobs WHERE id=:i"), {"i": victim_job["id"]}).scalar()
+        lease_worker = conn.execute(
+            sa.text("SELECT lease_worker FROM jobs WHERE id=:i"), {"i": victim_job["id"]}
+        ).scalar()
     victim_pid = int(lease_worker.split(":")[1])
     victim = [w for w in workers if w.pid == victim_pid][0]
     victim.kill9()
@@ -181,15 +184,19 @@ def test_postgres_outage_503_then_recovery(cluster):
     h = {"Authorization": f"Bearer {key}"}
     with httpx.Client(base_url=api.url, headers=h, timeout=30) as c:
         mid = _upload(c)
-        jobs = [c.post("/v1/jobs", json={"mesh_id": mid, "params": {**TINY, "directions": 30, "seed": i}}).json()["id"]
-                for i in range(3)]
+        jobs = [
+            c.post("/v1/jobs", json={"mesh_id": mid, "params": {**TINY, "directions": 30, "seed": i}}).json()["id"]
+            for i in range(3)
+        ]
         wait_for(c, jobs[0], statuses=("running",), timeout=60)
         cluster["pg"].stop()
         time.sleep(0.5)
         for _ in range(3):
             r = c.get(f"/v1/jobs/{jobs[0]}", headers={"Authorization": "Bearer other-key-not-cached"})
             assert r.status_code == 503, r.text
-            assert r.headers["content-type"].startswith("application/problem+json") and int(r.headers["retry-after"]) > 0
+            assert (
+                r.headers["content-type"].startswith("application/problem+json") and int(r.headers["retry-after"]) > 0
+            )
         r = c.get(f"/v1/jobs/{jobs[0]}")  # cached key, record lookup fails: still 503, never 500
         assert r.status_code == 503, r.text
         assert c.get("/healthz").status_code == 200

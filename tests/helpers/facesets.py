@@ -12,7 +12,7 @@ def make_facesets(directions, member_lists, marked_lists=None, n_faces=None):
     if marked_lists is None:
         marked = [np.zeros(len(m), bool) for m in members]
     else:
-        marked = [np.isin(m, mk) for m, mk in zip(members, marked_lists)]
+        marked = [np.isin(m, mk) for m, mk in zip(members, marked_lists, strict=False)]
     indptr = np.zeros(len(members) + 1, dtype=np.int64)
     np.cumsum([len(m) for m in members], out=indptr[1:])
     return FaceSets(

@@ -4,12 +4,12 @@ import json
 
 import numpy as np
 import pytest
+from helpers.meshes import data_path
 
 from app.cli import main
 from pipeline.meshio import load_mesh
 from pipeline.params import JobParams
 from pipeline.run import run_pipeline
-from conftest import data_path
 from segment.constraints import InfeasibleConstraints, Stroke, stroke_faces
 from segment.geometry import face_graph, face_normals_areas
 
@@ -61,8 +61,12 @@ def test_no_seam_region_is_not_touched(tmp_path):
     res = run_pipeline(mesh, params, str(tmp_path / "c"), until="segment")
     mask = stroke_faces(mesh.V, mesh.F, Stroke(np.array(region["points"]), region["radius"]))
     assert mask.sum() > 20
-    print("seams touching the region: free", _touching_seams(mesh.F, free.segmentation.segmentation.segment_of_face, mask),
-          "constrained", _touching_seams(mesh.F, res.segmentation.segmentation.segment_of_face, mask))
+    print(
+        "seams touching the region: free",
+        _touching_seams(mesh.F, free.segmentation.segmentation.segment_of_face, mask),
+        "constrained",
+        _touching_seams(mesh.F, res.segmentation.segmentation.segment_of_face, mask),
+    )
     assert _touching_seams(mesh.F, res.segmentation.segmentation.segment_of_face, mask) == 0
     assert res.report["constraints"]["no_seam_faces"] == int(mask.sum())
 
@@ -116,8 +120,11 @@ def test_bad_regions_refused_before_any_work(tmp_path):
     with pytest.raises(ValueError, match=r"face index 999999 is out of range \[0, 5855\]"):
         run_pipeline(mesh, JobParams(**FAST, no_deform=[{"faces": [1, 999999]}]), str(tmp_path / "x"))
     with pytest.raises(ValueError, match="selects no face"):
-        run_pipeline(mesh, JobParams(**FAST, no_seam=[{"strokes": [{"points": [[50, 50, 50]], "radius": 0.01}]}]),
-                     str(tmp_path / "y"))
+        run_pipeline(
+            mesh,
+            JobParams(**FAST, no_seam=[{"strokes": [{"points": [[50, 50, 50]], "radius": 0.01}]}]),
+            str(tmp_path / "y"),
+        )
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
     with pytest.raises(ValueError):
         JobParams(no_seam=[{"strokes": [{"points": [[0, 0, 0]], "radius": -1}]}])
@@ -132,8 +139,13 @@ def test_rerun_from_previous_labeling_with_new_constraint(tmp_path):
     seam = np.flatnonzero(seg0[g.dual_i] != seg0[g.dual_j])
     f = int(g.dual_i[seam[len(seam) // 2]])
     stroke = {"points": [mesh.V[mesh.F[f]].mean(0).tolist()], "radius": 0.05 * float(np.ptp(mesh.V, axis=0).max())}
-    second = run_pipeline(mesh, JobParams(**FAST, no_seam=[{"strokes": [stroke]}]), str(tmp_path / "two"),
-                          until="segment", previous_dir=str(tmp_path / "one"))
+    second = run_pipeline(
+        mesh,
+        JobParams(**FAST, no_seam=[{"strokes": [stroke]}]),
+        str(tmp_path / "two"),
+        until="segment",
+        previous_dir=str(tmp_path / "one"),
+    )
     mask = stroke_faces(mesh.V, mesh.F, Stroke(np.array(stroke["points"]), stroke["radius"]))
     assert second.report["constraints"]["started_from_previous"]
     assert _touching_seams(mesh.F, seg0, mask) > 0
@@ -152,8 +164,9 @@ def test_seed_no_seam_moves_the_seam_off_the_region():
 
     s = trimesh.creation.icosphere(3)
     V, F = (np.asarray(s.vertices) + 1) / 2, np.asarray(s.faces, dtype=np.int64)
-    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=30), workers=1),
-                           rng=np.random.default_rng(0))
+    fs = compute_face_sets(
+        V, F, FaceSetOptions(sampling=DirectionOptions(budget=30), workers=1), rng=np.random.default_rng(0)
+    )
     g = face_graph(F)
     C = V[F].mean(1) - 0.5
     # two labels: the ones whose directions are closest to +z and -z, split at the equator

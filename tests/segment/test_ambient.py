@@ -38,14 +38,16 @@ def test_accessibility_is_low_in_a_slot():
     # a box with a narrow deep slot cut into its top: slot floor faces see little sky
     import manifold3d as m3d
 
-    body = m3d.Manifold.cube([4.0, 4.0, 4.0], center=True) - m3d.Manifold.cube([0.4, 6.0, 3.0]).translate([-0.2, -3.0, -0.5])
+    body = m3d.Manifold.cube([4.0, 4.0, 4.0], center=True) - m3d.Manifold.cube([0.4, 6.0, 3.0]).translate(
+        [-0.2, -3.0, -0.5]
+    )
     mesh = body.to_mesh()
     V, F = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64), np.asarray(mesh.tri_verts, dtype=np.int64)
     acc = accessibility(V, F, rays=64, rng=np.random.default_rng(1))
     C = V[F].mean(1)
     N = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     floor = (np.abs(C[:, 2] + 0.5) < 1e-6) & (N[:, 2] > 0)
-    top = (np.abs(C[:, 2] - 2.0) < 1e-6)
+    top = np.abs(C[:, 2] - 2.0) < 1e-6
     assert floor.any() and top.any()
     assert acc[floor].mean() < 0.35 and acc[top].mean() > 0.99
 

@@ -19,9 +19,8 @@ import zipfile
 
 import httpx
 import pytest
-
-from conftest import data_path
-from service_helpers import LiveServer, job_pids, wait_for
+from helpers.live_server import LiveServer, job_pids, wait_for
+from helpers.meshes import data_path
 
 SMALL = {"directions": 16, "restarts": 1, "arap_iterations": 5, "workers": 1}
 
@@ -76,7 +75,10 @@ def test_bunny_job_end_to_end(server):
     assert report["pieces"] >= 2 and report["input"]["triangles"] == 69451
     z = zipfile.ZipFile(io.BytesIO(client.get(f"/v1/jobs/{job['id']}/bundle.zip").content))
     assert set(z.namelist()) == names
-    assert hashlib.sha256(z.read("report.json")).hexdigest() == {a["name"]: a for a in done["artifacts"]}["report.json"]["sha256"]
+    assert (
+        hashlib.sha256(z.read("report.json")).hexdigest()
+        == {a["name"]: a for a in done["artifacts"]}["report.json"]["sha256"]
+    )
     # nothing half-written is left beside the artifacts
     job_dir = os.path.join(srv.data_dir, "jobs", job["id"])
     assert sorted(os.listdir(job_dir)) == ["bundle.zip", "out"]
@@ -217,14 +219,15 @@ def test_readme_walkthrough_runs_verbatim(server, tmp_path):
     import subprocess
 
     srv, client = server
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     with open(os.path.join(root, "README.md")) as fh:
         readme = fh.read()
     block = re.search(r"<!-- walkthrough:start -->\n```sh\n(.*?)```\n<!-- walkthrough:end -->", readme, re.S).group(1)
     key = client.headers["Authorization"].split()[1]
     env = {**os.environ, "HC": srv.url, "KEY": key, "MESH": os.path.join(root, "app", "data", "spot.obj")}
-    out = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=tmp_path, env=env,
-                         capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        ["bash", "-euo", "pipefail", "-c", block], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr + out.stdout
     assert out.stdout.strip().splitlines()[-1].startswith("succeeded")
     assert json.load(open(tmp_path / "report.json"))["pieces"] >= 2
@@ -238,8 +241,9 @@ def test_rerun_from_job_with_constraint(server):
     first = wait_for(client, _job(client, mesh["id"], SMALL)["id"], timeout=180)
     assert first["status"] == "succeeded"
     region = {"name": "patch", "strokes": [{"points": [[-0.47, 0.0, 0.0]], "radius": 0.4}]}
-    r = client.post("/v1/jobs", json={"mesh_id": mesh["id"], "from_job": first["id"],
-                                      "params": {**SMALL, "no_seam": [region]}})
+    r = client.post(
+        "/v1/jobs", json={"mesh_id": mesh["id"], "from_job": first["id"], "params": {**SMALL, "no_seam": [region]}}
+    )
     assert r.status_code == 202, r.text
     second = wait_for(client, r.json()["id"], timeout=180)
     assert second["status"] == "succeeded" and second["from_job"] == first["id"], second["error"]

@@ -1,5 +1,5 @@
 import numpy as np
-from conftest import height_grid
+from helpers.meshes import height_grid
 
 from segment.directions import (
     DirectionOptions,
@@ -72,7 +72,7 @@ def test_gamma_absorbs_dent_only_above_its_area():
 
 
 def test_every_face_covered_and_csr_sorted():
-    from conftest import fold_surface
+    from helpers.meshes import fold_surface
 
     V, F = fold_surface()
     fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=30)))
@@ -156,7 +156,7 @@ def test_relaxed_sets_match_definition_on_real_mesh():
     component graph) gives exactly the sets of the face-level definition;
     the sets it drops are dominated: inside a kept set of the same direction
     that marks none of their faces. Marks equal the pairwise reference."""
-    from conftest import data_path
+    from helpers.meshes import data_path
 
     from pipeline.meshio import load_mesh
     from segment.occlusion import occlusion_marks
@@ -195,7 +195,7 @@ def test_kept_slivers_get_their_marks():
     default 1e-3): the fold's sets are all slivers and must be kept, with
     the same marks as the pairwise reference."""
     import trimesh
-    from conftest import fold_surface
+    from helpers.meshes import fold_surface
 
     from segment.occlusion import occlusion_marks
 
@@ -226,7 +226,7 @@ def test_antipodal_pair_equals_two_directions():
     along +z has edge-on side faces (front for both), which takes the
     separate path and must agree too."""
     import trimesh
-    from conftest import data_path
+    from helpers.meshes import data_path
 
     from pipeline.meshio import load_mesh
     from segment.facesets import antipodal_face_sets, direction_face_sets
@@ -244,7 +244,7 @@ def test_antipodal_pair_equals_two_directions():
         g = face_graph(F)
         nbr = face_neighbours(F, g)
         pair = antipodal_face_sets(V, F, N, A, g, d, 0.05, nbr=nbr)
-        for got, dd in zip(pair, (d, -d)):
+        for got, dd in zip(pair, (d, -d), strict=False):
             ref = direction_face_sets(V, F, N, A, g, dd, 0.05, nbr=nbr)
             for k in ("indptr", "members", "marked", "flipped", "has_marks"):
                 np.testing.assert_array_equal(getattr(got, k), getattr(ref, k))

@@ -17,7 +17,7 @@ import subprocess
 import tempfile
 import time
 
-from service_helpers import free_port
+from helpers.live_server import free_port
 
 
 def _pg_bindir() -> str | None:

@@ -19,17 +19,26 @@ import shutil
 import httpx
 import numpy as np
 import pytest
-
-from conftest import data_path
-from service_helpers import LiveServer, wait_for
+from helpers.live_server import LiveServer, wait_for
+from helpers.meshes import data_path
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 REQUIRED = os.environ.get("HEIGHTCUT_REQUIRE_BROWSER") == "1"
-ARTIFACTS = os.environ.get("HEIGHTCUT_ARTIFACTS",
-                           os.path.join(os.path.dirname(os.path.dirname(__file__)), "test-artifacts"))
+ARTIFACTS = os.environ.get(
+    "HEIGHTCUT_ARTIFACTS",
+    os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "test-artifacts"),
+)
 SMALL = {"directions": 16, "restarts": 1, "arap_iterations": 5, "workers": 1}
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
 
 pytestmark = pytest.mark.slow
 

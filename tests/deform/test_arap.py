@@ -1,6 +1,6 @@
 import numpy as np
+from helpers.meshes import height_grid
 
-from conftest import height_grid
 from deform.arap import ArapOptions, ArapSolver, closest_rotations, constrain_rotations
 from deform.deformation import deform_segments
 from deform.remesh import remesh_violations
