@@ -25,7 +25,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from mold.pieces import (  # noqa: E402
     Solid,
-    _manifold,
+    to_manifold,
     cavity_check,
     contact_walls,
     removal_analysis,
@@ -42,7 +42,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 def evaluate(V, F, D, solids, closed, diag):
     t = time.perf_counter()
-    man = [_manifold(s) for s in solids]
+    man = [to_manifold(s) for s in solids]
     S = len(solids)
     ov = sum(max((man[i] ^ man[j]).volume(), 0.0) for i in range(S) for j in range(i + 1, S))
     rem = removal_analysis(solids, D, Solid(V, F), eps=1e-4 * diag)

@@ -25,7 +25,7 @@ import numpy as np
 from mold.pieces import (
     ContactWalls,
     Solid,
-    _manifold,
+    to_manifold,
     cavity_check,
     contact_walls,
     removal_analysis,
@@ -119,7 +119,7 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
         solids = [sweep_solid(walls.patch_V[s], walls.patch_faces[s], D[s], options.wall) for s in range(S)]
     else:
         solids = [sweep_solid(V, F[segment_of_face == s], -D[s], options.wall) for s in range(S)]
-    man = [_manifold(p) for p in solids]
+    man = [to_manifold(p) for p in solids]
     overlaps = []
     for i in range(S):
         for j in range(i + 1, S):
@@ -184,7 +184,7 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast)
     assert best is not None
     man = best["man"]
-    cast_m = _manifold(cast) if cast_closed else None
+    cast_m = to_manifold(cast) if cast_closed else None
     return Assembly(
         options=options,
         solids=best["solids"],

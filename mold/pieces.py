@@ -394,7 +394,8 @@ def cavity_check(pieces: list, cast_volume: float) -> dict:
     }
 
 
-def _manifold(s: Solid):
+def to_manifold(s: Solid):
+    """The solid as a manifold3d Manifold (float32 vertices)."""
     import manifold3d as m3d
 
     mesh = m3d.Mesh(

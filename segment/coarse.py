@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from segment.energy import Energy, SegmentationProblem, _transpose
+from segment.energy import Energy, SegmentationProblem, transpose_sets
 from segment.facesets import FaceSets
 from segment.geometry import group_by_key, incidence_csr
 
@@ -196,7 +196,7 @@ class CoarseProblem:
         # counts as marked for l if any of its faces is (greedy scoring only)
         indptr, members, marked = _cluster_label_sets(c, self.m, fine.face_indptr, fine.face_labels,
                                                       fine.face_label_marked, self.L)
-        self.face_indptr, self.face_labels, self.face_label_marked = _transpose(indptr, members, marked, self.m)
+        self.face_indptr, self.face_labels, self.face_label_marked = transpose_sets(indptr, members, marked, self.m)
         fs = fine.facesets
         self.facesets = FaceSets(
             label_directions=fs.label_directions, direction_index=fs.direction_index, sampled=fs.sampled,

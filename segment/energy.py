@@ -66,7 +66,7 @@ _SHELL_CODE = {"none": 0, "eq4": 1, "c3": 2}
 
 
 @nb.njit(cache=True)
-def _transpose(indptr, members, marked, m):
+def transpose_sets(indptr, members, marked, m):
     """Face-major CSR of a label-major incidence (labels increasing per face).
 
     A counting sort, blocked by face range so that the scattered writes stay
@@ -328,7 +328,7 @@ class SegmentationProblem:
         self.tj = _outward_tangent(V, F, N, self.ej, E)
         # per-face label lists (CSR by face, labels increasing) for membership /
         # mark lookups: a counting-sort transpose of the face sets, O(nnz)
-        self.face_indptr, self.face_labels, self.face_label_marked = _transpose(
+        self.face_indptr, self.face_labels, self.face_label_marked = transpose_sets(
             facesets.members_indptr, facesets.members, facesets.marked, self.m
         )
         self.D = np.ascontiguousarray(self.D)

@@ -31,6 +31,10 @@ def run_expansion(
 ) -> RunResult:
     """One alpha-expansion run from ``labels0`` with random label orders per sweep.
 
+    The defaults are a plain full-resolution run with whole-set moves in
+    every phase (what flat restarts use); the multilevel refinement passes
+    its band and local-move settings (:mod:`segment.expansion.multilevel`).
+
     With ``band_rings`` set, every sweep only moves faces within that many
     rings of a seam of the labeling at the sweep's start (refinement).
 

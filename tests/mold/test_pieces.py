@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from mold.pieces import Solid, _manifold, machine_transform, removal_analysis, solid_checks, sweep_solid
+from mold.pieces import Solid, to_manifold, machine_transform, removal_analysis, solid_checks, sweep_solid
 
 
 def _sphere_halves():
@@ -22,8 +22,8 @@ def test_sphere_two_half_shells():
     for s in (a, b):
         c = solid_checks(s)
         assert c["watertight"] and c["volume"] > 0
-        assert _manifold(s).status().name == "NoError"
-    ma, mb, ms = _manifold(a), _manifold(b), _manifold(Solid(V, F))
+        assert to_manifold(s).status().name == "NoError"
+    ma, mb, ms = to_manifold(a), to_manifold(b), to_manifold(Solid(V, F))
     assert (ma ^ mb).volume() < 1e-6  # no overlap between the shells
     assert (ma ^ ms).volume() < 1e-6 and (mb ^ ms).volume() < 1e-6  # nor with the cast
     # together with the sphere they fill the prism over the sphere's silhouette:
@@ -107,7 +107,7 @@ def test_sphere_contact_walls_seal_the_cavity():
     for s in (a, b):
         c = solid_checks(s)
         assert c["watertight"] and c["volume"] > 0
-    ma, mb = _manifold(a), _manifold(b)
+    ma, mb = to_manifold(a), to_manifold(b)
     assert (ma ^ mb).volume() < 1e-9
     sphere_volume = signed_volume(V, F)
     cav = cavity_check([ma, mb], sphere_volume)
@@ -127,7 +127,7 @@ def test_sphere_contact_walls_seal_the_cavity():
     rem = removal_analysis([a, b], D, Solid(V, F), eps=1e-4)
     assert all(r["removable"] for r in rem)
     # without walls the same cut leaves no enclosed cavity
-    bare = [_manifold(sweep_solid(V, F[seg == s], D[s], 0.3)) for s in range(2)]
+    bare = [to_manifold(sweep_solid(V, F[seg == s], D[s], 0.3)) for s in range(2)]
     assert cavity_check(bare, sphere_volume)["cavity_volume"] == 0.0
 
 

@@ -36,7 +36,7 @@ def test_coarse_energy_is_fine_energy_and_clusters_valid():
 def test_transpose_matches_sorted_pairs():
     """The blocked counting-sort transpose equals sorting the (face, label)
     pairs, with marks carried along."""
-    from segment.energy import _transpose
+    from segment.energy import transpose_sets
 
     rng = np.random.default_rng(5)
     m, L = 5000, 37
@@ -44,7 +44,7 @@ def test_transpose_matches_sorted_pairs():
     indptr = np.r_[0, np.cumsum([len(r) for r in rows])].astype(np.int64)
     members = np.concatenate(rows).astype(np.int64)
     marked = rng.random(len(members)) < 0.3
-    fptr, labs, mk = _transpose(indptr, members, marked, m)
+    fptr, labs, mk = transpose_sets(indptr, members, marked, m)
     lab_of = np.repeat(np.arange(L), np.diff(indptr))
     order = np.lexsort((lab_of, members))
     np.testing.assert_array_equal(fptr, np.r_[0, np.cumsum(np.bincount(members, minlength=m))])
