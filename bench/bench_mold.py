@@ -25,13 +25,13 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from mold.pieces import (  # noqa: E402
     Solid,
-    to_manifold,
     cavity_check,
     contact_walls,
     removal_analysis,
     signed_volume,
     solid_checks,
     sweep_solid,
+    to_manifold,
 )
 from pipeline.meshio import load_mesh  # noqa: E402
 from pipeline.params import JobParams  # noqa: E402

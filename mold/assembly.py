@@ -25,13 +25,13 @@ import numpy as np
 from mold.pieces import (
     ContactWalls,
     Solid,
-    to_manifold,
     cavity_check,
     contact_walls,
     removal_analysis,
     signed_volume,
     solid_checks,
     sweep_solid,
+    to_manifold,
 )
 
 PieceKind = Literal["mold", "mill"]

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from mold.pieces import Solid, to_manifold, machine_transform, removal_analysis, solid_checks, sweep_solid
+from mold.pieces import Solid, machine_transform, removal_analysis, solid_checks, sweep_solid, to_manifold
 
 
 def _sphere_halves():
