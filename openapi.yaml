@@ -923,6 +923,14 @@ components:
           - type: 'null'
           title: Wall Thickness
           description: Mold wall beyond the cast, input units (default 10% of the bbox diagonal).
+        max_deviation:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Max Deviation
+          description: Largest distance admitted between the input and the cast, both ways, input units (default 1% of the
+            bbox diagonal; at most the diagonal). A result beyond it is not manufacturable.
         contact_width:
           anyOf:
           - type: number

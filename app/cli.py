@@ -73,6 +73,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=int, help="CPU workers (default 2)")
     p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
+    p.add_argument("--max-deviation", type=float, dest="max_deviation",
+                   help="largest distance between input and cast, input units (default 1%% of the diagonal)")
+    p.add_argument("--strict", action="store_true", help="exit 3 when the result is not manufacturable")
     p.add_argument(
         "--contact-width",
         type=float,
@@ -103,6 +106,7 @@ def _params(ns: argparse.Namespace) -> JobParams:
         "mode",
         "workers",
         "wall_thickness",
+        "max_deviation",
         "contact_width",
         "unit",
         "overhang_angle",
@@ -212,14 +216,39 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['facesets']['face_sets']} face sets from {r['facesets']['directions_sampled']} directions -> {ns.out}"
         )
     else:
-        line = (f"{r['pieces']} pieces, seam length {r['seam_length']:.4g}, "
-                f"hard violations {r['energy']['hard_violations']}")
-        if "deformation" in r:
-            line += f", max deviation {r['deformation']['hausdorff_fraction']:.3%} of diagonal"
-        if "mold" in r:
-            line += f", {r['mold']['valid_pieces']}/{r['pieces']} valid mold pieces"
-        print(f"{line} -> {ns.out}")
+        print(f"{_verdict_line(r)}; {_summary(r)} -> {ns.out}")
+        if ns.strict and r["verdict"]["manufacturable"] is False:
+            return EXIT_NOT_MANUFACTURABLE
     return 0
+
+
+#: ``run --strict``: the result is not manufacturable.
+EXIT_NOT_MANUFACTURABLE = 3
+
+
+def _verdict_line(r: dict) -> str:
+    """The verdict first: MANUFACTURABLE, or NOT MANUFACTURABLE with the failed checks."""
+    v = r["verdict"]
+    if v["manufacturable"] is None:
+        return "NOT CHECKED (no mold: the run stopped before deformation)"
+    if v["manufacturable"]:
+        return "MANUFACTURABLE"
+    counts: dict[str, int] = {}
+    for reason in v["reasons"]:
+        counts[reason["check"]] = counts.get(reason["check"], 0) + 1
+    return "NOT MANUFACTURABLE (" + ", ".join(f"{k} x{n}" if n > 1 else k for k, n in counts.items()) + \
+        "; see report.json verdict)"
+
+
+def _summary(r: dict) -> str:
+    line = (f"{r['pieces']} pieces, seam length {r['seam_length']:.4g}, "
+            f"hard violations {r['energy']['hard_violations']}")
+    dev = r["verdict"].get("measured", {}).get("deviation")
+    if dev is not None:
+        line += f", max deviation {dev['max_deviation_fraction']:.3%} of diagonal"
+    if "mold" in r:
+        line += f", {r['mold']['valid_pieces']}/{r['pieces']} closed pieces"
+    return line
 
 
 if __name__ == "__main__":

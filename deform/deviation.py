@@ -39,3 +39,86 @@ def hausdorff(V1: np.ndarray, F1: np.ndarray, V2: np.ndarray, F2: np.ndarray, le
     d12, _ = cKDTree(P2).query(P1)
     d21, _ = cKDTree(P1).query(P2)
     return float(max(d12.max(), d21.max()))
+
+
+def point_triangle_distance(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Exact Euclidean distance from each point to its triangle (Ericson's
+    closest-point regions, vectorized).
+
+    Parameters
+    ----------
+    P, A, B, C : (k, 3) float64
+        Points and the corners of the triangle each is measured against.
+
+    Returns
+    -------
+    (k,) float64
+    """
+    ab, ac, ap = B - A, C - A, P - A
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp, cp = P - B, P - C
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v_in, w_in = vb / denom, vc / denom
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+    Q = A + v_in[:, None] * ab + w_in[:, None] * ac  # interior
+    regions = [
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), A + t_ab[:, None] * ab),  # edge AB
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), A + t_ac[:, None] * ac),  # edge AC
+        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), B + t_bc[:, None] * (C - B)),  # edge BC
+        ((d6 >= 0) & (d5 <= d6), C),  # vertex C
+        ((d3 >= 0) & (d4 <= d3), B),  # vertex B
+        ((d1 <= 0) & (d2 <= 0), A),  # vertex A
+    ]
+    for mask, R in regions:  # later regions take precedence, vertices last
+        Q = np.where(mask[:, None], R, Q)
+    Q = np.where(np.isfinite(Q), Q, A)  # degenerate triangles: their first corner
+    return np.linalg.norm(P - Q, axis=1)
+
+
+def distances_to_surface(P: np.ndarray, V: np.ndarray, F: np.ndarray, levels: int = 2, k: int = 8) -> np.ndarray:
+    """Distance from each point to the surface (V, F), as an upper bound.
+
+    Candidate triangles are those owning the ``k`` surface samples nearest to
+    the point (:func:`surface_samples`); the exact point-triangle distance to
+    each candidate is taken and the smallest kept. The result is never below
+    the true distance and at most the distance to the nearest sample, so a
+    deviation measured with it is never understated.
+
+    Parameters
+    ----------
+    P : (p, 3) float64
+    V : (n, 3) float64
+    F : (m, 3) int64
+
+    Returns
+    -------
+    (p,) float64
+    """
+    S, owner = _samples_with_faces(V, F, levels)
+    k = min(k, len(S))
+    _, idx = cKDTree(S).query(P, k=k)
+    idx = idx.reshape(len(P), k)
+    best = np.full(len(P), np.inf)
+    for c in range(k):
+        f = F[owner[idx[:, c]]]
+        best = np.minimum(best, point_triangle_distance(P, V[f[:, 0]], V[f[:, 1]], V[f[:, 2]]))
+    return best
+
+
+def _samples_with_faces(V: np.ndarray, F: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """Barycentric grid samples of every face (corners included) and their face."""
+    n = levels + 1
+    pts, owner = [], []
+    faces = np.arange(len(F))
+    for i in range(n + 1):
+        for j in range(n + 1 - i):
+            w = np.array([i, j, n - i - j], dtype=np.float64) / n
+            pts.append(w[0] * V[F[:, 0]] + w[1] * V[F[:, 1]] + w[2] * V[F[:, 2]])
+            owner.append(faces)
+    return np.concatenate(pts), np.concatenate(owner)

@@ -37,6 +37,8 @@ class Inputs:
         An earlier run's segment of each face and segment directions.
     box : BuildBox or None
         The build box for face-set trimming, unit-cube units.
+    max_deviation : float
+        Deviation tolerance between input and cast, input units.
     """
 
     no_seam: np.ndarray | None
@@ -45,6 +47,7 @@ class Inputs:
     deform_regions: list
     previous: tuple[np.ndarray, np.ndarray] | None
     box: BuildBox | None
+    max_deviation: float
 
 
 def region_masks(
@@ -139,4 +142,26 @@ def resolve_inputs(mesh: CleanMesh, params: JobParams, fab: Fabrication, previou
     no_seam, seam_regions = region_masks(mesh, params.no_seam, "no_seam")
     no_deform, deform_regions = region_masks(mesh, params.no_deform, "no_deform")
     previous = load_previous(previous_dir, len(mesh.F)) if previous_dir else None
-    return Inputs(no_seam, seam_regions, no_deform, deform_regions, previous, build_box(mesh, params, fab))
+    box = build_box(mesh, params, fab)
+    return Inputs(no_seam, seam_regions, no_deform, deform_regions, previous, box, deviation_tolerance(mesh, params))
+
+
+#: Default deviation tolerance, as a fraction of the bbox diagonal.
+DEFAULT_DEVIATION = 0.01
+
+
+def deviation_tolerance(mesh: CleanMesh, params: JobParams) -> float:
+    """The job's deviation tolerance in input units.
+
+    Raises
+    ------
+    ValueError
+        A tolerance larger than the mesh's bbox diagonal (it would admit anything).
+    """
+    diag = float(np.linalg.norm(mesh.V.max(0) - mesh.V.min(0)))
+    if params.max_deviation is None:
+        return DEFAULT_DEVIATION * diag
+    if params.max_deviation > diag:
+        raise ValueError(f"max_deviation {params.max_deviation:g} ({params.unit}) is larger than the mesh's bounding "
+                         f"box diagonal {diag:g}: give at most the diagonal (default 1% of it)")
+    return float(params.max_deviation)

@@ -81,6 +81,11 @@ class JobParams(BaseModel):
     wall_thickness: float | None = Field(
         None, gt=0.0, description="Mold wall beyond the cast, input units (default 10% of the bbox diagonal)."
     )
+    max_deviation: float | None = Field(
+        None, gt=0.0, allow_inf_nan=False,
+        description="Largest distance admitted between the input and the cast, both ways, input units "
+        "(default 1% of the bbox diagonal; at most the diagonal). A result beyond it is not manufacturable.",
+    )
     contact_width: float | None = Field(
         None,
         gt=0.0,

@@ -11,6 +11,7 @@ from dataclasses import asdict
 import numpy as np
 
 from mold.assembly import Assembly
+from mold.certify import Verdict
 from mold.pieces import CAVITY_TOLERANCE
 from pipeline.meshio import CleanMesh
 from pipeline.stages import DeformationStage, PrintStage, SegmentationStage
@@ -19,6 +20,19 @@ from segment.geometry import face_normals_areas
 
 #: Violations listed by location in the report at most (all are counted).
 MAX_LISTED = 1000
+
+
+def verdict_json(verdict: Verdict | None, until: str) -> dict:
+    """``report.json["verdict"]``: manufacturable or not, with every reason first.
+
+    A run that stopped before the deformation has no mold to judge:
+    ``manufacturable`` is None and the one reason says so.
+    """
+    if verdict is None:
+        return {"manufacturable": None, "reasons": [
+            {"check": "incomplete", "detail": f"the run stopped after '{until}': there is no mold to check",
+             "where": {}}]}
+    return verdict.to_dict()
 
 
 def facesets_summary(fs: FaceSets, n_faces: int) -> dict:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from mold.assembly import Assembly
+from mold.certify import Verdict
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
 from pipeline.inputs import Inputs, resolve_inputs
@@ -27,6 +28,7 @@ from pipeline.stages import (
     Progress,
     SegmentationStage,
     no_progress,
+    run_certify,
     run_deformation,
     run_facesets,
     run_pieces,
@@ -52,6 +54,8 @@ class PipelineResult:
     pieces : Assembly or None
         Mold pieces or milled parts.
     print_parts : PrintStage or None
+    verdict : Verdict or None
+        The checks of the outputs (None before deformation).
     report : dict
         What ``report.json`` holds.
     """
@@ -63,6 +67,7 @@ class PipelineResult:
     deformation: DeformationStage | None = None
     pieces: Assembly | None = None
     print_parts: PrintStage | None = None
+    verdict: Verdict | None = None
     report: dict = field(default_factory=dict)
 
 
@@ -146,9 +151,16 @@ def run_pipeline(
     rep.update(report.segmentation_report(mesh, segs, labels))
     if until != "segment":
         _later_stages(result, params, opts, inputs, out_dir, until, progress, timings)
+        t = time.perf_counter()
+        progress("certify", 0.0, "checking the result")
+        result.verdict = run_certify(mesh, segs.segmentation, result.deformation, result.pieces,
+                                     result.print_parts, opts, inputs.max_deviation)
+        progress("certify", 1.0, "manufacturable" if result.verdict.manufacturable else "not manufacturable")
+        timings["certify"] = time.perf_counter() - t
     export.write_viewer(out_dir, mesh, segs, result.deformation, params.unit, inputs.no_seam, inputs.no_deform)
     rep["timings_s"] = timings
-    write_json(os.path.join(out_dir, "report.json"), rep)
+    result.report = {"verdict": report.verdict_json(result.verdict, until), **rep}
+    write_json(os.path.join(out_dir, "report.json"), result.report)
     return result
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from deform.deformation import Deformation, deform_segments
 from deform.deviation import hausdorff
 from mold.assembly import Assembly, AssemblyOptions, PieceKind, build_assembly
+from mold.certify import Reason, Verdict, certify
 from mold.pieces import machine_transform
 from mold.printparts import PrintPart, best_single_orientation, print_part
 from pipeline.artifacts import compact
@@ -235,3 +236,18 @@ def run_print_parts(mesh: CleanMesh, seg: Segmentation, overhang_angle: float, s
         progress("print", (s + 1) / seg.n_segments, f"part {s + 1}/{seg.n_segments}")
     return PrintStage(parts, np.array(pdirs).reshape(-1, 3), np.array(pareas, dtype=np.float64), transforms,
                       best_d, best_a, {"print": time.perf_counter() - t})
+
+
+def run_certify(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage | None, pieces: Assembly | None,
+                prints: PrintStage | None, opts: StageOptions, max_deviation: float) -> Verdict:
+    """The verdict on the outputs (:func:`mold.certify.certify`); print parts are
+    checked for being closed (they are the input, undeformed)."""
+    fab = opts.fabrication
+    if prints is not None:
+        reasons = [Reason("watertight", f"printed part {s} is not a closed surface", {"piece": s})
+                   for s, p in enumerate(prints.parts) if not p.watertight]
+        return Verdict(not reasons, reasons, {"parts": len(prints.parts)})
+    assert dfm is not None
+    kind: PieceKind = "mold" if fab.pieces == "mold" else "mill"
+    return certify(mesh.V, mesh.F, dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions,
+                   None if pieces is None else pieces.solids, kind, max_deviation, bool(mesh.watertight))

@@ -53,6 +53,9 @@ def test_run_cli_sphere(tmp_path):
     assert len(ex["restarts"]) == 2 and all(r["refined"] for r in ex["restarts"])
     assert set(ex["phases_s"]) == {"restarts"} and ex["phases_s"]["restarts"] > 0
     assert rep["deformation"]["all_height_fields"]
+    # a sphere needs two pieces, and they make a mold: the verdict comes first and passes
+    assert next(iter(rep)) == "verdict" and rep["verdict"]["manufacturable"] is True
+    assert rep["verdict"]["reasons"] == []
     m = rep["mold"]
     assert m["valid_pieces"] == 2 and m["all_removable"] and not m["piece_overlaps"]
     # a great circle in input units, zigzagging along mesh edges: between the
@@ -131,3 +134,22 @@ def test_constraint_flags(tmp_path, capsys):
     rc = main(["segment", data_path("spot.obj"), "--out", str(tmp_path / "p"), "--no-deform", str(bad), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "no_deform" in err[0] and "greater than or equal to 0" in err[0]
+
+
+def test_strict_exits_3_when_not_manufacturable(tmp_path, capsys):
+    """The same two-piece sphere with a deviation tolerance of 1e-30 (the cast
+    matches the input to rounding only) fails on deviation: --strict exits 3,
+    the summary line starts with the verdict, report.json names the check."""
+    import trimesh
+
+    p = tmp_path / "sphere.stl"
+    trimesh.creation.icosphere(2, radius=20.0).export(p)
+    out = tmp_path / "run"
+    args = ["run", str(p), "--out", str(out), "--directions", "40", "--restarts", "1", "--quiet"]
+    assert main([*args, "--max-deviation", "1e-30", "--strict"]) == 3
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert line.startswith("NOT MANUFACTURABLE (deviation")
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["verdict"]["manufacturable"] is False
+    assert [r["check"] for r in rep["verdict"]["reasons"]] == ["deviation"]
+    assert main([*args, "--max-deviation", "1e9"]) == 2  # larger than the mesh: refused at once

@@ -1,0 +1,407 @@
+"""A verdict on a result computed from its outputs alone (Sec. 3, 3.1, 6, 8.1).
+
+Nothing the optimizer or the piece builder reported is trusted: every check
+reads the input surface, the deformed (cast) surface with its segment labels
+and directions, and the piece solids.
+
+- C1: d . n >= 0 on every face of every segment of the deformed surface.
+- C2: no two faces of a segment overlap in projection along d (the exact 2D
+  test of the occlusion marks, :func:`segment.occlusion.overlapped_faces`).
+- Shell (mold): Eq. 4 at every seam edge of the deformed surface,
+  d_b . t_i >= 0 and d_a . t_j >= 0 for the outward tangents t of the two
+  faces at their shared edge.
+- Deviation: the two-sided Hausdorff distance between input and cast,
+  from dense samples plus vertices of each surface to the other by exact
+  point-triangle distances (an upper bound within the sample spacing of
+  the distance from each sample: :func:`deform.deviation.distances_to_surface`).
+- Pieces: watertight and of positive volume; pairwise overlap volume by
+  manifold3d booleans; mold with a closed cast: no piece inside the cast and
+  the enclosed cavity equal to the cast's volume; every piece leaves by a
+  translation along its direction in some order (:mod:`mold.removal`, an
+  exact test: it cannot miss a thin blocker).
+
+Lengths are in input units; tolerances are relative to the input's bounding
+box diagonal (:data:`CHECK_TOL`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from deform.deviation import distances_to_surface, surface_samples
+from mold.pieces import CAVITY_TOLERANCE, Solid, cavity_check, signed_volume, solid_checks, to_manifold
+from mold.removal import blocked_by
+from segment.geometry import face_graph, face_normals_areas
+from segment.occlusion import overlapped_faces
+
+#: Locations listed per check at most (every violation is counted).
+MAX_WHERE = 20
+
+
+@dataclass(frozen=True)
+class CheckTolerances:
+    """Tolerances of the checks, relative to the input's bbox diagonal D.
+
+    Attributes
+    ----------
+    front_dot : float
+        C1 and Eq. 4 hold when the dot product is >= -front_dot (unitless).
+    overlap_volume : float
+        Two solids overlap when they share more than overlap_volume * D^3.
+    removal_area : float
+        Removal: a projected overlap counts above removal_area * D^2.
+    removal_height : float
+        Removal: B is ahead of A by more than removal_height * D, or on it
+        within that.
+    removal_dot : float
+        Removal: a face leads the motion when n . d > removal_dot (unitless;
+        the contact walls are built to the same tolerance, Eq. 4).
+    """
+
+    front_dot: float = 1e-9
+    overlap_volume: float = 1e-9
+    removal_area: float = 1e-12
+    removal_height: float = 1e-9
+    removal_dot: float = 1e-6
+
+
+CHECK_TOL = CheckTolerances()
+
+
+@dataclass(frozen=True)
+class Reason:
+    """One failed check.
+
+    Attributes
+    ----------
+    check : str
+        c1, c2, shell, deviation, watertight, volume, overlap, cast_overlap,
+        cavity or removal.
+    detail : str
+        A sentence with the numbers.
+    where : dict
+        Location: segment or piece ids and points (input units).
+    """
+
+    check: str
+    detail: str
+    where: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"check": self.check, "detail": self.detail, "where": self.where}
+
+
+@dataclass
+class Verdict:
+    """Whether a caster (or machinist) could use the result, and why not.
+
+    Attributes
+    ----------
+    manufacturable : bool
+        No check failed.
+    reasons : list of Reason
+        Every failed check.
+    measured : dict
+        The numbers behind every check, failed or not.
+    """
+
+    manufacturable: bool
+    reasons: list[Reason]
+    measured: dict
+
+    def to_dict(self) -> dict:
+        return {"manufacturable": self.manufacturable, "reasons": [r.to_dict() for r in self.reasons],
+                "measured": self.measured}
+
+
+def _points(P: np.ndarray) -> list[list[float]]:
+    return [[float(x) for x in p] for p in P[:MAX_WHERE]]
+
+
+def check_height_fields(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
+                        tol: CheckTolerances = CHECK_TOL) -> tuple[list[Reason], dict]:
+    """C1 and C2 on every segment of the deformed surface.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    segment_of_face : (m,) int64
+    directions : (S, 3) float64
+    """
+    N, _ = face_normals_areas(V, F)
+    C = V[F].mean(1)
+    reasons, per = [], []
+    for s, d in enumerate(directions):
+        idx = np.flatnonzero(segment_of_face == s)
+        back = idx[N[idx] @ d < -tol.front_dot]
+        over = idx[overlapped_faces(V, F[idx], d)] if len(idx) else idx
+        per.append({"segment": s, "back_facing": int(len(back)), "overlapping": int(len(over))})
+        if len(back):
+            reasons.append(Reason("c1", f"segment {s}: {len(back)} faces face away from its direction "
+                                  f"(d.n down to {float((N[back] @ d).min()):.3g})",
+                                  {"segment": s, "faces": back[:MAX_WHERE].tolist(), "points": _points(C[back])}))
+        if len(over):
+            reasons.append(Reason("c2", f"segment {s}: {len(over)} faces overlap another of its faces "
+                                  "in projection along its direction",
+                                  {"segment": s, "faces": over[:MAX_WHERE].tolist(), "points": _points(C[over])}))
+    return reasons, {"segments": per}
+
+
+def seam_tangents(V: np.ndarray, F: np.ndarray) -> tuple:
+    """Dual edges with the outward tangents of both faces at their shared edge (Eq. 2).
+
+    Returns
+    -------
+    i, j : (k,) int64
+        The two faces of each interior edge.
+    ti, tj : (k, 3) float64
+        Unit tangents in each face's plane, orthogonal to the edge, pointing
+        out of the face.
+    mid : (k, 3) float64
+        Edge midpoints.
+    """
+    g = face_graph(F)
+    E = g.edges[g.dual_edge]
+    p, q = V[E[:, 0]], V[E[:, 1]]
+    e = q - p
+    e /= np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-300)
+
+    def tangent(f):
+        r = V[F[f]].sum(1) - p - q  # the third corner: the corners' sum minus the edge's ends
+        t = p - r
+        t -= np.einsum("ij,ij->i", t, e)[:, None] * e
+        return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300)
+
+    return g.dual_i, g.dual_j, tangent(g.dual_i), tangent(g.dual_j), 0.5 * (p + q)
+
+
+def check_shell(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
+                tol: CheckTolerances = CHECK_TOL) -> tuple[list[Reason], dict]:
+    """Eq. 4 at every seam edge of the deformed surface (mold pieces pulled apart)."""
+    i, j, ti, tj, mid = seam_tangents(V, F)
+    a, b = segment_of_face[i], segment_of_face[j]
+    seam = a != b
+    i, j, ti, tj, mid, a, b = i[seam], j[seam], ti[seam], tj[seam], mid[seam], a[seam], b[seam]
+    D = directions
+    bad = (np.einsum("ij,ij->i", D[b], ti) < -tol.front_dot) | (np.einsum("ij,ij->i", D[a], tj) < -tol.front_dot)
+    measured = {"seam_edges": int(seam.sum()), "violating_edges": int(bad.sum())}
+    if not bad.any():
+        return [], measured
+    pairs = sorted({(int(x), int(y)) for x, y in zip(np.minimum(a, b)[bad], np.maximum(a, b)[bad], strict=True)})
+    return [Reason("shell", f"{int(bad.sum())} of {int(seam.sum())} seam edges violate Eq. 4: the pieces on "
+                   "their sides cannot slide apart there",
+                   {"segment_pairs": [list(p) for p in pairs[:MAX_WHERE]], "points": _points(mid[bad])})], measured
+
+
+@dataclass(frozen=True)
+class Deviation:
+    """Two-sided Hausdorff distance between input and cast (input units).
+
+    Attributes
+    ----------
+    distance : float
+    fraction : float
+        Over the input's bbox diagonal.
+    point : (3,) float64
+        Where the maximum is, on the surface it was measured from.
+    on : {"input", "cast"}
+        Which surface ``point`` lies on.
+    input_to_cast, cast_to_input : float
+        The two one-sided maxima.
+    """
+
+    distance: float
+    fraction: float
+    point: np.ndarray
+    on: Literal["input", "cast"]
+    input_to_cast: float
+    cast_to_input: float
+
+
+def deviation(V0: np.ndarray, F0: np.ndarray, V1: np.ndarray, F1: np.ndarray, levels: int = 2) -> Deviation:
+    """Two-sided Hausdorff distance from dense samples (vertices included) of each surface to the other."""
+    diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
+    P0, P1 = surface_samples(V0, F0, levels), surface_samples(V1, F1, levels)
+    d01 = distances_to_surface(P0, V1, F1, levels)
+    d10 = distances_to_surface(P1, V0, F0, levels)
+    i0, i1 = int(np.argmax(d01)), int(np.argmax(d10))
+    on: Literal["input", "cast"] = "input" if d01[i0] >= d10[i1] else "cast"
+    dist, point = (float(d01[i0]), P0[i0]) if on == "input" else (float(d10[i1]), P1[i1])
+    return Deviation(dist, dist / diag if diag > 0 else 0.0, point, on, float(d01[i0]), float(d10[i1]))
+
+
+def check_deviation(V0, F0, V1, F1, max_deviation: float) -> tuple[list[Reason], dict]:
+    """The cast within ``max_deviation`` (input units) of the input, both ways."""
+    dev = deviation(V0, F0, V1, F1)
+    measured = {"max_deviation": dev.distance, "max_deviation_fraction": dev.fraction,
+                "input_to_cast": dev.input_to_cast, "cast_to_input": dev.cast_to_input,
+                "tolerance": float(max_deviation), "where": {"point": dev.point.tolist(), "on": dev.on}}
+    if dev.distance <= max_deviation:
+        return [], measured
+    return [Reason("deviation", f"the cast deviates from the input by {dev.distance:.4g} "
+                   f"({dev.fraction:.2%} of the diagonal), more than the tolerance {max_deviation:.4g}",
+                   {"point": dev.point.tolist(), "on": dev.on})], measured
+
+
+def removal_order(blocked: np.ndarray, by_cast: np.ndarray) -> list[int]:
+    """Pieces in an order in which each leaves along its direction.
+
+    Parameters
+    ----------
+    blocked : (k, k) bool
+        ``blocked[a, b]``: piece b is in the way of piece a.
+    by_cast : (k,) bool
+        The cast is in the way of the piece (it never leaves).
+
+    Returns
+    -------
+    list of int
+        The pieces removed, in order; those missing cannot be removed.
+    """
+    k = len(by_cast)
+    removed: list[int] = []
+    left = set(range(k))
+    progress = True
+    while progress:
+        progress = False
+        for a in sorted(left):
+            if not by_cast[a] and not any(blocked[a, b] for b in left if b != a):
+                removed.append(a)
+                left.discard(a)
+                progress = True
+    return removed
+
+
+def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_closed: bool,
+                 kind: Literal["mold", "mill"], diag: float,
+                 tol: CheckTolerances = CHECK_TOL) -> tuple[list[Reason], dict]:
+    """Watertight, positive volume, no overlaps; for molds also cast overlap,
+    cavity and removal (see the module docstring)."""
+    reasons: list[Reason] = []
+    k = len(solids)
+    checks = [solid_checks(p) for p in solids]
+    for s, c in enumerate(checks):
+        if not c["watertight"]:
+            reasons.append(Reason("watertight", f"piece {s} is not a closed surface", {"piece": s}))
+        if not c["volume"] > 0:
+            reasons.append(Reason("volume", f"piece {s} has volume {c['volume']:.3g} (inside out or empty)",
+                                  {"piece": s}))
+    man = [to_manifold(p) for p in solids]
+    vtol = tol.overlap_volume * diag**3
+    overlaps = []
+    for a in range(k):
+        for b in range(a + 1, k):
+            v = float((man[a] ^ man[b]).volume())
+            if v > vtol:
+                overlaps.append({"pieces": [a, b], "volume": v})
+                reasons.append(Reason("overlap", f"pieces {a} and {b} overlap by a volume of {v:.4g}",
+                                      {"pieces": [a, b]}))
+    measured: dict = {"pieces": k, "watertight": [c["watertight"] for c in checks],
+                      "volumes": [float(c["volume"]) for c in checks], "overlaps": overlaps}
+    if kind != "mold":
+        return reasons, measured
+    if cast_closed:
+        cm = to_manifold(cast)
+        inside = [float((m ^ cm).volume()) for m in man]
+        measured["cast_overlap_volumes"] = inside
+        for s, v in enumerate(inside):
+            if v > vtol:
+                reasons.append(Reason("cast_overlap", f"piece {s} reaches into the cast by a volume of {v:.4g}",
+                                      {"piece": s}))
+        cav = cavity_check(man, signed_volume(cast.V, cast.F))
+        measured["cavity"] = cav
+        rel = cav["relative_difference"]
+        if rel is None or rel > CAVITY_TOLERANCE:
+            reasons.append(Reason("cavity", f"the pieces enclose a cavity of {cav['cavity_volume']:.6g}, the cast "
+                                  f"has {cav['cast_volume']:.6g}: the mold does not cast the input", {}))
+    reasons += _removal(solids, directions, cast, cast_closed, diag, tol, measured)
+    return reasons, measured
+
+
+def _removal(solids, directions, cast: Solid, cast_closed: bool, diag: float, tol: CheckTolerances,
+             measured: dict) -> list[Reason]:
+    """Exact pairwise blocking, then a removal order; a reason per piece that cannot leave."""
+    k = len(solids)
+    blocked = np.zeros((k, k), dtype=bool)
+    by_cast = np.zeros(k, dtype=bool)
+    where: dict[int, list] = {}
+    kw = {"dot_tol": tol.removal_dot, "area_rel": tol.removal_area, "h_rel": tol.removal_height}
+    for a in range(k):
+        for b in range(k):
+            if a != b:
+                r = blocked_by(solids[a].V, solids[a].F, solids[b].V, solids[b].F, directions[a], diag, **kw)
+                blocked[a, b] = r.blocked
+                if r.blocked:
+                    where.setdefault(a, []).append({"by": f"piece {b}", "point": r.point.tolist()})
+        if cast_closed:
+            r = blocked_by(solids[a].V, solids[a].F, cast.V, cast.F, directions[a], diag, **kw)
+        else:  # an open cast blocks with either side of its faces
+            r = blocked_by(solids[a].V, solids[a].F, cast.V, np.concatenate([cast.F, cast.F[:, ::-1]]),
+                           directions[a], diag, **kw)
+        by_cast[a] = r.blocked
+        if r.blocked:
+            where.setdefault(a, []).append({"by": "cast", "point": r.point.tolist()})
+    order = removal_order(blocked, by_cast)
+    measured["removal"] = {
+        "order": order,
+        "blocked_by": {str(a): np.flatnonzero(blocked[a]).tolist() for a in range(k)},
+        "blocked_by_cast": by_cast.tolist(),
+        "test": "exact",
+    }
+    out = []
+    for a in range(k):
+        if a not in order:
+            what = ("the cast" if by_cast[a] else "") + (" and " if by_cast[a] and blocked[a].any() else "")
+            what += ", ".join(f"piece {b}" for b in np.flatnonzero(blocked[a]))
+            out.append(Reason("removal", f"piece {a} cannot be pulled out along its direction: {what} in the way",
+                              {"piece": a, "contacts": where.get(a, [])[:MAX_WHERE]}))
+    return out
+
+
+def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray,
+            directions: np.ndarray, solids: list[Solid] | None, kind: Literal["mold", "mill"],
+            max_deviation: float, cast_closed: bool) -> Verdict:
+    """Check a result from its outputs (see the module docstring).
+
+    Parameters
+    ----------
+    V0 : (n0, 3) float64
+        Input surface vertices, input units.
+    F0 : (m0, 3) int64
+    V : (n, 3) float64
+        Deformed (cast) surface, input units.
+    F : (m, 3) int64
+    segment_of_face : (m,) int64
+        Segment of each deformed face.
+    directions : (S, 3) float64
+        Unit direction of each segment (mold pieces are pulled along +d).
+    solids : list of Solid or None
+        One piece per segment; None when no pieces were built.
+    kind : {"mold", "mill"}
+        mold: Eq. 4, cast overlap, cavity and removal apply as well.
+    max_deviation : float
+        Largest admitted distance between input and cast, input units.
+    cast_closed : bool
+        The cast is a closed surface.
+
+    Returns
+    -------
+    Verdict
+    """
+    diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
+    reasons, measured = [], {}
+    r, measured["height_fields"] = check_height_fields(V, F, segment_of_face, directions)
+    reasons += r
+    if kind == "mold":
+        r, measured["shell"] = check_shell(V, F, segment_of_face, directions)
+        reasons += r
+    r, measured["deviation"] = check_deviation(V0, F0, V, F, max_deviation)
+    reasons += r
+    if solids is not None:
+        r, measured["pieces"] = check_pieces(solids, directions, Solid(V, F), cast_closed, kind, diag)
+        reasons += r
+    return Verdict(not reasons, reasons, measured)

@@ -1,0 +1,219 @@
+"""Exact removability of mold pieces by translation (Sec. 3.4, 9.1).
+
+Solid A pulled along d collides with solid B exactly when some face of A
+that leads the motion (outward normal n with n . d > 0) and some face of B
+that faces it (n . d < 0) overlap with positive area in projection along d,
+and somewhere over that overlap B's face lies ahead of A's (or on it):
+then A's material, just behind its face, is pushed into B's, just behind
+its own. Touching at a point or along a line of the overlap while B lies
+behind A elsewhere is no collision. The test runs over every such face pair (a uniform grid on the
+projected boxes as broad phase, triangle clipping as narrow phase), so it
+is exact for closed, outward-oriented solids up to two tolerances: an
+overlap must exceed ``area_tol`` (touching along an edge is no collision)
+and a face counts as leading when n . d exceeds ``dot_tol`` (a wall
+parallel to d slides). Coincident opposite faces where A's face leads
+count as blocking: a contact wall tilted into the neighbour keeps A in.
+Unlike sampled rays it cannot miss a thin blocker.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from segment.geometry import face_normals_areas, projection_frame
+
+
+@dataclass(frozen=True)
+class Blocking:
+    """Whether A is blocked by B along d, and where.
+
+    Attributes
+    ----------
+    blocked : bool
+    point : (3,) float64 or None
+        A point of A's leading face over the overlap where B is hit.
+    """
+
+    blocked: bool
+    point: np.ndarray | None
+
+
+@nb.njit(cache=True)
+def _clip(poly, n, a, b):
+    """Clip polygon ``poly[:n]`` (2D, counter-clockwise) by the half plane left of a -> b."""
+    out = np.empty((n + 3, 2))
+    k = 0
+    ex, ey = b[0] - a[0], b[1] - a[1]
+    for i in range(n):
+        p, q = poly[i], poly[(i + 1) % n]
+        sp = ex * (p[1] - a[1]) - ey * (p[0] - a[0])
+        sq = ex * (q[1] - a[1]) - ey * (q[0] - a[0])
+        if sp >= 0:
+            out[k] = p
+            k += 1
+        if (sp >= 0) != (sq >= 0):
+            t = sp / (sp - sq)
+            out[k, 0] = p[0] + t * (q[0] - p[0])
+            out[k, 1] = p[1] + t * (q[1] - p[1])
+            k += 1
+    return out, k
+
+
+@nb.njit(cache=True)
+def _height(T, h, x, y):
+    """Height at (x, y) of the plane through the 2D triangle T (3, 2) with corner heights h."""
+    d = (T[1, 0] - T[0, 0]) * (T[2, 1] - T[0, 1]) - (T[2, 0] - T[0, 0]) * (T[1, 1] - T[0, 1])
+    l1 = ((x - T[0, 0]) * (T[2, 1] - T[0, 1]) - (T[2, 0] - T[0, 0]) * (y - T[0, 1])) / d
+    l2 = ((T[1, 0] - T[0, 0]) * (y - T[0, 1]) - (x - T[0, 0]) * (T[1, 1] - T[0, 1])) / d
+    return h[0] + l1 * (h[1] - h[0]) + l2 * (h[2] - h[0])
+
+
+@nb.njit(cache=True)
+def _cell(x, lo, cell, n):
+    """Grid index of coordinate x, clamped to [0, n)."""
+    return min(max(int((x - lo) / cell), 0), n - 1)
+
+
+@nb.njit(cache=True)
+def _first_block(TA, HA, TB, HB, cell, area_tol, h_tol):
+    """Index (a, b, vertex x, vertex y) of a blocking face pair, or a < 0.
+
+    TA (p, 3, 2) / HA (p, 3): A's leading faces, counter-clockwise in 2D;
+    TB / HB: B's facing faces, also counter-clockwise. Broad phase: B's
+    boxes hashed into a grid of square cells of side ``cell``.
+    """
+    # only the common part of both boxes can hold an overlap
+    lo = np.empty(2)
+    hi = np.empty(2)
+    for k in range(2):
+        lo[k] = max(TA[:, :, k].min(), TB[:, :, k].min())
+        hi[k] = min(TA[:, :, k].max(), TB[:, :, k].max())
+        if hi[k] < lo[k]:
+            return -1, -1, 0.0, 0.0
+    nx = min(int((hi[0] - lo[0]) / cell) + 1, 1024)
+    ny = min(int((hi[1] - lo[1]) / cell) + 1, 1024)
+    counts = np.zeros(nx * ny + 1, dtype=np.int64)
+    nb_ = TB.shape[0]
+    bx0 = np.empty(nb_, dtype=np.int64)
+    bx1 = np.empty(nb_, dtype=np.int64)
+    by0 = np.empty(nb_, dtype=np.int64)
+    by1 = np.empty(nb_, dtype=np.int64)
+    for j in range(nb_):
+        bx0[j] = _cell(TB[j, :, 0].min(), lo[0], cell, nx)
+        bx1[j] = _cell(TB[j, :, 0].max(), lo[0], cell, nx)
+        by0[j] = _cell(TB[j, :, 1].min(), lo[1], cell, ny)
+        by1[j] = _cell(TB[j, :, 1].max(), lo[1], cell, ny)
+        for cx in range(bx0[j], bx1[j] + 1):
+            for cy in range(by0[j], by1[j] + 1):
+                counts[cx * ny + cy + 1] += 1
+    for c in range(nx * ny):
+        counts[c + 1] += counts[c]
+    fill = counts[:-1].copy()
+    items = np.empty(counts[-1], dtype=np.int64)
+    for j in range(nb_):
+        for cx in range(bx0[j], bx1[j] + 1):
+            for cy in range(by0[j], by1[j] + 1):
+                items[fill[cx * ny + cy]] = j
+                fill[cx * ny + cy] += 1
+    stamp = np.full(nb_, -1, dtype=np.int64)
+    poly = np.empty((9, 2))
+    for i in range(TA.shape[0]):
+        if TA[i, :, 0].max() < lo[0] or TA[i, :, 0].min() > hi[0] or TA[i, :, 1].max() < lo[1] \
+                or TA[i, :, 1].min() > hi[1]:
+            continue
+        ax0 = _cell(TA[i, :, 0].min(), lo[0], cell, nx)
+        ax1 = _cell(TA[i, :, 0].max(), lo[0], cell, nx)
+        ay0 = _cell(TA[i, :, 1].min(), lo[1], cell, ny)
+        ay1 = _cell(TA[i, :, 1].max(), lo[1], cell, ny)
+        for cx in range(ax0, ax1 + 1):
+            for cy in range(ay0, ay1 + 1):
+                c = cx * ny + cy
+                for q in range(counts[c], counts[c + 1]):
+                    j = items[q]
+                    if stamp[j] == i:
+                        continue
+                    stamp[j] = i
+                    for t in range(3):
+                        poly[t] = TA[i, t]
+                    n = 3
+                    for e in range(3):
+                        if n == 0:
+                            break
+                        out, n = _clip(poly, n, TB[j, e], TB[j, (e + 1) % 3])
+                        for t in range(n):
+                            poly[t] = out[t]
+                    if n < 3:
+                        continue
+                    area = 0.0
+                    for t in range(n):
+                        p, r = poly[t], poly[(t + 1) % n]
+                        area += p[0] * r[1] - p[1] * r[0]
+                    if 0.5 * area <= area_tol:
+                        continue
+                    # the heights are affine over the convex overlap: its vertices bound
+                    # them. Blocked where B is strictly ahead somewhere, or where the two
+                    # faces coincide over the whole overlap (A's face leads into B's).
+                    mx, mn, at = -np.inf, np.inf, 0
+                    for t in range(n):
+                        x, y = poly[t, 0], poly[t, 1]
+                        g = _height(TB[j], HB[j], x, y) - _height(TA[i], HA[i], x, y)
+                        if g > mx:
+                            mx, at = g, t
+                        mn = min(mn, g)
+                    if mx > h_tol or mn >= -h_tol:
+                        return i, j, poly[at, 0], poly[at, 1]
+    return -1, -1, 0.0, 0.0
+
+
+def _projected(V: np.ndarray, F: np.ndarray, R: np.ndarray, sign: float, dot_tol: float):
+    """Faces of (V, F) with sign * (n . d) > dot_tol, projected counter-clockwise."""
+    N, _ = face_normals_areas(V, F)
+    keep = sign * (N @ R[2]) > dot_tol
+    Fk = F[keep]
+    W = V @ R.T
+    T = W[Fk][:, :, :2].copy()
+    H = W[Fk][:, :, 2].copy()
+    if sign < 0:  # facing -d: clockwise seen along d; flip to counter-clockwise
+        T, H = T[:, ::-1].copy(), H[:, ::-1].copy()
+    return np.ascontiguousarray(T), np.ascontiguousarray(H), Fk
+
+
+def blocked_by(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, d: np.ndarray,
+               scale: float, dot_tol: float = 1e-6, area_rel: float = 1e-12, h_rel: float = 1e-9) -> Blocking:
+    """Whether solid A, pulled along ``d``, collides with solid B (see the module docstring).
+
+    Parameters
+    ----------
+    VA, VB : (n, 3) float64
+        Vertices of the two closed, outward-oriented solids.
+    FA, FB : (m, 3) int64
+        Their faces.
+    d : (3,) float64
+        Unit pull direction of A.
+    scale : float
+        Length scale of the scene (bbox diagonal): the overlap area tolerance
+        is ``area_rel * scale**2``, the height tolerance ``h_rel * scale``.
+    dot_tol : float
+        A face leads (or faces A) when |n . d| exceeds this.
+
+    Returns
+    -------
+    Blocking
+    """
+    d = np.asarray(d, dtype=np.float64) / np.linalg.norm(d)
+    R = np.vstack([projection_frame(d), d])  # rows u, v, d
+    TA, HA, FAk = _projected(VA, FA, R, 1.0, dot_tol)
+    TB, HB, _ = _projected(VB, FB, R, -1.0, dot_tol)
+    if len(TA) == 0 or len(TB) == 0:
+        return Blocking(False, None)
+    span = max(float(np.ptp(TA.reshape(-1, 2), axis=0).max()), float(np.ptp(TB.reshape(-1, 2), axis=0).max()), 1e-300)
+    cell = max(span / max(1.0, np.sqrt(len(TB))), span * 1e-6)
+    i, _, x, y = _first_block(TA, HA, TB, HB, cell, area_rel * scale**2, h_rel * scale)
+    if i < 0:
+        return Blocking(False, None)
+    # the point of A's face over (x, y), back in world coordinates
+    h = _height(TA[i], HA[i], x, y)
+    return Blocking(True, np.array([x, y, h]) @ R)
