@@ -809,6 +809,12 @@ components:
           - type: string
           - type: 'null'
           title: From Job
+        verdict:
+          anyOf:
+          - $ref: '#/components/schemas/VerdictOut'
+          - type: 'null'
+          description: 'Of a succeeded job: whether the mold can be made. A job that ran to the end succeeds either way; read
+            this.'
         links:
           additionalProperties:
             type: string
@@ -1133,6 +1139,26 @@ components:
       - message
       - updated_at
       title: ProgressOut
+    ReasonOut:
+      properties:
+        check:
+          type: string
+          title: Check
+          description: c1, c2, shell, deviation, watertight, volume, overlap, cast_overlap, cavity, removal (or incomplete).
+        detail:
+          type: string
+          title: Detail
+        where:
+          additionalProperties: true
+          type: object
+          title: Where
+          description: Segment or piece ids and points (input units).
+      type: object
+      required:
+      - check
+      - detail
+      - where
+      title: ReasonOut
     Region:
       properties:
         name:
@@ -1197,3 +1223,22 @@ components:
       - radius
       title: Stroke
       description: A brush stroke selecting faces (Sec. 5.3).
+    VerdictOut:
+      properties:
+        manufacturable:
+          anyOf:
+          - type: boolean
+          - type: 'null'
+          title: Manufacturable
+          description: Every check of the outputs passed (report.json's verdict has the measurements); null when the run stopped
+            before there was a mold to check.
+        reasons:
+          items:
+            $ref: '#/components/schemas/ReasonOut'
+          type: array
+          title: Reasons
+      type: object
+      required:
+      - manufacturable
+      - reasons
+      title: VerdictOut

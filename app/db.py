@@ -82,6 +82,8 @@ jobs = sa.Table(
     sa.Column("callback_url", sa.Text),
     sa.Column("callback_status", sa.String(32)),
     sa.Column("from_job", sa.String(40)),
+    # the result's verdict (report.json["verdict"] without its measurements), JSON
+    sa.Column("verdict", sa.Text),
     sa.Index("ix_jobs_owner_created", "owner", "created_at", "id"),
     sa.Index("ix_jobs_status", "status"),
 )
@@ -426,6 +428,7 @@ class Store:
         *,
         error: dict | None = None,
         artifacts: list | None = None,
+        verdict: dict | None = None,
         message: str = "",
     ) -> bool:
         assert status in TERMINAL
@@ -444,6 +447,8 @@ class Store:
             vals["error"] = json.dumps(error)
         if artifacts is not None:
             vals["artifacts"] = json.dumps(artifacts)
+        if verdict is not None:
+            vals["verdict"] = json.dumps(verdict)
         with self._tx() as c:
             r = c.execute(
                 jobs.update()

@@ -51,6 +51,7 @@ def job_view(job: dict) -> dict:
         "callback_url": job.get("callback_url"),
         "callback_status": job.get("callback_status"),
         "from_job": job.get("from_job"),
+        "verdict": json.loads(job["verdict"]) if job.get("verdict") else None,
         "links": links,
     }
 

@@ -264,6 +264,16 @@ def list_artifacts(out_dir: str) -> list[dict]:
     return arts
 
 
+def read_verdict(out_dir: str) -> dict | None:
+    """The verdict of a finished job's report.json (manufacturable and reasons), or None."""
+    try:
+        with open(os.path.join(out_dir, "report.json")) as fh:
+            v = json.load(fh)["verdict"]
+    except (OSError, ValueError, KeyError):
+        return None
+    return {"manufacturable": v["manufacturable"], "reasons": v["reasons"]}
+
+
 def supervise(rt: Runtime, job_id: str) -> str:
     """Run one job attempt in a child process; returns the outcome (for logs and tests)."""
     s, store = rt.settings, rt.store
@@ -331,7 +341,10 @@ def supervise(rt: Runtime, job_id: str) -> str:
         shutil.rmtree(out, ignore_errors=True)
         os.replace(work, out)  # atomic: all artifacts appear at once
         arts = list_artifacts(out)
-        if _retrying(store.finish, job_id, claim.lease, "succeeded", artifacts=arts, message="done"):
+        verdict = read_verdict(out)
+        if _retrying(store.finish, job_id, claim.lease, "succeeded", artifacts=arts, verdict=verdict,
+                     message="done" if verdict is None or verdict["manufacturable"] is not False
+                     else "done: NOT MANUFACTURABLE"):
             outcome = "succeeded"
         else:  # lost the lease at the last moment; the new owner redoes it
             outcome = "lease-lost"

@@ -318,21 +318,28 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
         if rel is None or rel > CAVITY_TOLERANCE:
             reasons.append(Reason("cavity", f"the pieces enclose a cavity of {cav['cavity_volume']:.6g}, the cast "
                                   f"has {cav['cast_volume']:.6g}: the mold does not cast the input", {}))
-    reasons += _removal(solids, directions, cast, cast_closed, diag, tol, measured)
+    reasons += _removal(solids, directions, cast, cast_closed, diag, tol, measured,
+                        [o["pieces"] for o in overlaps])
     return reasons, measured
 
 
 def _removal(solids, directions, cast: Solid, cast_closed: bool, diag: float, tol: CheckTolerances,
-             measured: dict) -> list[Reason]:
-    """Exact pairwise blocking, then a removal order; a reason per piece that cannot leave."""
+             measured: dict, overlapping: list[list[int]]) -> list[Reason]:
+    """Exact pairwise blocking, then a removal order; a reason per piece that cannot leave.
+
+    Pieces that already overlap each other count as blocking each other: they
+    cannot be separated as the mold intends.
+    """
     k = len(solids)
     blocked = np.zeros((k, k), dtype=bool)
+    for a, b in overlapping:
+        blocked[a, b] = blocked[b, a] = True
     by_cast = np.zeros(k, dtype=bool)
     where: dict[int, list] = {}
     kw = {"dot_tol": tol.removal_dot, "area_rel": tol.removal_area, "h_rel": tol.removal_height}
     for a in range(k):
         for b in range(k):
-            if a != b:
+            if a != b and not blocked[a, b]:
                 r = blocked_by(solids[a].V, solids[a].F, solids[b].V, solids[b].F, directions[a], diag, **kw)
                 blocked[a, b] = r.blocked
                 if r.blocked:

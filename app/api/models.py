@@ -53,6 +53,20 @@ class ArtifactOut(BaseModel):
     url: str
 
 
+class ReasonOut(BaseModel):
+    check: str = Field(description="c1, c2, shell, deviation, watertight, volume, overlap, cast_overlap, cavity, "
+                       "removal (or incomplete).")
+    detail: str
+    where: dict[str, Any] = Field(description="Segment or piece ids and points (input units).")
+
+
+class VerdictOut(BaseModel):
+    manufacturable: bool | None = Field(
+        description="Every check of the outputs passed (report.json's verdict has the measurements); "
+        "null when the run stopped before there was a mold to check.")
+    reasons: list[ReasonOut]
+
+
 class JobOut(BaseModel):
     id: str
     status: Literal["queued", "running", "succeeded", "failed", "canceled"]
@@ -68,6 +82,9 @@ class JobOut(BaseModel):
     callback_url: str | None = None
     callback_status: str | None = None
     from_job: str | None = None
+    verdict: VerdictOut | None = Field(
+        None, description="Of a succeeded job: whether the mold can be made. A job that ran to the end "
+        "succeeds either way; read this.")
     links: dict[str, str]
 
 

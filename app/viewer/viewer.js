@@ -516,6 +516,32 @@ async function follow(job, title) {
 
 // ---------------------------------------------------------------- numbers
 
+// The verdict first: a mold that cannot be made must not look like a result.
+function showVerdict(v) {
+  const box = $('verdict');
+  box.replaceChildren();
+  if (!v) { box.hidden = true; return; }
+  const h = document.createElement('h3');
+  const ok = v.manufacturable === true;
+  h.textContent = ok ? 'Manufacturable' : (v.manufacturable === false ? 'Not manufacturable' : 'Not checked');
+  box.append(h);
+  if (v.reasons && v.reasons.length) {
+    const ul = document.createElement('ul');
+    for (const r of v.reasons.slice(0, 12)) {
+      const li = document.createElement('li');
+      li.textContent = `${r.check}: ${r.detail}`;
+      ul.append(li);
+    }
+    if (v.reasons.length > 12) {
+      const li = document.createElement('li'); li.textContent = `and ${v.reasons.length - 12} more (report.json)`; ul.append(li);
+    }
+    box.append(ul);
+  }
+  box.className = ok ? 'ok' : 'bad';
+  box.dataset.manufacturable = String(v.manufacturable);
+  box.hidden = false;
+}
+
 function showNumbers() {
   const rep = state.report, tb = $('stats').querySelector('tbody');
   tb.replaceChildren();
@@ -606,6 +632,7 @@ async function openJob(id) {
     return;
   }
   $('progress-box').hidden = true;
+  showVerdict(job.verdict);
   const names = new Set((job.artifacts || []).map((a) => a.name));
   if (!names.has('viewer.json')) {
     showProblem({ title: 'No viewer data', detail: 'This job has no viewer.json (it ran before the viewer existed, or stopped before segmentation). Its files are still in bundle.zip.' });

@@ -189,6 +189,11 @@ def test_callback_signed_and_retried(server):
         assert headers["webhook-signature"] == expected
         msg = json.loads(body)
         assert msg["type"] == "job.succeeded" and msg["data"]["id"] == job["id"]
+        # the verdict of report.json travels with the job, in the API and in the webhook
+        report = client.get(f"/v1/jobs/{job['id']}/report").json()["verdict"]
+        for view in (done, msg["data"]):
+            assert view["verdict"]["manufacturable"] is report["manufacturable"]
+            assert [r["check"] for r in view["verdict"]["reasons"]] == [r["check"] for r in report["reasons"]]
         t0 = time.monotonic()
         while "delivered" not in (client.get(f"/v1/jobs/{job['id']}").json()["callback_status"] or ""):
             assert time.monotonic() - t0 < 10

@@ -133,6 +133,15 @@ def test_viewer_shows_segments_deformation_and_pieces(live, browser):
     S = report["pieces"]
     assert int(page.evaluate("document.body.dataset.segments")) == S
     assert str(S) in page.inner_text("#stats")
+    # the verdict heads the panel, as the report has it
+    verdict = report["verdict"]
+    assert page.is_visible("#verdict")
+    assert page.evaluate("document.getElementById('verdict').dataset.manufacturable") == str(
+        verdict["manufacturable"]).lower()
+    text = page.inner_text("#verdict")
+    assert ("Not manufacturable" in text) is (verdict["manufacturable"] is False)
+    for r in verdict["reasons"][:12]:
+        assert r["check"] in text
     page.screenshot(path=os.path.join(shots, "segments.png"))
     # downloads go through the key too
     import zipfile

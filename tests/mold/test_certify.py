@@ -74,6 +74,10 @@ def test_overlapping_pieces_fail():
                                      False, "mill", 3.0)
     assert [r.check for r in reasons] == ["overlap"]
     assert abs(measured["overlaps"][0]["volume"] - 0.5) < 1e-5
+    # as mold pieces they cannot be separated either, whatever their directions
+    reasons, _ = check_pieces([a, b], np.array([[-1.0, 0, 0], [1.0, 0, 0]]), _box([5, 5, 5], [6, 6, 6]),
+                              False, "mold", 3.0)
+    assert sorted(r.check for r in reasons) == ["overlap", "removal", "removal"]
 
 
 def test_piece_blocked_by_a_thin_wall_fails_on_removal():
