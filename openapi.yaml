@@ -929,6 +929,15 @@ components:
           - type: 'null'
           title: Wall Thickness
           description: Mold wall beyond the cast, input units (default 10% of the bbox diagonal).
+        repair_rounds:
+          type: integer
+          maximum: 10.0
+          minimum: 0.0
+          title: Repair Rounds
+          description: 'Experimental: after deformation, flipped islands beyond the deviation tolerance or in segments still
+            no height field are taken out of their face sets and the labeling re-optimised, at most this many times (default
+            0: off; so far it trades deviation for many more pieces).'
+          default: 0
         max_deviation:
           anyOf:
           - type: number

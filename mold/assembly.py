@@ -33,6 +33,7 @@ from mold.pieces import (
     sweep_solid,
     to_manifold,
 )
+from segment.geometry import connected_components, face_graph
 
 PieceKind = Literal["mold", "mill"]
 Progress = Callable[[str, float, str], None]
@@ -135,6 +136,13 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
     return {"width": width, "walls": walls, "solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
 
 
+def _bodies(F: np.ndarray) -> int:
+    """Connected bodies of a surface (each leaves its own cavity)."""
+    g = face_graph(F)
+    n, _ = connected_components(len(F), g.dual_i, g.dual_j)
+    return n
+
+
 def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
                    options: AssemblyOptions, cast_closed: bool, progress: Progress | None = None) -> Assembly:
     """Build and check the pieces of a deformed, segmented surface.
@@ -196,6 +204,7 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         checks=[solid_checks(p) for p in best["solids"]],
         manifold_status=[str(mi.status()) for mi in man],
         cast_overlap=[float((mi ^ cast_m).volume()) for mi in man] if cast_m is not None else [],
-        cavity=cavity_check(man, signed_volume(V, F)) if (cast_closed and options.kind == "mold") else None,
+        cavity=cavity_check(man, signed_volume(V, F), bodies=_bodies(F))
+        if (cast_closed and options.kind == "mold") else None,
         overlap_tolerance=OVERLAP_TOLERANCE * diag**3,
     )

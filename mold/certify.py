@@ -34,7 +34,7 @@ import numpy as np
 from deform.deviation import distances_to_surface, surface_samples
 from mold.pieces import CAVITY_TOLERANCE, Solid, cavity_check, signed_volume, solid_checks, to_manifold
 from mold.removal import blocked_by
-from segment.geometry import face_graph, face_normals_areas
+from segment.geometry import connected_components, face_graph, face_normals_areas
 from segment.occlusion import overlapped_faces
 
 #: Locations listed per check at most (every violation is counted).
@@ -247,6 +247,11 @@ def check_deviation(V0, F0, V1, F1, max_deviation: float) -> tuple[list[Reason],
                    {"point": dev.point.tolist(), "on": dev.on})], measured
 
 
+def _dual(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    g = face_graph(F)
+    return g.dual_i, g.dual_j
+
+
 def removal_order(blocked: np.ndarray, by_cast: np.ndarray) -> list[int]:
     """Pieces in an order in which each leaves along its direction.
 
@@ -292,12 +297,13 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
                                   {"piece": s}))
     man = [to_manifold(p) for p in solids]
     vtol = tol.overlap_volume * diag**3
-    overlaps = []
+    overlaps, pairs = [], []
     for a in range(k):
         for b in range(a + 1, k):
             v = float((man[a] ^ man[b]).volume())
             if v > vtol:
                 overlaps.append({"pieces": [a, b], "volume": v})
+                pairs.append([a, b])
                 reasons.append(Reason("overlap", f"pieces {a} and {b} overlap by a volume of {v:.4g}",
                                       {"pieces": [a, b]}))
     measured: dict = {"pieces": k, "watertight": [c["watertight"] for c in checks],
@@ -312,14 +318,15 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
             if v > vtol:
                 reasons.append(Reason("cast_overlap", f"piece {s} reaches into the cast by a volume of {v:.4g}",
                                       {"piece": s}))
-        cav = cavity_check(man, signed_volume(cast.V, cast.F))
+        n_bodies, _ = connected_components(len(cast.F), *_dual(cast.F))
+        cav = cavity_check(man, signed_volume(cast.V, cast.F), bodies=n_bodies)
         measured["cavity"] = cav
         rel = cav["relative_difference"]
         if rel is None or rel > CAVITY_TOLERANCE:
             reasons.append(Reason("cavity", f"the pieces enclose a cavity of {cav['cavity_volume']:.6g}, the cast "
                                   f"has {cav['cast_volume']:.6g}: the mold does not cast the input", {}))
     reasons += _removal(solids, directions, cast, cast_closed, diag, tol, measured,
-                        [o["pieces"] for o in overlaps])
+                        pairs)
     return reasons, measured
 
 

@@ -359,7 +359,7 @@ def _edge_wall_directions(V, F, N, fa, fb, E, da, db, samples: int = 61) -> np.n
     return W[np.arange(len(E)), best]
 
 
-def cavity_check(pieces: list, cast_volume: float) -> dict:
+def cavity_check(pieces: list, cast_volume: float, bodies: int = 1) -> dict:
     """Voids the assembled pieces enclose, against the cast's volume.
 
     The union of the pieces is split into its boundary shells; a shell of
@@ -373,6 +373,9 @@ def cavity_check(pieces: list, cast_volume: float) -> dict:
     pieces : list of manifold3d.Manifold
     cast_volume : float
         Volume of the (deformed) cast, input units cubed.
+    bodies : int
+        Separate bodies of the cast: each leaves its own cavity, and the
+        ``bodies`` largest voids together are the cavity.
 
     Returns
     -------
@@ -384,13 +387,13 @@ def cavity_check(pieces: list, cast_volume: float) -> dict:
 
     U = m3d.Manifold.batch_boolean(pieces, m3d.OpType.Add)
     voids = sorted((-c.volume() for c in U.decompose() if c.volume() < 0), reverse=True)
-    cav = float(voids[0]) if voids else 0.0
+    cav = float(sum(voids[:bodies]))
     return {
         "cavity_volume": cav,
         "cast_volume": float(cast_volume),
         "relative_difference": abs(cav - cast_volume) / cast_volume if cast_volume > 0 else None,
-        "trapped_gaps": len(voids) - 1 if voids else 0,
-        "trapped_gap_volume": float(sum(voids[1:])),
+        "trapped_gaps": max(0, len(voids) - bodies),
+        "trapped_gap_volume": float(sum(voids[bodies:])),
     }
 
 

@@ -81,6 +81,10 @@ class JobParams(BaseModel):
     wall_thickness: float | None = Field(
         None, gt=0.0, description="Mold wall beyond the cast, input units (default 10% of the bbox diagonal)."
     )
+    repair_rounds: int = Field(
+        0, ge=0, le=10, description="Experimental: after deformation, flipped islands beyond the deviation tolerance "
+        "or in segments still no height field are taken out of their face sets and the labeling re-optimised, "
+        "at most this many times (default 0: off; so far it trades deviation for many more pieces).")
     max_deviation: float | None = Field(
         None, gt=0.0, allow_inf_nan=False,
         description="Largest distance admitted between the input and the cast, both ways, input units "

@@ -21,6 +21,7 @@ from pipeline.inputs import Inputs, resolve_inputs
 from pipeline.meshio import CleanMesh, write_json, write_ply
 from pipeline.options import StageOptions, stage_options
 from pipeline.params import JobParams
+from pipeline.repair import find_offenders, islands, take_out, valid_start
 from pipeline.stages import (
     DeformationStage,
     FaceSetStage,
@@ -133,18 +134,10 @@ def run_pipeline(
         rep["timings_s"] = timings
         return result
 
-    segs = run_segmentation(
-        mesh,
-        fs,
-        opts,
-        inputs,
-        seed=params.seed,
-        seam_cost=params.seam_cost,
-        ao_rays=params.ao_rays,
-        hidden_power=params.hidden_power,
-        progress=progress,
-    )
+    segs = _segment(mesh, fs, opts, inputs, params, progress, None)
     timings.update(segs.timings_s)
+    if fab.deform and until in ("deform", "mold"):
+        segs, result.deformation = _segment_and_deform(result, segs, params, opts, inputs, progress, timings)
     result.segmentation = segs
     labels = report.segmentation_labels(mesh, segs)
     export.write_segmentation(out_dir, mesh, segs, labels)
@@ -162,6 +155,43 @@ def run_pipeline(
     result.report = {"verdict": report.verdict_json(result.verdict, until), **rep}
     write_json(os.path.join(out_dir, "report.json"), result.report)
     return result
+
+
+def _segment(mesh: CleanMesh, fs, opts: StageOptions, inputs: Inputs, params: JobParams, progress: Progress,
+             labels0) -> SegmentationStage:
+    return run_segmentation(mesh, fs, opts, inputs, seed=params.seed, seam_cost=params.seam_cost,
+                            ao_rays=params.ao_rays, hidden_power=params.hidden_power, progress=progress,
+                            labels0=labels0)
+
+
+def _segment_and_deform(
+    result: PipelineResult, segs: SegmentationStage, params: JobParams, opts: StageOptions, inputs: Inputs,
+    progress: Progress, timings: dict,
+) -> tuple[SegmentationStage, DeformationStage]:
+    """Deform; while faces end up beyond the deviation tolerance or segments fail
+    C1/C2, take those islands out of their face sets and re-optimise from the
+    current labeling (:mod:`pipeline.repair`), at most ``params.repair_rounds`` times."""
+    mesh = result.mesh
+    fs = result.facesets.facesets
+    history: list[dict] = []
+    while True:
+        dfm = run_deformation(mesh, segs.segmentation, opts, inputs, progress)
+        timings["deform"] = timings.get("deform", 0.0) + dfm.timings_s["deform"]
+        off = find_offenders(mesh, segs.segmentation, dfm, inputs.max_deviation)
+        row = {"round": len(history), "pieces": segs.segmentation.n_segments, "far_faces": off.far_faces,
+               "failing_segments": off.failing_segments, "max_distance": off.max_distance, "dropped": 0}
+        history.append(row)
+        if not off.faces.any() or len(history) > params.repair_rounds:
+            break
+        fs, row["dropped"] = take_out(fs, islands(fs, mesh.F, segs.segmentation.labels, off.faces))
+        if row["dropped"] == 0:
+            break
+        progress("segment", 0.0, f"repair round {len(history)}: {row['dropped']} memberships taken out")
+        segs = _segment(mesh, fs, opts, inputs, params, progress, valid_start(fs, segs.segmentation.labels))
+        timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
+    result.report["repair"] = {"rounds": len(history) - 1, "history": history,
+                               "tolerance": inputs.max_deviation}
+    return segs, dfm
 
 
 def _later_stages(
@@ -186,9 +216,8 @@ def _later_stages(
         timings["print"] = pp.timings_s["print"]
         result.print_parts = pp
         return
-    dfm = run_deformation(mesh, seg, opts, inputs, progress)
-    timings.update(dfm.timings_s)
-    result.deformation = dfm
+    dfm = result.deformation
+    assert dfm is not None
     export.write_deformation(out_dir, dfm, report.deformed_labels(segs, dfm))
     rep["deformation"] = report.deformation_report(dfm)
     if until == "deform":

@@ -164,11 +164,12 @@ def run_facesets(mesh: CleanMesh, opts: StageOptions, inputs: Inputs, seed: int,
 
 def run_segmentation(mesh: CleanMesh, fs: FaceSets, opts: StageOptions, inputs: Inputs, *, seed: int,
                      seam_cost: str, ao_rays: int, hidden_power: float,
-                     progress: Progress = no_progress) -> SegmentationStage:
+                     progress: Progress = no_progress, labels0: np.ndarray | None = None) -> SegmentationStage:
     """Alpha-expansion labeling (Sec. 5.2) split into segments.
 
     ``seam_cost="hidden"`` weighs every seam edge by its faces' ambient
     accessibility to the power ``hidden_power`` (``ao_rays`` rays per face).
+    ``labels0`` (a labeling over the same face sets) warm-starts the optimizer.
     """
     V, F = mesh.V_unit, mesh.F
     timings: dict[str, float] = {}
@@ -181,7 +182,8 @@ def run_segmentation(mesh: CleanMesh, fs: FaceSets, opts: StageOptions, inputs: 
         edge_weight = (0.5 * (acc[g.dual_i] + acc[g.dual_j])) ** hidden_power
         timings["ambient_occlusion"] = time.perf_counter() - t
     seg = segment_mesh(V, F, fs, opts.energy, opts.expansion, progress=progress, no_seam=inputs.no_seam,
-                       previous=inputs.previous, edge_weight=edge_weight)
+                       previous=inputs.previous if labels0 is None else None, labels0=labels0,
+                       edge_weight=edge_weight)
     timings["segment"] = time.perf_counter() - t
     return SegmentationStage(seg, g, acc, timings)
 

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from segment.facesets import FaceSets
+from segment.facesets import FaceSets, drop_memberships
 from segment.geometry import FaceGraph, connected_components
 
 
@@ -91,25 +91,7 @@ def restrict_facesets(fs: FaceSets, no_deform: np.ndarray) -> FaceSets:
     no_deform : (m,) bool
     """
     drop = no_deform[fs.members] & fs.marked
-    if not drop.any():
-        return fs
-    keep = ~drop
-    lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
-    counts = np.bincount(lab[keep], minlength=fs.n_labels)
-    indptr = np.zeros(len(fs.members_indptr), dtype=np.int64)
-    np.cumsum(counts, out=indptr[1:])
-    return FaceSets(
-        label_directions=fs.label_directions,
-        direction_index=fs.direction_index,
-        sampled=fs.sampled,
-        members_indptr=indptr,
-        members=fs.members[keep],
-        marked=fs.marked[keep],
-        flipped=fs.flipped[keep],
-        area=fs.area,
-        timings_s=fs.timings_s,
-        frames=fs.frames,
-    )
+    return drop_memberships(fs, drop) if drop.any() else fs
 
 
 def check_feasible(

@@ -149,6 +149,33 @@ class FaceSets:
         return self.members[self.members_indptr[j] : self.members_indptr[j + 1]]
 
 
+def drop_memberships(fs: FaceSets, drop: np.ndarray) -> FaceSets:
+    """The face sets without the memberships where ``drop`` is True.
+
+    Parameters
+    ----------
+    fs : FaceSets
+    drop : (nnz,) bool
+        Aligned with ``fs.members``.
+    """
+    keep = ~drop
+    lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
+    indptr = np.zeros(fs.n_labels + 1, dtype=np.int64)
+    np.cumsum(np.bincount(lab[keep], minlength=fs.n_labels), out=indptr[1:])
+    return FaceSets(
+        label_directions=fs.label_directions,
+        direction_index=fs.direction_index,
+        sampled=fs.sampled,
+        members_indptr=indptr,
+        members=fs.members[keep],
+        marked=fs.marked[keep],
+        flipped=fs.flipped[keep],
+        area=fs.area,
+        timings_s=fs.timings_s,
+        frames=fs.frames,
+    )
+
+
 @dataclass(frozen=True)
 class DirectionSets:
     """The kept face sets of one direction, largest area first.

@@ -109,3 +109,19 @@ def test_shell_violation_is_found_on_a_flat_seam():
     apart = np.array([[-1, 1, 0], [1, 1, 0]]) / np.sqrt(2)
     assert check_shell(V, F, seg, apart)[1]["violating_edges"] == 0
     assert check_shell(V, F, seg, apart[::-1])[1]["violating_edges"] == 1
+
+
+def test_two_bodies_leave_two_cavities_and_pass():
+    """Two separate spheres, each in two halves: the pieces' union encloses two
+    voids, which together equal the cast (a single-cavity check would fail)."""
+    V1, F1 = _sphere(2)
+    V = np.concatenate([V1, V1 + [10.0, 0, 0]])
+    F = np.concatenate([F1, F1 + len(V1)])
+    n = trimesh.Trimesh(V, F, process=False).face_normals
+    seg = (n[:, 2] < 0).astype(np.int64) + 2 * (np.arange(len(F)) >= len(F1))
+    D = np.array([[0.0, 0, 1], [0, 0, -1], [0, 0, 1], [0, 0, -1]])
+    asm = build_assembly(V, F, seg, D, AssemblyOptions("mold", wall=0.3), cast_closed=True)
+    v = certify(V, F, V, F, seg, D, asm.solids, "mold", 0.1, cast_closed=True)
+    assert v.manufacturable, [r.detail for r in v.reasons]
+    assert v.measured["pieces"]["cavity"]["relative_difference"] < 1e-4
+    assert asm.cavity is not None and asm.cavity["relative_difference"] < 1e-4

@@ -1,0 +1,151 @@
+"""Quality benchmark: is the result a mold a caster could use?
+
+Runs the whole pipeline with default parameters on every mesh in
+``../shared/meshes`` (or ``--meshes DIR``) and on generated shapes that stress
+the same cases (a handle, thin limbs, several bodies), and reads the verdict
+of each result (``report.json["verdict"]``, computed from the outputs by
+``mold.certify``). Prints JSON: pieces, manufacturable, max deviation, height
+fields, removable pieces, overlaps, cavity, failed checks and time per stage.
+Writes one PNG per mesh into ``--out`` (default ``bench/out/quality``): the
+input beside the cast, coloured by segment, from two views. Look at them.
+
+Usage: python bench/bench_quality.py [--only spot,cow] [--meshes DIR] [--out DIR] [--no-pictures]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import trimesh
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, ".."))
+
+from pipeline.artifacts import segment_colors  # noqa: E402
+from pipeline.meshio import clean_mesh, load_mesh  # noqa: E402
+from pipeline.params import JobParams  # noqa: E402
+from pipeline.run import run_pipeline  # noqa: E402
+
+
+def generated() -> dict[str, trimesh.Trimesh]:
+    """Shapes with a known difficulty, in millimetres."""
+    torus = trimesh.creation.torus(major_radius=30.0, minor_radius=10.0, major_sections=64, minor_sections=24)
+    body = trimesh.creation.icosphere(3, radius=20.0)
+    limbs = [body]
+    for axis in np.eye(3):
+        for sign in (-1, 1):
+            c = trimesh.creation.cylinder(radius=3.0, height=40.0, sections=24)
+            c.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], axis))
+            c.apply_translation(sign * axis * 35.0)
+            limbs.append(c)
+    bodies = [trimesh.creation.icosphere(3, radius=10.0).apply_translation([x, 0, 0]) for x in (0.0, 30.0)]
+    bodies.append(trimesh.creation.box(extents=[15.0, 15.0, 15.0]).apply_translation([0, 30, 0]))
+    return {
+        "handle (torus)": torus,
+        "thin limbs (sphere with six rods)": trimesh.util.concatenate(limbs),
+        "several bodies": trimesh.util.concatenate(bodies),
+    }
+
+
+def summary(rep: dict, seconds: float) -> dict:
+    v = rep["verdict"]
+    m = v.get("measured", {})
+    hf = m.get("height_fields", {}).get("segments", [])
+    pieces = m.get("pieces", {})
+    removal = pieces.get("removal", {})
+    checks: dict[str, int] = {}
+    for r in v["reasons"]:
+        checks[r["check"]] = checks.get(r["check"], 0) + 1
+    cav = pieces.get("cavity")
+    return {
+        "faces": rep["input"]["triangles"],
+        "pieces": rep["pieces"],
+        "manufacturable": v["manufacturable"],
+        "failed_checks": checks,
+        "max_deviation_fraction": m.get("deviation", {}).get("max_deviation_fraction"),
+        "height_fields": sum(1 for s in hf if s["back_facing"] == 0 and s["overlapping"] == 0),
+        "segments": len(hf),
+        "shell_violations": m.get("shell", {}).get("violating_edges"),
+        "removable": len(removal.get("order", [])) if removal else None,
+        "overlaps": len(pieces.get("overlaps", [])),
+        "cavity_relative_difference": None if cav is None else cav["relative_difference"],
+        "seconds": seconds,
+        "timings_s": rep["timings_s"],
+    }
+
+
+def picture(path: str, name: str, mesh, res) -> None:
+    """Input beside cast, coloured by segment, from the front and from above."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    seg = res.segmentation.segmentation
+    colors = segment_colors(seg.n_segments) / 255.0
+    surfaces = [("input", mesh.V, mesh.F, seg.segment_of_face)]
+    if res.deformation is not None:
+        d = res.deformation
+        surfaces.append(("cast", d.V, d.F, d.deformation.segment_of_face))
+    lo, hi = mesh.V.min(0), mesh.V.max(0)
+    c, r = (lo + hi) / 2, (hi - lo).max() / 2
+    fig = plt.figure(figsize=(10, 10))
+    for row, (elev, azim) in enumerate(((10, -60), (80, -90))):
+        for col, (label, V, F, s) in enumerate(surfaces):
+            ax = fig.add_subplot(2, 2, 2 * row + col + 1, projection="3d")
+            N = trimesh.Trimesh(V, F, process=False).face_normals
+            shade = 0.55 + 0.45 * np.clip(N @ np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8]), 0, 1)
+            ax.add_collection3d(Poly3DCollection(V[F], facecolors=colors[s] * shade[:, None], linewidths=0))
+            ax.set_xlim(c[0] - r, c[0] + r)
+            ax.set_ylim(c[1] - r, c[1] + r)
+            ax.set_zlim(c[2] - r, c[2] + r)
+            ax.view_init(elev=elev, azim=azim)
+            ax.set_axis_off()
+            ax.set_title(f"{label} ({len(F)} faces)")
+    v = res.report["verdict"]
+    fig.suptitle(f"{name}: {res.report['pieces']} pieces, "
+                 f"{'MANUFACTURABLE' if v['manufacturable'] else 'NOT MANUFACTURABLE'}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--meshes", default=os.path.join(HERE, "..", "..", "shared", "meshes"))
+    ap.add_argument("--out", default=os.path.join(HERE, "out", "quality"))
+    ap.add_argument("--only", help="comma-separated names (file stems or generated names)")
+    ap.add_argument("--no-pictures", action="store_true")
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    jobs = []
+    if os.path.isdir(a.meshes):
+        for f in sorted(os.listdir(a.meshes)):
+            if f.endswith((".obj", ".ply", ".stl", ".off")):
+                jobs.append((os.path.splitext(f)[0], lambda f=f: load_mesh(os.path.join(a.meshes, f))))
+    for name, tm in generated().items():
+        jobs.append((name, lambda tm=tm: clean_mesh(np.asarray(tm.vertices), np.asarray(tm.faces, dtype=np.int64))))
+    only = set(a.only.split(",")) if a.only else None
+    rows = {}
+    for name, load in jobs:
+        if only and name not in only and name.split(" ")[0] not in only:
+            continue
+        mesh = load()
+        out = os.path.join(a.out, name.split(" ")[0])
+        t = time.perf_counter()
+        res = run_pipeline(mesh, JobParams(), out)
+        rows[name] = summary(res.report, time.perf_counter() - t)
+        if not a.no_pictures:
+            picture(os.path.join(a.out, f"{name.split(' ')[0]}.png"), name, mesh, res)
+        print(json.dumps({name: rows[name]}), file=sys.stderr)
+    print(json.dumps({"bench": "quality", "params": "defaults", "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

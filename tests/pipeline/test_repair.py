@@ -1,0 +1,57 @@
+"""Taking failed islands out of the face sets (pipeline.repair)."""
+
+import numpy as np
+
+from helpers.facesets import make_facesets
+from helpers.meshes import height_grid
+from pipeline.repair import islands, take_out, valid_start
+
+
+def _sets():
+    """Four faces, three labels. Face 1 is flipped in label 0 and 1; face 3 only in label 2."""
+    fs = make_facesets([[0, 0, 1], [1, 0, 0], [0, 1, 0]], [[0, 1, 2], [1, 2, 3], [3]], n_faces=4)
+    flipped = np.zeros(len(fs.members), dtype=bool)
+    lab = np.repeat(np.arange(3), np.diff(fs.members_indptr))
+    flipped[(fs.members == 1) & (lab < 2)] = True
+    flipped[(fs.members == 3) & (lab == 2)] = True
+    return type(fs)(**{**fs.__dict__, "flipped": flipped, "marked": flipped.copy()})
+
+
+def _members(fs, j):
+    return fs.members[fs.members_indptr[j]:fs.members_indptr[j + 1]].tolist()
+
+
+def test_take_out_drops_only_flipped_memberships_and_keeps_every_face_covered():
+    fs = _sets()
+    out, n = take_out(fs, np.array([False, True, False, True]))
+    # face 1 leaves labels 0 and 1 but then has no set left: it keeps them; face 3 keeps label 1
+    assert n == 1
+    assert _members(out, 0) == [0, 1, 2] and _members(out, 1) == [1, 2, 3] and _members(out, 2) == []
+    same, n0 = take_out(fs, np.zeros(4, dtype=bool))
+    assert n0 == 0 and same is fs
+
+
+def test_valid_start_moves_only_faces_their_label_no_longer_holds():
+    fs = _sets()
+    out, _ = take_out(fs, np.array([False, False, False, True]))
+    labels = np.array([0, 0, 1, 2])  # face 3's label 2 no longer holds it
+    start = valid_start(out, labels)
+    assert start[:3].tolist() == [0, 0, 1] and start[3] == 1  # the label in use that holds it, unflipped
+    assert valid_start(fs, labels) is labels
+
+
+def test_islands_grow_through_flipped_faces_of_the_same_label():
+    V, F = height_grid(6)
+    m = len(F)
+    members = [list(range(m))]
+    flipped_faces = {0, 25, 24}  # cell 0's two triangles (they share an edge) and a far corner
+    fs = make_facesets([[0, 0, 1]], members, n_faces=m)
+    flipped = np.isin(fs.members, list(flipped_faces))
+    fs = type(fs)(**{**fs.__dict__, "flipped": flipped, "marked": flipped.copy()})
+    labels = np.zeros(m, dtype=np.int64)
+    seed = np.zeros(m, dtype=bool)
+    seed[0] = True
+    got = np.flatnonzero(islands(fs, F, labels, seed)).tolist()
+    assert got == [0, 25]
+    labels[25] = 1  # the same faces in another label are no island of label 0
+    assert np.flatnonzero(islands(fs, F, labels, seed)).tolist() == [0]
