@@ -1,9 +1,9 @@
 """Taking failed islands out of the face sets (pipeline.repair)."""
 
 import numpy as np
-
 from helpers.facesets import make_facesets
 from helpers.meshes import height_grid
+
 from pipeline.repair import islands, take_out, valid_start
 
 
