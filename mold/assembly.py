@@ -11,7 +11,7 @@ base; they are glued, never pulled apart, so removal does not apply.
 Every result is checked from its solids: watertightness and volume per
 piece, pairwise overlap volumes and overlap with the cast by manifold3d
 booleans, the enclosed cavity against the cast (mold, closed cast) and the
-removal order (:func:`mold.pieces.removal_analysis`).
+removal order (:func:`mold.removal.removal_table`, exact).
 """
 
 from __future__ import annotations
@@ -27,12 +27,12 @@ from mold.pieces import (
     Solid,
     cavity_check,
     contact_walls,
-    removal_analysis,
     signed_volume,
     solid_checks,
     sweep_solid,
     to_manifold,
 )
+from mold.removal import removal_table
 from segment.geometry import connected_components, face_graph
 
 PieceKind = Literal["mold", "mill"]
@@ -78,7 +78,8 @@ class Assembly:
         ``{"pieces": [i, j], "volume": v}`` for every pair overlapping by
         more than ``overlap_tolerance``.
     removal : list of dict
-        Per piece (see :func:`mold.pieces.removal_analysis`); every value
+        Per piece: removable, order, blocked_by_cast, blocked_by (exact
+        test, :func:`mold.removal.removal_table`); every value
         None in mill mode.
     walls : ContactWalls or None
         The contact walls used (mold).
@@ -112,7 +113,17 @@ class Assembly:
     overlap_tolerance: float
 
 
-def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | None, diag: float, cast: Solid) -> dict:
+def _removal(solids, D, cast: Solid, diag: float, overlapping: list, cast_closed: bool) -> list[dict]:
+    """Per piece: ``removable``, ``order``, ``blocked_by_cast``, ``blocked_by``
+    from the exact test (:func:`mold.removal.removal_table`)."""
+    t = removal_table(solids, D, cast.V, cast.F, cast_closed, diag, overlapping)
+    return [{"piece": i, "removable": i in t.order, "order": t.order.index(i) if i in t.order else None,
+             "blocked_by_cast": bool(t.by_cast[i]), "blocked_by": np.flatnonzero(t.blocked[i]).tolist()}
+            for i in range(len(solids))]
+
+
+def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | None, diag: float, cast: Solid,
+            cast_closed: bool) -> dict:
     """Solids, overlaps and removal for one contact width (None: milled parts)."""
     S = len(D)
     walls = None if width is None else contact_walls(V, F, segment_of_face, D, width)
@@ -128,8 +139,7 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
             if v > OVERLAP_TOLERANCE * diag**3:
                 overlaps.append({"pieces": [i, j], "volume": float(v)})
     if options.kind == "mold":
-        rem = removal_analysis(solids, D, cast, eps=1e-4 * diag,
-                               known_blockers=None if walls is None else walls.blocking_pairs)
+        rem = _removal(solids, D, cast, diag, [o["pieces"] for o in overlaps], cast_closed)
     else:
         rem = [{"piece": i, "removable": None, "order": None, "blocked_by_cast": None, "blocked_by": []}
                for i in range(S)]
@@ -178,7 +188,7 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         best: dict | None = None
         best_rank: tuple[int, int] = (0, 0)
         for k, w in enumerate(widths):
-            b = _pieces(V, F, segment_of_face, directions, options, w, diag, cast)
+            b = _pieces(V, F, segment_of_face, directions, options, w, diag, cast, cast_closed)
             n_rem = sum(r["removable"] for r in b["rem"])
             tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
             rank = (len(b["overlaps"]), -n_rem)  # ties keep the wider walls
@@ -189,7 +199,7 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
             if not b["overlaps"] and n_rem == S:
                 break
     else:
-        best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast)
+        best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast, cast_closed)
     assert best is not None
     man = best["man"]
     cast_m = to_manifold(cast) if cast_closed else None

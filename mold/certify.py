@@ -33,7 +33,7 @@ import numpy as np
 
 from deform.deviation import distances_to_surface, surface_samples
 from mold.pieces import CAVITY_TOLERANCE, Solid, cavity_check, signed_volume, solid_checks, to_manifold
-from mold.removal import blocked_by
+from mold.removal import removal_table
 from segment.geometry import connected_components, face_graph, face_normals_areas
 from segment.occlusion import overlapped_faces
 
@@ -252,35 +252,6 @@ def _dual(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return g.dual_i, g.dual_j
 
 
-def removal_order(blocked: np.ndarray, by_cast: np.ndarray) -> list[int]:
-    """Pieces in an order in which each leaves along its direction.
-
-    Parameters
-    ----------
-    blocked : (k, k) bool
-        ``blocked[a, b]``: piece b is in the way of piece a.
-    by_cast : (k,) bool
-        The cast is in the way of the piece (it never leaves).
-
-    Returns
-    -------
-    list of int
-        The pieces removed, in order; those missing cannot be removed.
-    """
-    k = len(by_cast)
-    removed: list[int] = []
-    left = set(range(k))
-    progress = True
-    while progress:
-        progress = False
-        for a in sorted(left):
-            if not by_cast[a] and not any(blocked[a, b] for b in left if b != a):
-                removed.append(a)
-                left.discard(a)
-                progress = True
-    return removed
-
-
 def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_closed: bool,
                  kind: Literal["mold", "mill"], diag: float,
                  tol: CheckTolerances = CHECK_TOL) -> tuple[list[Reason], dict]:
@@ -337,42 +308,23 @@ def _removal(solids, directions, cast: Solid, cast_closed: bool, diag: float, to
     Pieces that already overlap each other count as blocking each other: they
     cannot be separated as the mold intends.
     """
+    t = removal_table(solids, directions, cast.V, cast.F, cast_closed, diag, overlapping,
+                      dot_tol=tol.removal_dot, area_rel=tol.removal_area, h_rel=tol.removal_height)
     k = len(solids)
-    blocked = np.zeros((k, k), dtype=bool)
-    for a, b in overlapping:
-        blocked[a, b] = blocked[b, a] = True
-    by_cast = np.zeros(k, dtype=bool)
-    where: dict[int, list] = {}
-    kw = {"dot_tol": tol.removal_dot, "area_rel": tol.removal_area, "h_rel": tol.removal_height}
-    for a in range(k):
-        for b in range(k):
-            if a != b and not blocked[a, b]:
-                r = blocked_by(solids[a].V, solids[a].F, solids[b].V, solids[b].F, directions[a], diag, **kw)
-                blocked[a, b] = r.blocked
-                if r.blocked:
-                    where.setdefault(a, []).append({"by": f"piece {b}", "point": r.point.tolist()})
-        if cast_closed:
-            r = blocked_by(solids[a].V, solids[a].F, cast.V, cast.F, directions[a], diag, **kw)
-        else:  # an open cast blocks with either side of its faces
-            r = blocked_by(solids[a].V, solids[a].F, cast.V, np.concatenate([cast.F, cast.F[:, ::-1]]),
-                           directions[a], diag, **kw)
-        by_cast[a] = r.blocked
-        if r.blocked:
-            where.setdefault(a, []).append({"by": "cast", "point": r.point.tolist()})
-    order = removal_order(blocked, by_cast)
     measured["removal"] = {
-        "order": order,
-        "blocked_by": {str(a): np.flatnonzero(blocked[a]).tolist() for a in range(k)},
-        "blocked_by_cast": by_cast.tolist(),
+        "order": t.order,
+        "blocked_by": {str(a): np.flatnonzero(t.blocked[a]).tolist() for a in range(k)},
+        "blocked_by_cast": t.by_cast.tolist(),
         "test": "exact",
     }
     out = []
     for a in range(k):
-        if a not in order:
-            what = ("the cast" if by_cast[a] else "") + (" and " if by_cast[a] and blocked[a].any() else "")
-            what += ", ".join(f"piece {b}" for b in np.flatnonzero(blocked[a]))
-            out.append(Reason("removal", f"piece {a} cannot be pulled out along its direction: {what} in the way",
-                              {"piece": a, "contacts": where.get(a, [])[:MAX_WHERE]}))
+        if a not in t.order:
+            what = ["the cast"] if t.by_cast[a] else []
+            what += [f"piece {b}" for b in np.flatnonzero(t.blocked[a])]
+            out.append(Reason("removal", f"piece {a} cannot be pulled out along its direction: "
+                              f"{', '.join(what) or 'pieces that cannot leave first'} in the way",
+                              {"piece": a, "contacts": t.contacts.get(a, [])[:MAX_WHERE]}))
     return out
 
 

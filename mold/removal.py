@@ -217,3 +217,83 @@ def blocked_by(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, d
     # the point of A's face over (x, y), back in world coordinates
     h = _height(TA[i], HA[i], x, y)
     return Blocking(True, np.array([x, y, h]) @ R)
+
+
+@dataclass
+class RemovalTable:
+    """Who is in whose way, and an order in which the pieces come out.
+
+    Attributes
+    ----------
+    blocked : (k, k) bool
+        ``blocked[a, b]``: piece b is in the way of piece a pulled along its direction.
+    by_cast : (k,) bool
+        The cast is in the way of the piece.
+    order : list of int
+        Pieces removed in turn, each along its direction while the cast and
+        the pieces still in place stay; those missing cannot be removed.
+    contacts : dict of int to list of dict
+        Per blocked piece: ``{"by": "piece b" or "cast", "point": [x, y, z]}``.
+    """
+
+    blocked: np.ndarray
+    by_cast: np.ndarray
+    order: list[int]
+    contacts: dict[int, list]
+
+
+def removal_order(blocked: np.ndarray, by_cast: np.ndarray) -> list[int]:
+    """Pieces in an order in which each leaves along its direction (see :class:`RemovalTable`)."""
+    k = len(by_cast)
+    removed: list[int] = []
+    left = set(range(k))
+    progress = True
+    while progress:
+        progress = False
+        for a in sorted(left):
+            if not by_cast[a] and not any(blocked[a, b] for b in left if b != a):
+                removed.append(a)
+                left.discard(a)
+                progress = True
+    return removed
+
+
+def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast_F: np.ndarray, cast_closed: bool,
+                  scale: float, overlapping: list[list[int]] | None = None, **tol) -> RemovalTable:
+    """Exact blocking between every ordered pair of pieces and with the cast, and a removal order.
+
+    Parameters
+    ----------
+    solids : list of mold.pieces.Solid
+        Closed, outward pieces.
+    directions : (k, 3) float64
+        Pull direction of each piece.
+    cast_V, cast_F : arrays
+        The cast surface; an open one blocks with either side of its faces.
+    cast_closed : bool
+    scale : float
+        The scene's length scale (bbox diagonal), for the tolerances.
+    overlapping : list of [a, b], optional
+        Pairs that already overlap: they count as blocking each other.
+    **tol
+        ``dot_tol``, ``area_rel``, ``h_rel`` of :func:`blocked_by`.
+    """
+    k = len(solids)
+    blocked = np.zeros((k, k), dtype=bool)
+    for a, b in overlapping or []:
+        blocked[a, b] = blocked[b, a] = True
+    by_cast = np.zeros(k, dtype=bool)
+    contacts: dict[int, list] = {}
+    cF = cast_F if cast_closed else np.concatenate([cast_F, cast_F[:, ::-1]])
+    for a in range(k):
+        for b in range(k):
+            if a != b and not blocked[a, b]:
+                r = blocked_by(solids[a].V, solids[a].F, solids[b].V, solids[b].F, directions[a], scale, **tol)
+                blocked[a, b] = r.blocked
+                if r.blocked:
+                    contacts.setdefault(a, []).append({"by": f"piece {b}", "point": r.point.tolist()})
+        r = blocked_by(solids[a].V, solids[a].F, cast_V, cF, directions[a], scale, **tol)
+        by_cast[a] = r.blocked
+        if r.blocked:
+            contacts.setdefault(a, []).append({"by": "cast", "point": r.point.tolist()})
+    return RemovalTable(blocked, by_cast, removal_order(blocked, by_cast), contacts)

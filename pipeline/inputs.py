@@ -137,8 +137,9 @@ def resolve_inputs(mesh: CleanMesh, params: JobParams, fab: Fabrication, previou
     Raises
     ------
     ValueError
-        A bad region, build box or previous labeling.
+        A bad region, length, build box or previous labeling.
     """
+    params.check_lengths(float(np.linalg.norm(mesh.V.max(0) - mesh.V.min(0))))
     no_seam, seam_regions = region_masks(mesh, params.no_seam, "no_seam")
     no_deform, deform_regions = region_masks(mesh, params.no_deform, "no_deform")
     previous = load_previous(previous_dir, len(mesh.F)) if previous_dir else None
@@ -153,15 +154,7 @@ DEFAULT_DEVIATION = 0.01
 def deviation_tolerance(mesh: CleanMesh, params: JobParams) -> float:
     """The job's deviation tolerance in input units.
 
-    Raises
-    ------
-    ValueError
-        A tolerance larger than the mesh's bbox diagonal (it would admit anything).
+    (:meth:`JobParams.check_lengths` refused one larger than the diagonal.)
     """
     diag = float(np.linalg.norm(mesh.V.max(0) - mesh.V.min(0)))
-    if params.max_deviation is None:
-        return DEFAULT_DEVIATION * diag
-    if params.max_deviation > diag:
-        raise ValueError(f"max_deviation {params.max_deviation:g} ({params.unit}) is larger than the mesh's bounding "
-                         f"box diagonal {diag:g}: give at most the diagonal (default 1% of it)")
-    return float(params.max_deviation)
+    return DEFAULT_DEVIATION * diag if params.max_deviation is None else float(params.max_deviation)

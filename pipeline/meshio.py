@@ -379,6 +379,20 @@ def write_ply(path: str, V: np.ndarray, F: np.ndarray, face_colors: np.ndarray |
 
 
 def write_json(path: str, obj: dict) -> None:
+    """Write strict JSON: a non-finite float (which JSON cannot hold) becomes null."""
     with open(path, "w") as fh:
-        json.dump(obj, fh, indent=1)
+        json.dump(finite_json(obj), fh, indent=1, allow_nan=False)
         fh.write("\n")
+
+
+def finite_json(obj):
+    """``obj`` with every NaN or infinite float replaced by None (recursively)."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [finite_json(v) for v in obj]
+    if isinstance(obj, np.floating):
+        return float(obj) if np.isfinite(obj) else None
+    return obj

@@ -13,6 +13,8 @@ from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
 Mode = Literal["mold", "mill", "print"]
 Unit = Literal["mm", "cm", "m", "in"]
+#: Lengths a job may give, at most this many bbox diagonals of its mesh.
+MAX_LENGTH_DIAGONALS = 100.0
 #: Metres per input unit.
 UNIT_TO_M: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254}
 
@@ -20,7 +22,7 @@ UNIT_TO_M: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254}
 class Stroke(BaseModel):
     """A brush stroke selecting faces (Sec. 5.3)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
     points: list[tuple[float, float, float]] = Field(
         min_length=1, max_length=100_000, description="Stroke samples (x, y, z), input units."
     )
@@ -33,7 +35,7 @@ class Stroke(BaseModel):
 class Region(BaseModel):
     """Faces of a constraint region: explicit indices of mesh.ply and/or brush strokes."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
     name: str | None = Field(None, max_length=200, description="Named in error messages.")
     faces: list[Annotated[int, Field(ge=0)]] = Field(
         default_factory=list, max_length=20_000_000, description="Face indices into mesh.ply (the cleaned mesh)."
@@ -44,7 +46,7 @@ class Region(BaseModel):
 class JobParams(BaseModel):
     """Parameters of a heightcut run."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
     mode: Mode = Field(
         "mold",
@@ -121,3 +123,23 @@ class JobParams(BaseModel):
         max_length=1000,
         description="Regions kept exactly as they are: only labels they satisfy without deformation, vertices fixed.",
     )
+
+    def check_lengths(self, diag: float) -> None:
+        """Every length parameter within a sane range of the mesh (bbox diagonal ``diag``, input units).
+
+        Raises
+        ------
+        ValueError
+            Naming the parameter, its value and the largest one accepted.
+        """
+        top = MAX_LENGTH_DIAGONALS * diag
+        lengths = {"wall_thickness": self.wall_thickness, "contact_width": self.contact_width}
+        if self.build_volume is not None:
+            lengths.update({f"build_volume[{i}]": v for i, v in enumerate(self.build_volume)})
+        for name, v in lengths.items():
+            if v is not None and v > top:
+                raise ValueError(f"{name} = {v:g} ({self.unit}) is more than {MAX_LENGTH_DIAGONALS:g} times the "
+                                 f"mesh's bounding box diagonal ({diag:g}): give at most {top:g}")
+        if self.max_deviation is not None and self.max_deviation > diag:
+            raise ValueError(f"max_deviation = {self.max_deviation:g} ({self.unit}) is larger than the mesh's "
+                             f"bounding box diagonal {diag:g}: give at most the diagonal (default 1% of it)")

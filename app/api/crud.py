@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 from concurrent.futures.process import BrokenProcessPool
 
@@ -119,6 +120,17 @@ def _check_regions(params: JobParams, triangles: int) -> None:
                 )
 
 
+def _check_lengths(params: JobParams, bbox: dict) -> None:
+    """422 when a length parameter is out of range for the mesh (before anything is stored)."""
+    diag = math.dist(bbox["min"], bbox["max"])
+    try:
+        params.check_lengths(diag)
+    except ValueError as exc:
+        name = str(exc).split(" ", 1)[0].split("[")[0]
+        errs = [{"loc": ["params", name], "msg": str(exc), "type": "value_error"}]
+        raise ApiError(422, "validation", "Invalid request", f"params.{exc}", errors=errs) from None
+
+
 def create_job(
     rt: Runtime, who: str, mesh_id: str, params: JobParams, callback_url: str | None, from_job: str | None = None
 ) -> dict:
@@ -127,7 +139,9 @@ def create_job(
     mesh = store.get_mesh(who, mesh_id)
     if mesh is None:
         raise ApiError(404, "not-found", "Not found", f"no mesh {mesh_id}")
-    _check_regions(params, json.loads(mesh["summary"])["triangles"])
+    summary = json.loads(mesh["summary"])
+    _check_regions(params, summary["triangles"])
+    _check_lengths(params, summary["bounding_box"])
     if from_job is not None:
         prev = store.get_job(who, from_job)
         if prev is None:

@@ -143,6 +143,25 @@ def test_job_params_validated(svc):
     _is_problem(c.post("/v1/jobs", json={"mesh_id": "mesh_missing"}), 404)
 
 
+def test_non_finite_and_out_of_scale_params_are_refused_before_storing(svc):
+    """JSON's Infinity/NaN literals and lengths far beyond the mesh get a 422
+    problem naming the field; no job is created."""
+    c, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]  # a unit cube: diagonal 1.73
+    for params, field in (
+        (b'{"wall_thickness": Infinity}', "wall_thickness"),
+        (b'{"build_volume": [NaN, 1, 1]}', "build_volume"),
+        (b'{"no_seam": [{"strokes": [{"points": [[NaN, 0, 0]], "radius": 1}]}]}', "no_seam"),
+        (b'{"wall_thickness": 1e308}', "wall_thickness"),
+        (b'{"max_deviation": 5.0}', "max_deviation"),
+    ):
+        body = b'{"mesh_id": "' + mid.encode() + b'", "params": ' + params + b"}"
+        r = c.post("/v1/jobs", content=body, headers={"Content-Type": "application/json"})
+        problem = _is_problem(r, 422)
+        assert field in problem["detail"], problem
+    assert c.get("/v1/jobs").json()["items"] == []
+
+
 def test_job_lifecycle_without_workers(svc):
     c, rt, *_ = svc
     mid = _upload(c, _cube_stl()).json()["id"]
