@@ -70,6 +70,7 @@ def deform_segments(
     options: ArapOptions = ArapOptions(),
     fixed_faces: np.ndarray | None = None,
     progress: Callable[[str, float, str], None] | None = None,
+    max_fill_distance: float | None = None,
 ) -> Deformation:
     """Constrained ARAP + remeshing per segment.
 
@@ -84,6 +85,10 @@ def deform_segments(
     options : ArapOptions
     fixed_faces : (m,) bool, optional
         Faces not to be deformed: their vertices stay fixed.
+    max_fill_distance : float, optional
+        Residual remeshing fills a hole only when the fill stays this close
+        to the input faces it replaces (unit-cube units; see
+        :func:`deform.remesh.remesh_violations`). Default: no limit.
     progress : callable, optional
 
     Returns
@@ -122,7 +127,7 @@ def deform_segments(
             Vl2, resid, iters = Vl.copy(), 0.0, 0
         N2, _ = face_normals_areas(Vl2, Fl)
         after = int((N2 @ d < 0).sum())
-        rm = remesh_violations(Vl2, Fl, d)
+        rm = remesh_violations(Vl2, Fl, d, rest=Vl, max_fill_distance=max_fill_distance)
         N3, _ = face_normals_areas(Vl2, rm.F)
         after_rm = int((N3 @ d < 0).sum())
         chk = check_height_field(Vl2, rm.F, d)

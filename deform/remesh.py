@@ -65,7 +65,17 @@ def _boundary_loop(F: np.ndarray) -> list[int] | None:
     return loop
 
 
-def remesh_violations(V: np.ndarray, F: np.ndarray, d: np.ndarray, tol: float = 0.0, max_grow: int = 6) -> RemeshResult:
+def _fill_distance(rest: np.ndarray, F_old: np.ndarray, V: np.ndarray, F_new: np.ndarray) -> float:
+    """Two-sided distance between the replaced input faces (rest positions) and the fill."""
+    from deform.deviation import distances_to_surface, surface_samples
+
+    a = distances_to_surface(surface_samples(rest, F_old, 1), V, F_new, levels=1)
+    b = distances_to_surface(surface_samples(V, F_new, 1), rest, F_old, levels=1)
+    return float(max(a.max(), b.max()))
+
+
+def remesh_violations(V: np.ndarray, F: np.ndarray, d: np.ndarray, tol: float = 0.0, max_grow: int = 6,
+                      rest: np.ndarray | None = None, max_fill_distance: float | None = None) -> RemeshResult:
     """Delete faces with d . n < -tol and retriangulate their holes in the plane.
 
     Parameters
@@ -79,6 +89,13 @@ def remesh_violations(V: np.ndarray, F: np.ndarray, d: np.ndarray, tol: float = 
         Faces with ``d . n >= -tol`` are kept as they are.
     max_grow : int
         Rings a region may grow to get a simple hole boundary.
+    rest : (n, 3) float64, optional
+        The segment's vertices before deformation (the input surface).
+    max_fill_distance : float, optional
+        With ``rest``: a hole is filled only when the input faces it replaces
+        (at their rest positions) and the new triangles lie within this
+        distance of each other, both ways; otherwise the region is left as
+        it is and counted as failed (a limb is never cut off).
 
     Returns
     -------
@@ -138,7 +155,11 @@ def remesh_violations(V: np.ndarray, F: np.ndarray, d: np.ndarray, tol: float = 
                 out.append(ids if a2 > 0 else ids[::-1])
             if not ok or not out:
                 continue
-            new_faces.append(np.array(out, dtype=np.int64))
+            fill = np.array(out, dtype=np.int64)
+            if max_fill_distance is not None and rest is not None and \
+                    _fill_distance(rest, F[region], V, fill) > max_fill_distance:
+                break  # growing further only removes more of the input
+            new_faces.append(fill)
             removed |= region
             holes += 1
             done = True

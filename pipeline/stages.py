@@ -190,10 +190,13 @@ def run_segmentation(mesh: CleanMesh, fs: FaceSets, opts: StageOptions, inputs: 
 
 def run_deformation(mesh: CleanMesh, seg: Segmentation, opts: StageOptions, inputs: Inputs,
                     progress: Progress = no_progress) -> DeformationStage:
-    """Constrained ARAP per segment, residual remeshing and the height-field check (Sec. 6)."""
+    """Constrained ARAP per segment, residual remeshing and the height-field check (Sec. 6).
+
+    Remeshing fills a hole only within the deviation tolerance of the input."""
     t = time.perf_counter()
     dfm = deform_segments(mesh.V_unit, mesh.F, seg.segment_of_face, seg.segment_directions, opts.arap,
-                          progress=progress, fixed_faces=inputs.no_deform)
+                          progress=progress, fixed_faces=inputs.no_deform,
+                          max_fill_distance=inputs.max_deviation / mesh.scale)
     elapsed = time.perf_counter() - t
     Vc, Fc = compact(mesh.to_input(dfm.V), dfm.F)
     diag = float(np.linalg.norm(mesh.V.max(0) - mesh.V.min(0)))

@@ -134,3 +134,15 @@ def test_fused_local_step_matches_svd_reference():
         np.testing.assert_allclose(R, R_ref_c, atol=1e-7)
         np.testing.assert_array_equal(c, c_ref)
     assert c_ref.any() and (~c_ref).any()
+
+
+def test_remeshing_refuses_a_fill_beyond_the_tolerance():
+    """The same dent without deformation: the fill of its hole cuts the bump's
+    top off (0.08 high). Within a tolerance of 0.2 the hole is filled; with 0.01
+    it is left as it is and counted as failed, so no part of the input vanishes."""
+    V, F = _dent(shear=0.25, width=0.1)
+    filled = remesh_violations(V, F, D, rest=V, max_fill_distance=0.2)
+    assert filled.holes >= 1 and filled.failed_regions == 0 and check_height_field(V, filled.F, D).ok
+    kept = remesh_violations(V, F, D, rest=V, max_fill_distance=0.01)
+    assert kept.holes == 0 and kept.failed_regions >= 1
+    np.testing.assert_array_equal(kept.F, F)
