@@ -39,6 +39,8 @@ from segment.occlusion import overlapped_faces
 
 #: Locations listed per check at most (every violation is counted).
 MAX_WHERE = 20
+#: Seam edges violating Eq. 4 listed at most: each one is named.
+MAX_SEAM_EDGES = 1000
 
 
 @dataclass(frozen=True)
@@ -192,9 +194,11 @@ def check_shell(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, direc
     if not bad.any():
         return [], measured
     pairs = sorted({(int(x), int(y)) for x, y in zip(np.minimum(a, b)[bad], np.maximum(a, b)[bad], strict=True)})
+    edges = [{"faces": [int(x), int(y)], "segments": [int(sa), int(sb)], "midpoint": [float(c) for c in p]}
+             for x, y, sa, sb, p in zip(i[bad], j[bad], a[bad], b[bad], mid[bad], strict=True)][:MAX_SEAM_EDGES]
     return [Reason("shell", f"{int(bad.sum())} of {int(seam.sum())} seam edges violate Eq. 4: the pieces on "
                    "their sides cannot slide apart there",
-                   {"segment_pairs": [list(p) for p in pairs[:MAX_WHERE]], "points": _points(mid[bad])})], measured
+                   {"segment_pairs": [list(p) for p in pairs], "edges": edges})], measured
 
 
 @dataclass(frozen=True)

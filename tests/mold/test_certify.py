@@ -108,7 +108,10 @@ def test_shell_violation_is_found_on_a_flat_seam():
     seg = np.array([0, 0, 1, 1])
     apart = np.array([[-1, 1, 0], [1, 1, 0]]) / np.sqrt(2)
     assert check_shell(V, F, seg, apart)[1]["violating_edges"] == 0
-    assert check_shell(V, F, seg, apart[::-1])[1]["violating_edges"] == 1
+    reasons, measured = check_shell(V, F, seg, apart[::-1])
+    assert measured["violating_edges"] == 1
+    (edge,) = reasons[0].where["edges"]  # each violating edge is named, with its faces and midpoint
+    assert sorted(edge["faces"]) == [1, 2] and edge["midpoint"] == [0.5, 0.0, 0.5]
 
 
 def test_two_bodies_leave_two_cavities_and_pass():
