@@ -100,9 +100,30 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
     with open(os.path.join(mill_dir, "manifest.json"), "w") as fh:
         json.dump({"unit": unit, "pieces": manifest}, fh, indent=1)
     scene.export(os.path.join(out_dir, "assembly.3mf"))
+    set_3mf_unit(os.path.join(out_dir, "assembly.3mf"), unit)
     preview.export(os.path.join(out_dir, "preview.glb"))
     names = [f"{root}/{f}" for root in ("pieces", "mill") for f in sorted(os.listdir(os.path.join(out_dir, root)))]
     return [artifact_entry(out_dir, n) for n in [*names, "assembly.3mf", "preview.glb"]]
+
+
+#: 3MF's names of the input units (3MF Core Specification, model element).
+UNIT_3MF = {"mm": "millimeter", "cm": "centimeter", "m": "meter", "in": "inch"}
+
+
+def set_3mf_unit(path: str, unit: str) -> None:
+    """Declare ``unit`` in a 3MF written by trimesh (which always says millimeter),
+    so that a slicer reads the coordinates at their true size."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        entries = [(i, z.read(i.filename)) for i in z.infolist()]
+    tmp = f"{path}.tmp"
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for info, data in entries:
+            if info.filename.endswith(".model"):
+                data = data.replace(b'unit="millimeter"', f'unit="{UNIT_3MF[unit]}"'.encode(), 1)
+            z.writestr(info, data)
+    os.replace(tmp, path)
 
 
 def write_print_parts(out_dir: str, pp: PrintStage) -> tuple[list[str], list[np.ndarray]]:
