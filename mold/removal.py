@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from segment.geometry import face_normals_areas, projection_frame
+from segment.geometry import bucket_boxes, face_normals_areas, projection_frame
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,6 @@ def _first_block(TA, HA, TB, HB, cell, area_tol, h_tol):
             return -1, -1, 0.0, 0.0
     nx = min(int((hi[0] - lo[0]) / cell) + 1, 1024)
     ny = min(int((hi[1] - lo[1]) / cell) + 1, 1024)
-    counts = np.zeros(nx * ny + 1, dtype=np.int64)
     nb_ = TB.shape[0]
     bx0 = np.empty(nb_, dtype=np.int64)
     bx1 = np.empty(nb_, dtype=np.int64)
@@ -106,18 +105,7 @@ def _first_block(TA, HA, TB, HB, cell, area_tol, h_tol):
         bx1[j] = _cell(TB[j, :, 0].max(), lo[0], cell, nx)
         by0[j] = _cell(TB[j, :, 1].min(), lo[1], cell, ny)
         by1[j] = _cell(TB[j, :, 1].max(), lo[1], cell, ny)
-        for cx in range(bx0[j], bx1[j] + 1):
-            for cy in range(by0[j], by1[j] + 1):
-                counts[cx * ny + cy + 1] += 1
-    for c in range(nx * ny):
-        counts[c + 1] += counts[c]
-    fill = counts[:-1].copy()
-    items = np.empty(counts[-1], dtype=np.int64)
-    for j in range(nb_):
-        for cx in range(bx0[j], bx1[j] + 1):
-            for cy in range(by0[j], by1[j] + 1):
-                items[fill[cx * ny + cy]] = j
-                fill[cx * ny + cy] += 1
+    counts, items = bucket_boxes(bx0, bx1, by0, by1, np.ones(nb_, dtype=np.bool_), nx, ny)
     stamp = np.full(nb_, -1, dtype=np.int64)
     poly = np.empty((9, 2))
     for i in range(TA.shape[0]):
@@ -130,7 +118,7 @@ def _first_block(TA, HA, TB, HB, cell, area_tol, h_tol):
         ay1 = _cell(TA[i, :, 1].max(), lo[1], cell, ny)
         for cx in range(ax0, ax1 + 1):
             for cy in range(ay0, ay1 + 1):
-                c = cx * ny + cy
+                c = cy * nx + cx
                 for q in range(counts[c], counts[c + 1]):
                     j = items[q]
                     if stamp[j] == i:

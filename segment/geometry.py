@@ -333,3 +333,36 @@ def group_by_key(n, keys, vals):
         out[fill[keys[t]]] = vals[t]
         fill[keys[t]] += 1
     return indptr, out
+
+
+@nb.njit(cache=True)
+def bucket_boxes(c0x, c1x, c0y, c1y, valid, nx, ny):
+    """Counting sort of boxes into the cells of an ``nx`` x ``ny`` grid.
+
+    Box t covers the cells [c0x[t], c1x[t]] x [c0y[t], c1y[t]] (cell index
+    ``cy * nx + cx``); boxes with ``valid[t]`` False cover none.
+
+    Returns
+    -------
+    start : (nx * ny + 1,) int64
+    items : (start[-1],) int64
+        The boxes of cell c are ``items[start[c]:start[c + 1]]``, increasing.
+    """
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for t in range(c0x.shape[0]):
+        if valid[t]:
+            for cy in range(c0y[t], c1y[t] + 1):
+                for cx in range(c0x[t], c1x[t] + 1):
+                    start[cy * nx + cx + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    items = np.empty(start[-1], dtype=np.int64)
+    for t in range(c0x.shape[0]):
+        if valid[t]:
+            for cy in range(c0y[t], c1y[t] + 1):
+                for cx in range(c0x[t], c1x[t] + 1):
+                    c = cy * nx + cx
+                    items[fill[c]] = t
+                    fill[c] += 1
+    return start, items

@@ -34,7 +34,7 @@ from typing import Literal
 import numba as nb
 import numpy as np
 
-from segment.geometry import TOL, face_neighbours, projection_frame
+from segment.geometry import TOL, bucket_boxes, face_neighbours, projection_frame
 
 
 @nb.njit(cache=True, inline="always")
@@ -99,34 +99,18 @@ def _overlap_grid(T, valid, eps, out):
     ny = min(max(1, int(H / h) + 1), 4096)
     hx = W / nx if W > 0 else 1.0
     hy = H / ny if H > 0 else 1.0
-    # count cells per triangle
-    cnt = np.zeros(nx * ny + 1, dtype=np.int64)
-    cx0 = np.empty(k, dtype=np.int64)
-    cy0 = np.empty(k, dtype=np.int64)
-    cx1 = np.empty(k, dtype=np.int64)
-    cy1 = np.empty(k, dtype=np.int64)
+    # the cells of each triangle's box
+    cx0 = np.zeros(k, dtype=np.int64)
+    cy0 = np.zeros(k, dtype=np.int64)
+    cx1 = np.zeros(k, dtype=np.int64)
+    cy1 = np.zeros(k, dtype=np.int64)
     for t in range(k):
-        if not valid[t]:
-            continue
-        cx0[t] = min(nx - 1, int((lo[t, 0] - gx0) / hx))
-        cy0[t] = min(ny - 1, int((lo[t, 1] - gy0) / hy))
-        cx1[t] = min(nx - 1, int((hi[t, 0] - gx0) / hx))
-        cy1[t] = min(ny - 1, int((hi[t, 1] - gy0) / hy))
-        for cy in range(cy0[t], cy1[t] + 1):
-            for cx in range(cx0[t], cx1[t] + 1):
-                cnt[cy * nx + cx + 1] += 1
-    for c in range(nx * ny):
-        cnt[c + 1] += cnt[c]
-    fill = cnt[:-1].copy()
-    items = np.empty(cnt[-1], dtype=np.int64)
-    for t in range(k):
-        if not valid[t]:
-            continue
-        for cy in range(cy0[t], cy1[t] + 1):
-            for cx in range(cx0[t], cx1[t] + 1):
-                c = cy * nx + cx
-                items[fill[c]] = t
-                fill[c] += 1
+        if valid[t]:
+            cx0[t] = min(nx - 1, int((lo[t, 0] - gx0) / hx))
+            cy0[t] = min(ny - 1, int((lo[t, 1] - gy0) / hy))
+            cx1[t] = min(nx - 1, int((hi[t, 0] - gx0) / hx))
+            cy1[t] = min(ny - 1, int((hi[t, 1] - gy0) / hy))
+    cnt, items = bucket_boxes(cx0, cx1, cy0, cy1, valid, nx, ny)
     for cy in range(ny):
         for cx in range(nx):
             c = cy * nx + cx
