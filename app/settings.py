@@ -53,6 +53,10 @@ class Settings:
     webhook_secret : str
         ``whsec_<base64>`` secret for callback signatures; empty means one is
         generated once and kept in ``data_dir/webhook_secret``.
+    callback_allow : str
+        Comma-separated addresses or CIDR networks that callbacks may reach
+        although they are internal (loopback, private, link-local); default
+        none (:mod:`app.callbacks`).
     auth_cache_s : float
         How long the API trusts a key lookup, seconds (a revoked key stops
         working within this time; 0 looks every request up).
@@ -76,6 +80,7 @@ class Settings:
     heartbeat_timeout_s: float = 30.0
     max_attempts: int = 3
     webhook_secret: str = ""
+    callback_allow: str = ""
     artifact_store: str = ""
     auth_cache_s: float = 5.0
     extra: dict = field(default_factory=dict, compare=False, repr=False)
@@ -128,6 +133,14 @@ class Settings:
             ("max_attempts", self.max_attempts >= 1, ">= 1"),
             ("auth_cache_s", self.auth_cache_s >= 0, ">= 0"),
         ]
+        from app.callbacks import allow_list
+
+        try:
+            allow_list(self.callback_allow)
+        except ValueError:
+            raise ValueError(
+                f"setting callback_allow must be addresses or networks, got {self.callback_allow!r}"
+            ) from None
         for name, ok, want in checks:
             if not ok:
                 raise ValueError(f"setting {name} must be {want}, got {getattr(self, name)!r}")

@@ -33,13 +33,12 @@ import subprocess
 import sys
 import threading
 import time
-import urllib.error
-import urllib.request
 import uuid
 
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey
 
+from app.callbacks import CallbackRefused, allow_list, check_url, post
 from app.db import Store
 from app.settings import Settings
 from app.views import job_view, problem, rfc3339
@@ -88,9 +87,8 @@ class Runtime:
         os.makedirs(os.path.join(settings.meshes_dir, "_incoming"), exist_ok=True)
         self.huey = make_huey(settings)
         self.run_job = self.huey.task(name="run_job")(self._run_job)
-        self.deliver_webhook = self.huey.task(name="deliver_webhook", retries=6, retry_delay=1, retry_backoff=2.0)(
-            self._deliver_webhook
-        )
+        self.deliver_webhook = self.huey.task(name="deliver_webhook", retries=6, retry_delay=1, retry_backoff=2.0,
+                                              context=True)(self._deliver_webhook)
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
 
     # ----------------------------------------------------------- enqueue
@@ -108,7 +106,9 @@ class Runtime:
     def _run_job(self, job_id: str) -> None:
         supervise(self, job_id)
 
-    def _deliver_webhook(self, job_id: str) -> None:
+    def _deliver_webhook(self, job_id: str, task=None) -> None:
+        """POST the job's body to its callback (see :mod:`app.callbacks`); status
+        pending, retrying, then delivered or failed (refused URLs fail at once)."""
         job = self.store.get_job(None, job_id)
         if job is None or not job.get("callback_url"):
             return
@@ -119,19 +119,22 @@ class Runtime:
         msg_id = f"msg_{job_id}_{job['status']}"
         headers = sign_webhook(webhook_secret(self.settings), msg_id, int(time.time()), body)
         headers["Content-Type"] = "application/json"
-        req = urllib.request.Request(job["callback_url"], data=body, headers=headers, method="POST")
         try:
-            with urllib.request.urlopen(req, timeout=10) as resp:
-                code = resp.status
-        except urllib.error.HTTPError as exc:
-            code = exc.code
-        except (urllib.error.URLError, OSError) as exc:
-            self.store.set_callback_status(job_id, "retrying")
-            raise RuntimeError(f"callback failed: {exc}") from None
-        if not 200 <= code < 300:
-            self.store.set_callback_status(job_id, f"retrying ({code})")
-            raise RuntimeError(f"callback answered {code}")
-        self.store.set_callback_status(job_id, f"delivered ({code})")
+            target = check_url(job["callback_url"], allow_list(self.settings.callback_allow))
+        except CallbackRefused as exc:  # deterministic: no retry
+            log.warning("callback of %s refused: %s", job_id, exc)
+            self.store.set_callback_status(job_id, "failed")
+            return
+        try:
+            code = post(target, body, headers)
+        except OSError as exc:
+            code, reason = None, str(exc)
+        if code is not None and 200 <= code < 300:
+            self.store.set_callback_status(job_id, "delivered")
+            return
+        last = task is None or not getattr(task, "retries", 0)
+        self.store.set_callback_status(job_id, "failed" if last else "retrying")
+        raise RuntimeError(f"callback answered {code}" if code is not None else f"callback failed: {reason}")
 
     def notify(self, job_id: str) -> None:
         job = self.store.get_job(None, job_id)

@@ -11,6 +11,7 @@ from concurrent.futures.process import BrokenProcessPool
 
 from app.api.deps import ParsePool
 from app.api.problems import ApiError
+from app.callbacks import CallbackRefused, CallbackUnresolvable, allow_list, check_url
 from app.db import Store
 from app.settings import Settings
 from app.uploads import BadUpload, UploadTooLarge, receive
@@ -131,6 +132,18 @@ def _check_lengths(params: JobParams, bbox: dict) -> None:
         raise ApiError(422, "validation", "Invalid request", f"params.{exc}", errors=errs) from None
 
 
+def _check_callback(url: str, settings: Settings) -> None:
+    """422 for a callback URL the service may not call (an unresolvable host is
+    accepted: it may resolve by the time the job ends, and is checked again then)."""
+    try:
+        check_url(url, allow_list(settings.callback_allow))
+    except CallbackUnresolvable:
+        return
+    except CallbackRefused as exc:
+        errs = [{"loc": ["callback_url"], "msg": str(exc), "type": "value_error"}]
+        raise ApiError(422, "validation", "Invalid request", f"callback_url: {exc}", errors=errs) from None
+
+
 def create_job(
     rt: Runtime, who: str, mesh_id: str, params: JobParams, callback_url: str | None, from_job: str | None = None
 ) -> dict:
@@ -154,6 +167,8 @@ def create_job(
                 f"from_job must be a succeeded job on mesh {mesh_id}; {from_job} is {prev['status']} "
                 f"on mesh {prev['mesh_id']}",
             )
+    if callback_url is not None:
+        _check_callback(callback_url, settings)
     if store.count_active(who) >= settings.max_active_jobs:
         raise ApiError(
             429,

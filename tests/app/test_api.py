@@ -162,6 +162,17 @@ def test_non_finite_and_out_of_scale_params_are_refused_before_storing(svc):
     assert c.get("/v1/jobs").json()["items"] == []
 
 
+def test_callback_to_an_internal_address_is_refused_at_creation(svc):
+    c, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    for url in ("http://127.0.0.1:5432/", "http://169.254.169.254/latest/meta-data", "http://[::1]:6379/"):
+        problem = _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "callback_url": url}), 422)
+        assert problem["errors"][0]["loc"] == ["callback_url"] and "internal" in problem["detail"]
+    assert c.get("/v1/jobs").json()["items"] == []
+    ok = c.post("/v1/jobs", json={"mesh_id": mid, "callback_url": "https://93.184.216.34/hook"})
+    assert ok.status_code == 202, ok.text
+
+
 def test_job_lifecycle_without_workers(svc):
     c, rt, *_ = svc
     mid = _upload(c, _cube_stl()).json()["id"]

@@ -27,7 +27,8 @@ SMALL = {"directions": 16, "restarts": 1, "arap_iterations": 5, "workers": 1}
 
 @pytest.fixture()
 def server(tmp_path):
-    srv = LiveServer(str(tmp_path / "data"), workers=1)
+    # the callback tests listen on loopback, which callbacks may reach only when allowed
+    srv = LiveServer(str(tmp_path / "data"), workers=1, env={"HEIGHTCUT_CALLBACK_ALLOW": "127.0.0.1"})
     os.makedirs(srv.data_dir, exist_ok=True)
     key = srv.create_key()
     srv.start()
@@ -195,7 +196,7 @@ def test_callback_signed_and_retried(server):
             assert view["verdict"]["manufacturable"] is report["manufacturable"]
             assert [r["check"] for r in view["verdict"]["reasons"]] == [r["check"] for r in report["reasons"]]
         t0 = time.monotonic()
-        while "delivered" not in (client.get(f"/v1/jobs/{job['id']}").json()["callback_status"] or ""):
+        while client.get(f"/v1/jobs/{job['id']}").json()["callback_status"] != "delivered":
             assert time.monotonic() - t0 < 10
             time.sleep(0.1)
     finally:
