@@ -57,6 +57,11 @@ class Settings:
         Comma-separated addresses or CIDR networks that callbacks may reach
         although they are internal (loopback, private, link-local); default
         none (:mod:`app.callbacks`).
+    parse_timeout_s : float
+        Seconds an upload's parse may take (default 120).
+    parse_memory_bytes : int
+        Address space of an upload's parse process (default 3 GiB, CHANGELOG: a 1.3M-triangle STL parses
+        within it, not within 1 GiB).
     auth_cache_s : float
         How long the API trusts a key lookup, seconds (a revoked key stops
         working within this time; 0 looks every request up).
@@ -81,6 +86,8 @@ class Settings:
     max_attempts: int = 3
     webhook_secret: str = ""
     callback_allow: str = ""
+    parse_timeout_s: float = 120.0
+    parse_memory_bytes: int = 3 << 30
     artifact_store: str = ""
     auth_cache_s: float = 5.0
     extra: dict = field(default_factory=dict, compare=False, repr=False)
@@ -132,6 +139,8 @@ class Settings:
             ("heartbeat_timeout_s", self.heartbeat_timeout_s > 2 * self.heartbeat_s, "> 2 * heartbeat_s"),
             ("max_attempts", self.max_attempts >= 1, ">= 1"),
             ("auth_cache_s", self.auth_cache_s >= 0, ">= 0"),
+            ("parse_timeout_s", self.parse_timeout_s > 0, "> 0"),
+            ("parse_memory_bytes", self.parse_memory_bytes >= 64 << 20, ">= 64 MiB"),
         ]
         from app.callbacks import allow_list
 

@@ -14,9 +14,9 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from app.api.deps import ParsePool
 from app.api.problems import PROBLEM, install_handlers
 from app.api.routes import artifacts, health, jobs, meshes, viewer
+from app.parsing import ParseLimits, Parser
 from app.settings import Settings
 from app.worker import Runtime
 
@@ -26,12 +26,12 @@ API_VERSION = "1.0.0"
 def create_app(settings: Settings | None = None, runtime: Runtime | None = None) -> FastAPI:
     """The FastAPI application (no workers: those run in ``heightcut worker``)."""
     settings = settings or Settings.from_env()
-    pool = ParsePool()
+    parser = Parser(ParseLimits(settings.parse_timeout_s, settings.parse_memory_bytes))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         yield
-        pool.shutdown()
+        parser.shutdown()
 
     app = FastAPI(
         title="heightcut",
@@ -46,7 +46,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     )
     app.state.runtime = runtime or Runtime(settings)
     app.state.settings = settings
-    app.state.parse_pool = pool
+    app.state.parser = parser
     app.state.key_cache = {}
     install_handlers(app)
     for r in (viewer.router, health.router, meshes.router, jobs.router, artifacts.router):

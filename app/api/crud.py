@@ -3,28 +3,19 @@ them in a thread from async routes)."""
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
 import os
-from concurrent.futures.process import BrokenProcessPool
 
-from app.api.deps import ParsePool
 from app.api.problems import ApiError
 from app.callbacks import CallbackRefused, CallbackUnresolvable, allow_list, check_url
 from app.db import Store
+from app.parsing import ParseFailed, Parser
 from app.settings import Settings
 from app.uploads import BadUpload, UploadTooLarge, receive
 from app.views import job_view, mesh_view
 from app.worker import Runtime
 from pipeline.params import JobParams
-
-
-def parse_mesh_file(path: str, max_triangles: int) -> dict:
-    """Parse-process side of an upload: load and clean, return the summary."""
-    from pipeline.meshio import load_mesh  # the API process itself never loads numpy/numba for a parse
-
-    return load_mesh(path, max_triangles=max_triangles).summary()
 
 
 async def receive_upload(request, settings: Settings):
@@ -56,8 +47,8 @@ async def receive_upload(request, settings: Settings):
         raise ApiError(400, "bad-upload", "Malformed upload", str(exc)) from None
 
 
-async def store_mesh(up, who: str, store: Store, settings: Settings, pool: ParsePool) -> dict:
-    """Parse a received upload in the parse process and store it; the mesh's view.
+async def store_mesh(up, who: str, store: Store, settings: Settings, parser: Parser) -> dict:
+    """Parse a received upload in its own process (:mod:`app.parsing`) and store it; the mesh's view.
 
     Raises
     ------
@@ -71,23 +62,16 @@ async def store_mesh(up, who: str, store: Store, settings: Settings, pool: Parse
     try:
         if up.size == 0:
             raise ApiError(400, "empty", "Empty upload", "the upload is empty; send the mesh file as the body")
-        loop = asyncio.get_running_loop()
         try:
-            summary = await loop.run_in_executor(pool.get(), parse_mesh_file, up.path, settings.max_triangles)
+            summary = await parser.parse(up.path, settings.max_triangles)
         except EmptyFile as exc:
             raise ApiError(400, "empty", "Empty upload", str(exc)) from None
         except UnknownFormat as exc:
             raise ApiError(415, "unsupported-format", "Unsupported mesh format", str(exc)) from None
         except MeshError as exc:
             raise ApiError(422, "invalid-mesh", "Invalid mesh", str(exc)) from None
-        except BrokenProcessPool:
-            pool.reset()
-            raise ApiError(
-                422,
-                "invalid-mesh",
-                "Invalid mesh",
-                "the mesh could not be parsed (the parser ran out of memory or crashed)",
-            ) from None
+        except ParseFailed as exc:
+            raise ApiError(422, "invalid-mesh", "Invalid mesh", f"the mesh could not be parsed: {exc}") from None
         mesh_id = "mesh_" + up.sha256[:12] + os.urandom(4).hex()
         d = os.path.join(settings.meshes_dir, mesh_id)
         os.makedirs(d, exist_ok=True)

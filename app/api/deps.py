@@ -1,4 +1,4 @@
-"""Dependencies of the routes: settings, runtime, store, the caller's key, the parse pool.
+"""Dependencies of the routes: settings, runtime, store, the caller's key, the upload parser.
 
 Everything lives on ``app.state`` (set by :func:`app.api.create_app`), so
 that a test can build several apps in one process.
@@ -7,41 +7,18 @@ that a test can build several apps in one process.
 from __future__ import annotations
 
 import asyncio
-import multiprocessing as mp
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 from fastapi import Header, Request
 
 from app.api.problems import ApiError
 from app.db import Store
+from app.parsing import Parser
 from app.settings import Settings
 from app.worker import Runtime
 
 #: Keys remembered by the auth cache at most (cleared when full).
 KEY_CACHE_SIZE = 10_000
-
-
-class ParsePool:
-    """One forkserver process that parses uploads, recycled every 50 tasks;
-    :meth:`reset` drops a pool whose process died."""
-
-    def __init__(self) -> None:
-        self._pool: ProcessPoolExecutor | None = None
-
-    def get(self) -> ProcessPoolExecutor:
-        if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("forkserver"),
-                                             max_tasks_per_child=50)
-        return self._pool
-
-    def reset(self) -> None:
-        self._pool = None
-
-    def shutdown(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
 
 
 def get_settings(request: Request) -> Settings:
@@ -56,8 +33,8 @@ def get_store(request: Request) -> Store:
     return request.app.state.runtime.store
 
 
-def get_parse_pool(request: Request) -> ParsePool:
-    return request.app.state.parse_pool
+def get_parser(request: Request) -> Parser:
+    return request.app.state.parser
 
 
 async def owner(request: Request, authorization: str | None = Header(None, description="`Bearer <API key>`")) -> str:

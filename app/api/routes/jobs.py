@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse, Response
 from pydantic import ValidationError
 
 from app.api import crud
-from app.api.deps import ParsePool, get_parse_pool, get_runtime, get_settings, get_store, owner
+from app.api.deps import Parser, get_parser, get_runtime, get_settings, get_store, owner
 from app.api.models import JobCreate, JobList, JobOut, ProblemModel
 from app.api.problems import ERR, NOT_FOUND, ApiError, field_errors, first_error
 from app.db import TERMINAL, Store
@@ -135,7 +135,7 @@ async def create_job(
     idempotency_key: str | None = Header(None, max_length=200),
     rt: Runtime = Depends(get_runtime),
     settings: Settings = Depends(get_settings),
-    pool: ParsePool = Depends(get_parse_pool),
+    parser: Parser = Depends(get_parser),
 ):
     store = rt.store
     multipart = request.headers.get("content-type", "").lower().startswith("multipart/form-data")
@@ -153,7 +153,7 @@ async def create_job(
             return _replay(prev, body_hash)
     if multipart:
         params, cb = _multipart_fields(up)
-        mesh = await crud.store_mesh(up, who, store, settings, pool)
+        mesh = await crud.store_mesh(up, who, store, settings, parser)
         mesh_id, fj = mesh["id"], None
     else:
         try:

@@ -6,7 +6,7 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse
 
 from app.api import crud
-from app.api.deps import ParsePool, get_parse_pool, get_settings, get_store, owner
+from app.api.deps import Parser, get_parser, get_settings, get_store, owner
 from app.api.models import MeshOut, ProblemModel
 from app.api.problems import ERR, NOT_FOUND, ApiError
 from app.db import Store
@@ -56,10 +56,10 @@ async def upload_mesh(
     who: str = Depends(owner),
     store: Store = Depends(get_store),
     settings: Settings = Depends(get_settings),
-    pool: ParsePool = Depends(get_parse_pool),
+    parser: Parser = Depends(get_parser),
 ):
     up = await crud.receive_upload(request, settings)
-    view = await crud.store_mesh(up, who, store, settings, pool)
+    view = await crud.store_mesh(up, who, store, settings, parser)
     return JSONResponse(view, status_code=201, headers={"Location": f"/v1/meshes/{view['id']}"})
 
 
