@@ -92,11 +92,20 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
+class _InputFileError(ValueError):
+    """A JSON file named on the command line cannot be read."""
+
+
+def _read_json(flag: str, path: str):
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise _InputFileError(f"cannot read {flag} {path}: {exc}") from None
+
+
 def _params(ns: argparse.Namespace) -> JobParams:
-    base: dict = {}
-    if ns.params:
-        with open(ns.params) as fh:
-            base = json.load(fh)
+    base: dict = _read_json("--params", ns.params) if ns.params else {}
     for k in (
         "direction_budget",
         "gamma",
@@ -120,8 +129,7 @@ def _params(ns: argparse.Namespace) -> JobParams:
     for k in ("no_seam", "no_deform"):
         path = getattr(ns, k, None)
         if path:
-            with open(path) as fh:
-                regions = json.load(fh)
+            regions = _read_json(f"--{k.replace('_', '-')}", path)
             base[k] = regions if isinstance(regions, list) else [regions]
     return JobParams(**base)
 
@@ -160,16 +168,31 @@ def _add_service(sub) -> None:
     p.add_argument("--out", help="write to this file instead of stdout")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the promised one-line errors (exit 2), not a usage block."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("heightcut")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def _fail(msg: str) -> int:
     sys.stderr.write(f"heightcut: error: {msg}\n")
     return 2
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="heightcut", description="Height-field decomposition for molds and 3-axis milling."
-    )
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    ap = _Parser(prog="heightcut", description="Height-field decomposition for molds and 3-axis milling.")
+    ap.add_argument("--version", action="version", version=f"heightcut {_version()}")
+    sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
     for name, help_ in (
         ("facesets", "sample directions, build face sets and occlusion marks"),
         ("segment", "face sets + alpha-expansion segmentation"),
@@ -193,8 +216,8 @@ def main(argv: list[str] | None = None) -> int:
         err = exc.errors()[0]
         loc = ".".join(str(x) for x in err["loc"])
         return _fail(f"invalid parameter {loc}: {err['msg']}")
-    except (OSError, json.JSONDecodeError) as exc:
-        return _fail(f"cannot read --params: {exc}")
+    except _InputFileError as exc:
+        return _fail(str(exc))
     path = ns.mesh or _default_mesh()
     if not os.path.exists(path):
         return _fail(f"no such file: {path}")
@@ -203,12 +226,17 @@ def main(argv: list[str] | None = None) -> int:
     except MeshError as exc:
         return _fail(f"{path}: {exc}")
     until: Stage = {"facesets": "facesets", "segment": "segment", "run": "mold"}[ns.cmd]  # type: ignore[assignment]
+    if os.path.exists(ns.out) and not os.path.isdir(ns.out):
+        return _fail(f"--out {ns.out} is a file, not a directory")
     prog = ConsoleProgress(quiet=ns.quiet)
     try:
         res = run_pipeline(mesh, params, ns.out, until=until, progress=prog, previous_dir=ns.from_dir)
     except ValueError as exc:
         prog.close()
         return _fail(str(exc).splitlines()[0])
+    except OSError as exc:  # unwritable or full output directory
+        prog.close()
+        return _fail(f"cannot write to --out {ns.out}: {exc.strerror or exc}")
     prog.close()
     r = res.report
     if until == "facesets":

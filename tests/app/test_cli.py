@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from helpers.meshes import data_path
 
 from app.cli import main
@@ -153,3 +154,33 @@ def test_strict_exits_3_when_not_manufacturable(tmp_path, capsys):
     assert rep["verdict"]["manufacturable"] is False
     assert [r["check"] for r in rep["verdict"]["reasons"]] == ["deviation"]
     assert main([*args, "--max-deviation", "1e9"]) == 2  # larger than the mesh: refused at once
+
+
+def _one_line_error(args, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and len(err.strip().splitlines()) == 1, err
+    return err
+
+
+def test_usage_errors_are_one_line_with_exit_2(capsys):
+    assert "--out" in _one_line_error(["run"], capsys)
+    assert "invalid choice" in _one_line_error(["runn"], capsys)
+    assert "--directions" in _one_line_error(["run", "--out", "x", "--directions", "many"], capsys)
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.startswith("heightcut ")
+
+
+def test_bad_output_and_region_files_name_their_flag(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["run", "--out", str(afile), "--quiet"]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert main(["run", "--out", str(tmp_path / "o"), "--no-seam", str(tmp_path / "missing.json"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--no-seam" in err and "--params" not in err and len(err.strip().splitlines()) == 1
