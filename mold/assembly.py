@@ -90,7 +90,7 @@ class Assembly:
     checks : list of dict
         Per piece: ``watertight``, ``volume``.
     manifold_status : list of str
-        manifold3d's status of each solid.
+        manifold3d's status of each solid ("NoError" when valid).
     cast_overlap : list of float
         Overlap volume of each piece with the cast (empty for an open cast).
     cavity : dict or None
@@ -212,8 +212,9 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         width=best["width"],
         tried=tried,
         checks=[solid_checks(p) for p in best["solids"]],
-        manifold_status=[str(mi.status()) for mi in man],
-        cast_overlap=[float((mi ^ cast_m).volume()) for mi in man] if cast_m is not None else [],
+        manifold_status=[mi.status().name for mi in man],
+        # intersection volumes: manifold3d's rounding can give -1e-20 for none
+        cast_overlap=[max(0.0, float((mi ^ cast_m).volume())) for mi in man] if cast_m is not None else [],
         cavity=cavity_check(man, signed_volume(V, F), bodies=_bodies(F))
         if (cast_closed and options.kind == "mold") else None,
         overlap_tolerance=OVERLAP_TOLERANCE * diag**3,

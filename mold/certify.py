@@ -287,7 +287,7 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
         return reasons, measured
     if cast_closed:
         cm = to_manifold(cast)
-        inside = [float((m ^ cm).volume()) for m in man]
+        inside = [max(0.0, float((m ^ cm).volume())) for m in man]  # rounding: never below 0
         measured["cast_overlap_volumes"] = inside
         for s, v in enumerate(inside):
             if v > vtol:

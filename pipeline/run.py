@@ -37,6 +37,9 @@ from pipeline.stages import (
     run_segmentation,
 )
 
+#: Version of report.json's layout: raised when a key changes meaning or goes.
+REPORT_SCHEMA_VERSION = 2
+
 Stage = Literal["facesets", "segment", "deform", "mold"]
 STAGES: tuple[Stage, ...] = ("facesets", "segment", "deform", "mold")
 
@@ -119,6 +122,8 @@ def run_pipeline(
     timings = dict(fss.timings_s)
     result = PipelineResult(mesh=mesh, fabrication=fab, facesets=fss)
     rep: dict = {
+        "schema_version": REPORT_SCHEMA_VERSION,
+        "unit": params.unit,
         "params": params.model_dump(),
         "input": mesh.summary(),
         "facesets": report.facesets_summary(fs, len(mesh.F)),

@@ -57,6 +57,9 @@ def test_run_cli_sphere(tmp_path):
     # a sphere needs two pieces, and they make a mold: the verdict comes first and passes
     assert next(iter(rep)) == "verdict" and rep["verdict"]["manufacturable"] is True
     assert rep["verdict"]["reasons"] == []
+    assert list(rep)[1:3] == ["schema_version", "unit"] and rep["unit"] == "mm"
+    assert {p["manifold_status"] for p in rep["mold"]["pieces"]} == {"NoError"}
+    assert all(p["cast_overlap_volume"] >= 0 for p in rep["mold"]["pieces"])
     m = rep["mold"]
     assert m["valid_pieces"] == 2 and m["all_removable"] and not m["piece_overlaps"]
     # a great circle in input units, zigzagging along mesh edges: between the
