@@ -107,6 +107,3 @@ class Parser:
             raise ParseFailed(value)
         errors = {"EmptyFile": meshio.EmptyFile, "UnknownFormat": meshio.UnknownFormat, "MeshError": meshio.MeshError}
         raise errors.get(kind, meshio.MeshError)(value)
-
-    def shutdown(self) -> None:
-        """Nothing to stop: every parse process ends with its parse."""

@@ -25,6 +25,7 @@ import numpy as np
 from mold.pieces import (
     ContactWalls,
     Solid,
+    body_count,
     cavity_check,
     contact_walls,
     signed_volume,
@@ -33,7 +34,6 @@ from mold.pieces import (
     to_manifold,
 )
 from mold.removal import removal_table
-from segment.geometry import connected_components, face_graph
 
 PieceKind = Literal["mold", "mill"]
 Progress = Callable[[str, float, str], None]
@@ -146,13 +146,6 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
     return {"width": width, "walls": walls, "solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
 
 
-def _bodies(F: np.ndarray) -> int:
-    """Connected bodies of a surface (each leaves its own cavity)."""
-    g = face_graph(F)
-    n, _ = connected_components(len(F), g.dual_i, g.dual_j)
-    return n
-
-
 def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
                    options: AssemblyOptions, cast_closed: bool, progress: Progress | None = None) -> Assembly:
     """Build and check the pieces of a deformed, segmented surface.
@@ -215,7 +208,7 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         manifold_status=[mi.status().name for mi in man],
         # intersection volumes: manifold3d's rounding can give -1e-20 for none
         cast_overlap=[max(0.0, float((mi ^ cast_m).volume())) for mi in man] if cast_m is not None else [],
-        cavity=cavity_check(man, signed_volume(V, F), bodies=_bodies(F))
+        cavity=cavity_check(man, signed_volume(V, F), bodies=body_count(F))
         if (cast_closed and options.kind == "mold") else None,
         overlap_tolerance=OVERLAP_TOLERANCE * diag**3,
     )

@@ -32,9 +32,9 @@ from typing import Literal
 import numpy as np
 
 from deform.deviation import distances_to_surface, surface_samples
-from mold.pieces import CAVITY_TOLERANCE, Solid, cavity_check, signed_volume, solid_checks, to_manifold
+from mold.pieces import CAVITY_TOLERANCE, Solid, body_count, cavity_check, signed_volume, solid_checks, to_manifold
 from mold.removal import removal_table
-from segment.geometry import connected_components, face_graph, face_normals_areas
+from segment.geometry import face_graph, face_normals_areas
 from segment.occlusion import overlapped_faces
 
 #: Locations listed per check at most (every violation is counted).
@@ -238,9 +238,8 @@ def deviation(V0: np.ndarray, F0: np.ndarray, V1: np.ndarray, F1: np.ndarray, le
     return Deviation(dist, dist / diag if diag > 0 else 0.0, point, on, float(d01[i0]), float(d10[i1]))
 
 
-def check_deviation(V0, F0, V1, F1, max_deviation: float) -> tuple[list[Reason], dict]:
+def check_deviation(dev: Deviation, max_deviation: float) -> tuple[list[Reason], dict]:
     """The cast within ``max_deviation`` (input units) of the input, both ways."""
-    dev = deviation(V0, F0, V1, F1)
     measured = {"max_deviation": dev.distance, "max_deviation_fraction": dev.fraction,
                 "input_to_cast": dev.input_to_cast, "cast_to_input": dev.cast_to_input,
                 "tolerance": float(max_deviation), "where": {"point": dev.point.tolist(), "on": dev.on}}
@@ -249,11 +248,6 @@ def check_deviation(V0, F0, V1, F1, max_deviation: float) -> tuple[list[Reason],
     return [Reason("deviation", f"the cast deviates from the input by {dev.distance:.4g} "
                    f"({dev.fraction:.2%} of the diagonal), more than the tolerance {max_deviation:.4g}",
                    {"point": dev.point.tolist(), "on": dev.on})], measured
-
-
-def _dual(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    g = face_graph(F)
-    return g.dual_i, g.dual_j
 
 
 def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_closed: bool,
@@ -293,8 +287,7 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
             if v > vtol:
                 reasons.append(Reason("cast_overlap", f"piece {s} reaches into the cast by a volume of {v:.4g}",
                                       {"piece": s}))
-        n_bodies, _ = connected_components(len(cast.F), *_dual(cast.F))
-        cav = cavity_check(man, signed_volume(cast.V, cast.F), bodies=n_bodies)
+        cav = cavity_check(man, signed_volume(cast.V, cast.F), bodies=body_count(cast.F))
         measured["cavity"] = cav
         rel = cav["relative_difference"]
         if rel is None or rel > CAVITY_TOLERANCE:
@@ -334,7 +327,7 @@ def _removal(solids, directions, cast: Solid, cast_closed: bool, diag: float, to
 
 def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray,
             directions: np.ndarray, solids: list[Solid] | None, kind: Literal["mold", "mill"],
-            max_deviation: float, cast_closed: bool) -> Verdict:
+            max_deviation: float, cast_closed: bool, measured_deviation: Deviation | None = None) -> Verdict:
     """Check a result from its outputs (see the module docstring).
 
     Parameters
@@ -357,6 +350,8 @@ def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segmen
         Largest admitted distance between input and cast, input units.
     cast_closed : bool
         The cast is a closed surface.
+    measured_deviation : Deviation, optional
+        :func:`deviation` of these two surfaces, when already measured.
 
     Returns
     -------
@@ -369,7 +364,8 @@ def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segmen
     if kind == "mold":
         r, measured["shell"] = check_shell(V, F, segment_of_face, directions)
         reasons += r
-    r, measured["deviation"] = check_deviation(V0, F0, V, F, max_deviation)
+    dev = deviation(V0, F0, V, F) if measured_deviation is None else measured_deviation
+    r, measured["deviation"] = check_deviation(dev, max_deviation)
     reasons += r
     if solids is not None:
         r, measured["pieces"] = check_pieces(solids, directions, Solid(V, F), cast_closed, kind, diag)

@@ -36,7 +36,7 @@ from typing import Literal
 
 import numpy as np
 
-from segment.geometry import connected_components, face_normals_areas
+from segment.geometry import connected_components, face_graph, face_normals_areas
 
 #: Largest relative difference between the assembled mold's cavity and the cast
 #: volume counted as a match (manifold3d works in float32).
@@ -49,6 +49,13 @@ class Solid:
 
     V: np.ndarray
     F: np.ndarray
+
+
+def body_count(F: np.ndarray) -> int:
+    """Connected bodies of a surface (faces joined by shared edges)."""
+    g = face_graph(F)
+    n, _ = connected_components(len(F), g.dual_i, g.dual_j)
+    return n
 
 
 def signed_volume(V: np.ndarray, F: np.ndarray) -> float:

@@ -161,9 +161,8 @@ def _projected(V: np.ndarray, F: np.ndarray, R: np.ndarray, sign: float, dot_tol
     N, _ = face_normals_areas(V, F)
     keep = sign * (N @ R[2]) > dot_tol
     Fk = F[keep]
-    W = V @ R.T
-    T = W[Fk][:, :, :2].copy()
-    H = W[Fk][:, :, 2].copy()
+    P = (V @ R.T)[Fk]
+    T, H = P[:, :, :2].copy(), P[:, :, 2].copy()
     if sign < 0:  # facing -d: clockwise seen along d; flip to counter-clockwise
         T, H = T[:, ::-1].copy(), H[:, ::-1].copy()
     return np.ascontiguousarray(T), np.ascontiguousarray(H), Fk

@@ -152,7 +152,7 @@ def deformation_report(dfm: DeformationStage) -> dict:
     d = dfm.deformation
     return {
         "segments": [asdict(s) for s in d.segments],
-        "hausdorff_fraction": dfm.hausdorff_fraction,
+        "hausdorff_fraction": dfm.deviation.fraction,
         "failing_segments": d.failing_segments,
         "all_height_fields": not d.failing_segments,
     }

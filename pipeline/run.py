@@ -182,11 +182,13 @@ def _segment_and_deform(
     while True:
         dfm = run_deformation(mesh, segs.segmentation, opts, inputs, progress)
         timings["deform"] = timings.get("deform", 0.0) + dfm.timings_s["deform"]
+        if len(history) == params.repair_rounds:  # no round left: nothing to locate
+            break
         off = find_offenders(mesh, segs.segmentation, dfm, inputs.max_deviation)
         row = {"round": len(history), "pieces": segs.segmentation.n_segments, "far_faces": off.far_faces,
                "failing_segments": off.failing_segments, "max_distance": off.max_distance, "dropped": 0}
         history.append(row)
-        if not off.faces.any() or len(history) > params.repair_rounds:
+        if not off.faces.any():
             break
         fs, row["dropped"] = take_out(fs, islands(fs, mesh.F, segs.segmentation.labels, off.faces))
         if row["dropped"] == 0:
@@ -194,7 +196,7 @@ def _segment_and_deform(
         progress("segment", 0.0, f"repair round {len(history)}: {row['dropped']} memberships taken out")
         segs = _segment(mesh, fs, opts, inputs, params, progress, valid_start(fs, segs.segmentation.labels))
         timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
-    result.report["repair"] = {"rounds": len(history) - 1, "history": history,
+    result.report["repair"] = {"rounds": sum(1 for r in history if r["dropped"]), "history": history,
                                "tolerance": inputs.max_deviation}
     return segs, dfm
 

@@ -17,9 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from deform.deformation import Deformation, deform_segments
-from deform.deviation import hausdorff
 from mold.assembly import Assembly, AssemblyOptions, PieceKind, build_assembly
-from mold.certify import Reason, Verdict, certify
+from mold.certify import Deviation, Reason, Verdict, certify, deviation
 from mold.pieces import machine_transform
 from mold.printparts import PrintPart, best_single_orientation, print_part
 from pipeline.artifacts import compact
@@ -93,15 +92,16 @@ class DeformationStage:
     F : (f, 3) int64
         Deformed faces (remeshed, Sec. 6.4) indexing ``V``; face i is in
         segment ``deformation.segment_of_face[i]``.
-    hausdorff_fraction : float
-        Two-sided Hausdorff distance to the input over the bbox diagonal.
+    deviation : Deviation
+        Two-sided Hausdorff distance between input and cast
+        (:func:`mold.certify.deviation`; the verdict reuses it).
     timings_s : dict
     """
 
     deformation: Deformation
     V: np.ndarray
     F: np.ndarray
-    hausdorff_fraction: float
+    deviation: Deviation
     timings_s: dict = field(default_factory=dict)
 
 
@@ -199,9 +199,7 @@ def run_deformation(mesh: CleanMesh, seg: Segmentation, opts: StageOptions, inpu
                           max_fill_distance=inputs.max_deviation / mesh.scale)
     elapsed = time.perf_counter() - t
     Vc, Fc = compact(mesh.to_input(dfm.V), dfm.F)
-    diag = float(np.linalg.norm(mesh.V.max(0) - mesh.V.min(0)))
-    hd = hausdorff(mesh.V, mesh.F, Vc, Fc) / diag
-    return DeformationStage(dfm, Vc, Fc, hd, {"deform": elapsed})
+    return DeformationStage(dfm, Vc, Fc, deviation(mesh.V, mesh.F, Vc, Fc), {"deform": elapsed})
 
 
 def run_pieces(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage, opts: StageOptions,
@@ -255,4 +253,5 @@ def run_certify(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage | None
     assert dfm is not None
     kind: PieceKind = "mold" if fab.pieces == "mold" else "mill"
     return certify(mesh.V, mesh.F, dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions,
-                   None if pieces is None else pieces.solids, kind, max_deviation, bool(mesh.watertight))
+                   None if pieces is None else pieces.solids, kind, max_deviation, bool(mesh.watertight),
+                   measured_deviation=dfm.deviation)

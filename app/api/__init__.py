@@ -9,8 +9,6 @@ worker processes through the queue (:mod:`app.worker`). Routes live in
 
 from __future__ import annotations
 
-from contextlib import asynccontextmanager
-
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
@@ -28,11 +26,6 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     settings = settings or Settings.from_env()
     parser = Parser(ParseLimits(settings.parse_timeout_s, settings.parse_memory_bytes))
 
-    @asynccontextmanager
-    async def lifespan(app: FastAPI):
-        yield
-        parser.shutdown()
-
     app = FastAPI(
         title="heightcut",
         version=API_VERSION,
@@ -42,7 +35,6 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             "All errors are application/problem+json (RFC 9457)."
         ),
         license_info={"name": "GPL-3.0-or-later", "identifier": "GPL-3.0-or-later"},
-        lifespan=lifespan,
     )
     app.state.runtime = runtime or Runtime(settings)
     app.state.settings = settings

@@ -60,6 +60,9 @@ def test_run_cli_sphere(tmp_path):
     assert list(rep)[1:3] == ["schema_version", "unit"] and rep["unit"] == "mm"
     assert {p["manifold_status"] for p in rep["mold"]["pieces"]} == {"NoError"}
     assert all(p["cast_overlap_volume"] >= 0 for p in rep["mold"]["pieces"])
+    # one deviation measurement serves the deformation section and the verdict
+    assert rep["deformation"]["hausdorff_fraction"] == rep["verdict"]["measured"]["deviation"]["max_deviation_fraction"]
+    assert rep["repair"]["rounds"] == 0 and rep["repair"]["history"] == []  # off by default: nothing located
     m = rep["mold"]
     assert m["valid_pieces"] == 2 and m["all_removable"] and not m["piece_overlaps"]
     # a great circle in input units, zigzagging along mesh edges: between the
