@@ -185,7 +185,7 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
             n_rem = sum(r["removable"] for r in b["rem"])
             tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
             rank = (len(b["overlaps"]), -n_rem)  # ties keep the wider walls
-            if best is None or rank < best_rank:  # noqa: SIM102
+            if best is None or rank < best_rank:
                 best, best_rank = b, rank
             if progress is not None:
                 progress("mold", 0.5 * (k + 1) / len(widths), f"contact walls {w:.3g}")
