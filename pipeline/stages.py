@@ -197,9 +197,9 @@ def run_deformation(mesh: CleanMesh, seg: Segmentation, opts: StageOptions, inpu
     dfm = deform_segments(mesh.V_unit, mesh.F, seg.segment_of_face, seg.segment_directions, opts.arap,
                           progress=progress, fixed_faces=inputs.no_deform,
                           max_fill_distance=inputs.max_deviation / mesh.scale)
-    elapsed = time.perf_counter() - t
     Vc, Fc = compact(mesh.to_input(dfm.V), dfm.F)
-    return DeformationStage(dfm, Vc, Fc, deviation(mesh.V, mesh.F, Vc, Fc), {"deform": elapsed})
+    dev = deviation(mesh.V, mesh.F, Vc, Fc)
+    return DeformationStage(dfm, Vc, Fc, dev, {"deform": time.perf_counter() - t})
 
 
 def run_pieces(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage, opts: StageOptions,
