@@ -1000,20 +1000,6 @@ components:
           title: Unit
           description: Unit of the input file's coordinates.
           default: mm
-        workers:
-          type: integer
-          maximum: 64.0
-          minimum: 1.0
-          title: Workers
-          description: CPU workers for parallel stages.
-          default: 2
-        max_triangles:
-          type: integer
-          maximum: 20000000.0
-          minimum: 4.0
-          title: Max Triangles
-          description: Refuse larger meshes.
-          default: 2000000
         no_seam:
           items:
             $ref: '#/components/schemas/Region'

@@ -71,7 +71,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--hidden-power", type=float, dest="hidden_power", help="exponent of the accessibility weight (default 2)"
     )
-    p.add_argument("--workers", type=int, help="CPU workers (default 2)")
+    p.add_argument("--workers", type=int, default=2, help="CPU worker processes of this run (default 2)")
+    p.add_argument("--max-triangles", type=int, default=2_000_000, dest="max_triangles",
+                   help="refuse larger meshes (default 2,000,000)")
     p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
     p.add_argument("--max-deviation", type=float, dest="max_deviation",
                    help="largest distance between input and cast, input units (default 1%% of the diagonal)")
@@ -106,6 +108,9 @@ def _read_json(flag: str, path: str):
 
 def _params(ns: argparse.Namespace) -> JobParams:
     base: dict = _read_json("--params", ns.params) if ns.params else {}
+    if isinstance(base, dict):  # files written before these became flags of the run, not job parameters
+        base.pop("workers", None)
+        base.pop("max_triangles", None)
     for k in (
         "direction_budget",
         "gamma",
@@ -113,7 +118,6 @@ def _params(ns: argparse.Namespace) -> JobParams:
         "label_cost",
         "restarts",
         "mode",
-        "workers",
         "wall_thickness",
         "max_deviation",
         "contact_width",
@@ -212,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         params = _params(ns)
+        if ns.workers < 1 or ns.max_triangles < 4:
+            return _fail("--workers must be >= 1 and --max-triangles >= 4")
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(x) for x in err["loc"])
@@ -222,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     if not os.path.exists(path):
         return _fail(f"no such file: {path}")
     try:
-        mesh = load_mesh(path, max_triangles=params.max_triangles)
+        mesh = load_mesh(path, max_triangles=ns.max_triangles)
     except MeshError as exc:
         return _fail(f"{path}: {exc}")
     until: Stage = {"facesets": "facesets", "segment": "segment", "run": "mold"}[ns.cmd]  # type: ignore[assignment]
@@ -230,7 +236,8 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(f"--out {ns.out} is a file, not a directory")
     prog = ConsoleProgress(quiet=ns.quiet)
     try:
-        res = run_pipeline(mesh, params, ns.out, until=until, progress=prog, previous_dir=ns.from_dir)
+        res = run_pipeline(mesh, params, ns.out, until=until, progress=prog, previous_dir=ns.from_dir,
+                           workers=ns.workers)
     except ValueError as exc:
         prog.close()
         return _fail(str(exc).splitlines()[0])

@@ -24,6 +24,7 @@ import os
 import secrets
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,6 +54,7 @@ meshes = sa.Table(
     sa.Column("summary", sa.Text, nullable=False),
     sa.Column("path", sa.Text, nullable=False),
     sa.Column("created_at", sa.Float, nullable=False),
+    sa.Index("ix_meshes_owner_sha256", "owner", "sha256"),
 )
 
 jobs = sa.Table(
@@ -81,6 +83,8 @@ jobs = sa.Table(
     sa.Column("cancel_requested", sa.Boolean, nullable=False, default=False),
     sa.Column("callback_url", sa.Text),
     sa.Column("callback_status", sa.String(32)),
+    # when the last callback attempt started (deliveries left pending by a dead process are retried)
+    sa.Column("callback_at", sa.Float),
     sa.Column("from_job", sa.String(40)),
     # the result's verdict (report.json["verdict"] without its measurements), JSON
     sa.Column("verdict", sa.Text),
@@ -88,7 +92,7 @@ jobs = sa.Table(
     sa.Index("ix_jobs_status", "status"),
 )
 
-idempotency = sa.Table(
+idempotency_rows = sa.Table(
     "idempotency",
     metadata,
     sa.Column("owner", sa.String(40), primary_key=True),
@@ -97,6 +101,8 @@ idempotency = sa.Table(
     sa.Column("status_code", sa.Integer, nullable=False),
     sa.Column("response", sa.Text, nullable=False),
     sa.Column("created_at", sa.Float, nullable=False),
+    # the job this key created (NULL on rows written before migration 0003)
+    sa.Column("job_id", sa.String(40)),
 )
 
 workers = sa.Table(
@@ -130,6 +136,33 @@ class Claim:
 
 class DatabaseUnavailable(RuntimeError):
     """The job database cannot be reached (the API answers 503)."""
+
+
+class TooManyActive(RuntimeError):
+    """The owner already has ``limit`` queued or running jobs (the API answers 429)."""
+
+    def __init__(self, limit: int):
+        super().__init__(f"this key already has {limit} queued or running jobs (the limit)")
+        self.limit = limit
+
+
+@dataclass(frozen=True)
+class Creation:
+    """The outcome of :meth:`Store.create_job`.
+
+    Attributes
+    ----------
+    job : dict
+        The job record: the new one, or the one the idempotency key created first.
+    created : bool
+        False when an earlier request with the same idempotency key created ``job``.
+    replay : dict or None
+        That earlier request's stored row (``body_hash``, ``status_code``, ``response``).
+    """
+
+    job: dict
+    created: bool
+    replay: dict | None = None
 
 
 MIGRATIONS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "migrations")
@@ -280,33 +313,73 @@ class Store:
         return dict(r) if r else None
 
     # ---------------------------------------------------------------- jobs
+    def _lock_owner(self, c: sa.Connection, owner: str) -> None:
+        """Serialise job creation per owner until the transaction ends.
+
+        PostgreSQL: a transaction advisory lock on the owner; SQLite: the
+        database's write lock, taken before the first read (``BEGIN IMMEDIATE``),
+        so the count and the insert see the same jobs.
+        """
+        if self.sqlite:
+            c.exec_driver_sql("BEGIN IMMEDIATE")
+        else:
+            k = int.from_bytes(hashlib.sha256(owner.encode()).digest()[:8], "big", signed=True)
+            c.execute(sa.text("SELECT pg_advisory_xact_lock(:k)"), {"k": k})
+
     def create_job(
-        self, owner: str, mesh_id: str, params: dict, callback_url: str | None, from_job: str | None = None
-    ) -> dict:
+        self,
+        owner: str,
+        mesh_id: str,
+        params: dict,
+        callback_url: str | None,
+        from_job: str | None = None,
+        *,
+        max_active: int | None = None,
+        idempotency: tuple[str, str] | None = None,
+        render: Callable[[dict], dict] | None = None,
+    ) -> Creation:
+        """Record a queued job, atomically with the owner's quota and idempotency key.
+
+        Parameters
+        ----------
+        max_active : int, optional
+            Refuse (:class:`TooManyActive`) when the owner has this many queued
+            or running jobs; the count and the insert are one transaction under
+            a per-owner lock, so concurrent requests cannot exceed it.
+        idempotency : (key, body_hash), optional
+            When a job was created under this key before, nothing is created and
+            that job is returned with its stored response; otherwise the key is
+            stored with ``render(job)`` as its response, in the same transaction.
+        render : callable, optional
+            The response body of a job record (for the idempotency row).
+        """
         now = time.time()
-        row = {
-            "id": "job_" + uuid.uuid4().hex,
-            "owner": owner,
-            "mesh_id": mesh_id,
-            "params": json.dumps(params),
-            "status": "queued",
-            "stage": "queued",
-            "percent": 0.0,
-            "message": "waiting for a worker",
-            "progress_at": now,
-            "created_at": now,
-            "enqueued_at": now,
-            "updated_at": now,
-            "attempts": 0,
-            "cancel_requested": False,
-            "callback_url": callback_url,
-            "from_job": from_job,
-        }
+        row: dict[str, Any] = {c.name: None for c in jobs.c}
+        row.update(
+            id="job_" + uuid.uuid4().hex, owner=owner, mesh_id=mesh_id, params=json.dumps(params), status="queued",
+            stage="queued", percent=0.0, message="waiting for a worker", progress_at=now, created_at=now,
+            enqueued_at=now, updated_at=now, attempts=0, cancel_requested=False, callback_url=callback_url,
+            from_job=from_job,
+        )
         with self._tx() as c:
-            c.execute(jobs.insert().values(**row))
-        job = self.get_job(None, str(row["id"]))
-        assert job is not None
-        return job
+            self._lock_owner(c, owner)
+            if idempotency is not None:
+                prev = c.execute(idempotency_rows.select().where(
+                    idempotency_rows.c.owner == owner, idempotency_rows.c.key == idempotency[0])).mappings().first()
+                if prev is not None:
+                    job = c.execute(jobs.select().where(jobs.c.id == prev["job_id"])).mappings().first()
+                    return Creation(job=dict(job) if job else {}, created=False, replay=dict(prev))
+            if max_active is not None:
+                n = c.execute(sa.select(sa.func.count()).select_from(jobs).where(
+                    jobs.c.owner == owner, jobs.c.status.in_(ACTIVE))).scalar_one()
+                if n >= max_active:
+                    raise TooManyActive(max_active)
+            c.execute(jobs.insert().values(**{k: v for k, v in row.items() if v is not None}))
+            if idempotency is not None:
+                c.execute(idempotency_rows.insert().values(
+                    owner=owner, key=idempotency[0], body_hash=idempotency[1], status_code=202,
+                    response=json.dumps(render(row) if render else {}), created_at=now, job_id=row["id"]))
+        return Creation(job=row, created=True)
 
     def count_active(self, owner: str) -> int:
         with self.engine.connect() as c:
@@ -358,6 +431,8 @@ class Store:
                     stage="canceled",
                     message="canceled while queued",
                     cancel_requested=True,
+                    # delivered by a worker's reaper (the API does not post callbacks)
+                    callback_status=sa.case((jobs.c.callback_url.is_not(None), "pending"), else_=None),
                 )
             )
             c.execute(
@@ -457,15 +532,20 @@ class Store:
             )
         return r.rowcount == 1
 
-    def requeue(self, job_id: str, lease: str | None, message: str) -> bool:
-        """Put a running job back in the queue (its worker died or gave it up)."""
+    def requeue(self, job_id: str, lease: str | None, message: str) -> str | None:
+        """Put a running job back in the queue (its worker died or gave it up).
+
+        A job whose cancel was requested is finished as ``canceled`` instead
+        (no worker would claim it). Returns the new status, or None when the
+        job was not running under ``lease``.
+        """
         now = time.time()
         q = jobs.update().where(jobs.c.id == job_id, jobs.c.status == "running")
         if lease is not None:
             q = q.where(jobs.c.lease == lease)
         with self._tx() as c:
             r = c.execute(
-                q.values(
+                q.where(jobs.c.cancel_requested.is_(False)).values(
                     status="queued",
                     lease=None,
                     lease_worker=None,
@@ -476,7 +556,15 @@ class Store:
                     updated_at=now,
                 )
             )
-        return r.rowcount == 1
+            if r.rowcount == 1:
+                return "queued"
+            r = c.execute(
+                q.where(jobs.c.cancel_requested.is_(True)).values(
+                    status="canceled", lease=None, finished_at=now, updated_at=now, stage="canceled",
+                    message="canceled (its worker stopped before it could stop the job)",
+                )
+            )
+        return "canceled" if r.rowcount == 1 else None
 
     def fail_unleased(self, job_id: str, lease: str | None, error: dict) -> bool:
         now = time.time()
@@ -523,9 +611,24 @@ class Store:
                 jobs.update().where(jobs.c.id == job_id, jobs.c.status == "queued").values(enqueued_at=time.time())
             )
 
-    def set_callback_status(self, job_id: str, status: str) -> None:
+    def set_callback_status(self, job_id: str, status: str, at: float | None = None) -> None:
+        """Write a job's ``callback_status`` (and ``callback_at``, the time of the last attempt, if given)."""
+        vals: dict[str, Any] = {"callback_status": status}
+        if at is not None:
+            vals["callback_at"] = at
         with self._tx() as c:
-            c.execute(jobs.update().where(jobs.c.id == job_id).values(callback_status=status))
+            c.execute(jobs.update().where(jobs.c.id == job_id).values(**vals))
+
+    def orphan_callbacks(self, older_than: float) -> list[str]:
+        """Finished jobs whose callback is pending or retrying with no attempt since ``older_than``."""
+        q = sa.select(jobs.c.id).where(
+            jobs.c.status.in_(TERMINAL),
+            jobs.c.callback_url.is_not(None),
+            jobs.c.callback_status.in_(("pending", "retrying")),
+            sa.or_(jobs.c.callback_at.is_(None), jobs.c.callback_at < older_than),
+        )
+        with self.engine.connect() as c:
+            return [r[0] for r in c.execute(q).all()]
 
     def jobs_by_status(self) -> dict[str, int]:
         with self.engine.connect() as c:
@@ -534,31 +637,16 @@ class Store:
 
     # --------------------------------------------------------- idempotency
     def idempotent_get(self, owner: str, key: str) -> dict | None:
+        """The stored row of an idempotency key, or None."""
         with self.engine.connect() as c:
             r = (
-                c.execute(idempotency.select().where(idempotency.c.owner == owner, idempotency.c.key == key))
+                c.execute(
+                    idempotency_rows.select().where(idempotency_rows.c.owner == owner, idempotency_rows.c.key == key)
+                )
                 .mappings()
                 .first()
             )
         return dict(r) if r else None
-
-    def idempotent_put(self, owner: str, key: str, body_hash: str, status_code: int, response: dict) -> bool:
-        """Store the first response for a key; False if another request stored one first."""
-        try:
-            with self._tx() as c:
-                c.execute(
-                    idempotency.insert().values(
-                        owner=owner,
-                        key=key,
-                        body_hash=body_hash,
-                        status_code=status_code,
-                        response=json.dumps(response),
-                        created_at=time.time(),
-                    )
-                )
-            return True
-        except sa.exc.IntegrityError:
-            return False
 
     # ------------------------------------------------------------- workers
     def worker_beat(self, wid: str, host: str, pid: int, threads: int, started: float) -> None:

@@ -77,17 +77,21 @@ def main(argv: list[str] | None = None) -> int:
             return fail(
                 EXIT_INPUT, problem("not-found", "Mesh not found", 404, f"mesh {job['mesh_id']} no longer exists")
             )
-        params = JobParams(**json.loads(job["params"]))
+        stored = json.loads(job["params"])
+        for legacy in ("workers", "max_triangles"):  # jobs recorded when these were job parameters
+            stored.pop(legacy, None)
+        params = JobParams(**stored)
         progress = DbProgress(store, ns.job, ns.lease)
         progress("load", 0.0, "loading mesh")
         try:
-            mesh = load_mesh(mesh_row["path"], max_triangles=min(params.max_triangles, settings.max_triangles))
+            mesh = load_mesh(mesh_row["path"], max_triangles=settings.max_triangles)
         except MeshError as exc:
             return fail(EXIT_INPUT, problem("invalid-mesh", "Invalid mesh", 422, str(exc)))
         progress("load", 1.0, f"{len(mesh.F)} triangles")
         try:
             prev = os.path.join(settings.jobs_dir, job["from_job"], "out") if job.get("from_job") else None
-            run_pipeline(mesh, params, ns.work, until="mold", progress=progress, previous_dir=prev)
+            run_pipeline(mesh, params, ns.work, until="mold", progress=progress, previous_dir=prev,
+                         workers=settings.job_workers)
         except ValueError as exc:
             from segment.constraints import InfeasibleConstraints
 

@@ -41,6 +41,18 @@ class Settings:
         Largest accepted mesh (default 2,000,000 triangles).
     max_active_jobs : int
         Queued plus running jobs per API key before 429.
+    job_workers : int
+        CPU worker processes of one job (face sets, restarts); default 2.
+    max_directions : int
+        Largest ``direction_budget`` a job may ask for (default 1000).
+    max_restarts : int
+        Largest ``restarts`` a job may ask for (default 16).
+    max_mesh_bytes : int
+        Stored uploads per API key, bytes (default 2 GB); a new upload beyond
+        it is refused with 413 until meshes are deleted.
+    callback_threads : int
+        Threads per process that deliver callbacks, apart from the job threads
+        (default 4), so a slow endpoint delays only other callbacks.
     job_timeout_s : float
         Wall-clock limit of one job attempt, seconds.
     heartbeat_s : float
@@ -80,6 +92,11 @@ class Settings:
     max_upload_bytes: int = 200 * 1024 * 1024
     max_triangles: int = 2_000_000
     max_active_jobs: int = 4
+    job_workers: int = 2
+    max_directions: int = 1000
+    max_restarts: int = 16
+    max_mesh_bytes: int = 2_000_000_000
+    callback_threads: int = 4
     job_timeout_s: float = 3600.0
     heartbeat_s: float = 2.0
     heartbeat_timeout_s: float = 30.0
@@ -134,6 +151,11 @@ class Settings:
             ("max_upload_bytes", self.max_upload_bytes > 0, "> 0"),
             ("max_triangles", self.max_triangles >= 4, ">= 4"),
             ("max_active_jobs", self.max_active_jobs >= 1, ">= 1"),
+            ("job_workers", 1 <= self.job_workers <= 64, "in [1, 64]"),
+            ("max_directions", 6 <= self.max_directions <= 5000, "in [6, 5000]"),
+            ("max_restarts", 1 <= self.max_restarts <= 64, "in [1, 64]"),
+            ("max_mesh_bytes", self.max_mesh_bytes > 0, "> 0"),
+            ("callback_threads", 1 <= self.callback_threads <= 64, "in [1, 64]"),
             ("job_timeout_s", self.job_timeout_s > 0, "> 0"),
             ("heartbeat_s", self.heartbeat_s > 0, "> 0"),
             ("heartbeat_timeout_s", self.heartbeat_timeout_s > 2 * self.heartbeat_s, "> 2 * heartbeat_s"),

@@ -40,6 +40,7 @@ from huey.api import Huey
 
 from app.callbacks import CallbackRefused, allow_list, check_url, post
 from app.db import Store
+from app.delivery import ORPHAN_AFTER_S, Deliveries
 from app.settings import Settings
 from app.views import job_view, problem, rfc3339
 from pipeline.artifacts import sha256_file
@@ -87,8 +88,8 @@ class Runtime:
         os.makedirs(os.path.join(settings.meshes_dir, "_incoming"), exist_ok=True)
         self.huey = make_huey(settings)
         self.run_job = self.huey.task(name="run_job")(self._run_job)
-        self.deliver_webhook = self.huey.task(name="deliver_webhook", retries=6, retry_delay=1, retry_backoff=2.0,
-                                              context=True)(self._deliver_webhook)
+        self._deliveries: Deliveries | None = None
+        self._deliveries_lock = threading.Lock()
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
 
     # ----------------------------------------------------------- enqueue
@@ -106,12 +107,22 @@ class Runtime:
     def _run_job(self, job_id: str) -> None:
         supervise(self, job_id)
 
-    def _deliver_webhook(self, job_id: str, task=None) -> None:
-        """POST the job's body to its callback (see :mod:`app.callbacks`); status
-        pending, retrying, then delivered or failed (refused URLs fail at once)."""
+    @property
+    def deliveries(self) -> Deliveries:
+        """This process's callback delivery threads (started on first use)."""
+        with self._deliveries_lock:
+            if self._deliveries is None:
+                self._deliveries = Deliveries(self.attempt_webhook, self.store.set_callback_status,
+                                              self.settings.callback_threads)
+            return self._deliveries
+
+    def attempt_webhook(self, job_id: str) -> str:
+        """One POST of the job's body to its callback (see :mod:`app.callbacks`):
+        ``"delivered"``, ``"failed"`` (refused URL, no retry) or ``"retry"``."""
         job = self.store.get_job(None, job_id)
         if job is None or not job.get("callback_url"):
-            return
+            return "failed"
+        self.store.set_callback_status(job_id, job.get("callback_status") or "pending", at=time.time())
         body = json.dumps(
             {"type": f"job.{job['status']}", "timestamp": rfc3339(time.time()), "data": job_view(job)},
             separators=(",", ":"),
@@ -123,31 +134,27 @@ class Runtime:
             target = check_url(job["callback_url"], allow_list(self.settings.callback_allow))
         except CallbackRefused as exc:  # deterministic: no retry
             log.warning("callback of %s refused: %s", job_id, exc)
-            self.store.set_callback_status(job_id, "failed")
-            return
+            return "failed"
         try:
             code = post(target, body, headers)
         except OSError as exc:
-            code, reason = None, str(exc)
-        if code is not None and 200 <= code < 300:
-            self.store.set_callback_status(job_id, "delivered")
-            return
-        last = task is None or not getattr(task, "retries", 0)
-        self.store.set_callback_status(job_id, "failed" if last else "retrying")
-        raise RuntimeError(f"callback answered {code}" if code is not None else f"callback failed: {reason}")
+            log.info("callback of %s failed: %s", job_id, exc)
+            return "retry"
+        return "delivered" if 200 <= code < 300 else "retry"
 
     def notify(self, job_id: str) -> None:
+        """Deliver a finished job's callback on the delivery threads (returns at once)."""
         job = self.store.get_job(None, job_id)
         if job is not None and job.get("callback_url"):
-            self.store.set_callback_status(job_id, "pending")
-            self.deliver_webhook(job_id)
+            self.store.set_callback_status(job_id, "pending", at=time.time())
+            self.deliveries.submit(job_id)
 
     # ------------------------------------------------------------ reaper
     def reap_once(self) -> dict:
         """Re-queue or fail jobs whose lease expired; re-enqueue lost queued jobs."""
         s = self.settings
         now = time.time()
-        requeued = failed = reenqueued = 0
+        requeued = failed = reenqueued = canceled = 0
         for job in self.store.stale_running(now - s.heartbeat_timeout_s):
             if job["attempts"] >= s.max_attempts:
                 err = problem(
@@ -160,11 +167,15 @@ class Runtime:
                 if self.store.fail_unleased(job["id"], job["lease"], err):
                     failed += 1
                     self.notify(job["id"])
-            elif self.store.requeue(
-                job["id"], job["lease"], f"re-queued: worker {job['lease_worker']} stopped responding"
-            ):
-                requeued += 1
-                self.enqueue(job["id"])
+            else:
+                now_status = self.store.requeue(
+                    job["id"], job["lease"], f"re-queued: worker {job['lease_worker']} stopped responding")
+                if now_status == "queued":
+                    requeued += 1
+                    self.enqueue(job["id"])
+                elif now_status == "canceled":
+                    canceled += 1
+                    self.notify(job["id"])
         pending = None
         for job in self.store.queued_before(now - max(10.0, 2 * s.heartbeat_timeout_s)):
             if pending is None:
@@ -173,7 +184,12 @@ class Runtime:
                 self.store.touch_enqueued(job["id"])
                 self.enqueue(job["id"])
                 reenqueued += 1
-        return {"requeued": requeued, "failed": failed, "reenqueued": reenqueued}
+        busy = self.deliveries.in_flight()
+        orphans = [j for j in self.store.orphan_callbacks(now - ORPHAN_AFTER_S) if j not in busy]
+        for job_id in orphans:
+            self.deliveries.submit(job_id)
+        return {"requeued": requeued, "failed": failed, "reenqueued": reenqueued, "canceled": canceled,
+                "callbacks": len(orphans)}
 
 
 def make_huey(settings: Settings) -> Huey:
@@ -359,14 +375,15 @@ def supervise(rt: Runtime, job_id: str) -> str:
     else:
         how = f"signal {-rc}" if rc < 0 else ("database unreachable" if rc == EXIT_TRANSIENT else f"exit code {rc}")
         if claim.attempt < s.max_attempts:
-            _retrying(
+            now_status = _retrying(
                 store.requeue,
                 job_id,
                 claim.lease,
                 f"re-queued: job process died ({how}), attempt {claim.attempt}/{s.max_attempts}",
             )
-            rt.enqueue(job_id)
-            outcome = "requeued"
+            if now_status == "queued":
+                rt.enqueue(job_id)
+            outcome = "requeued" if now_status == "queued" else "canceled"
         else:
             _retrying(
                 store.finish,
@@ -382,7 +399,7 @@ def supervise(rt: Runtime, job_id: str) -> str:
             )
             outcome = "failed"
         shutil.rmtree(work, ignore_errors=True)
-    if outcome in ("succeeded", "failed"):
+    if outcome in ("succeeded", "failed", "canceled"):
         rt.notify(job_id)
     return outcome
 
@@ -426,5 +443,6 @@ def run_worker(settings: Settings, threads: int) -> None:
         consumer.run()
     finally:
         beat.stop.set()
+        rt.deliveries.close()
         with contextlib.suppress(Exception):
             rt.store.worker_gone(rt.worker_id)

@@ -38,8 +38,8 @@ class StageOptions:
     arap: ArapOptions
 
 
-def stage_options(params: JobParams) -> StageOptions:
-    """The stage options of a job."""
+def stage_options(params: JobParams, workers: int = 2) -> StageOptions:
+    """The stage options of a job run with ``workers`` CPU workers (a setting of the machine, not of the job)."""
     fab = fabrication(params.mode)
     return StageOptions(
         fabrication=fab,
@@ -47,12 +47,12 @@ def stage_options(params: JobParams) -> StageOptions:
             gamma=params.gamma,
             min_set_area=params.min_set_area,
             sampling=DirectionOptions(budget=params.direction_budget, adaptive_fraction=params.adaptive_fraction),
-            workers=params.workers,
+            workers=workers,
             kind=fab.segment_kind,
             overhang_angle=params.overhang_angle,
         ),
         energy=EnergyOptions(label_cost=params.label_cost, kind=fab.segment_kind, shell=fab.shell),
-        expansion=ExpansionOptions(restarts=params.restarts, max_sweeps=params.max_sweeps, workers=params.workers,
+        expansion=ExpansionOptions(restarts=params.restarts, max_sweeps=params.max_sweeps, workers=workers,
                                    seed=params.seed),
         arap=ArapOptions(max_iter=params.arap_iterations, tol=params.arap_tol),
     )

@@ -111,8 +111,6 @@ class JobParams(BaseModel):
         "it in either order (C4, Sec. 4.2). Face sets are trimmed so that every piece, wall or base included, fits.",
     )
     unit: Unit = Field("mm", description="Unit of the input file's coordinates.")
-    workers: int = Field(2, ge=1, le=64, description="CPU workers for parallel stages.")
-    max_triangles: int = Field(2_000_000, ge=4, le=20_000_000, description="Refuse larger meshes.")
     no_seam: list[Region] = Field(
         default_factory=list,
         max_length=1000,

@@ -82,6 +82,7 @@ def run_pipeline(
     until: Stage = "mold",
     progress: Progress = no_progress,
     previous_dir: str | None = None,
+    workers: int = 2,
 ) -> PipelineResult:
     """Run the pipeline up to stage ``until`` and write its artifacts.
 
@@ -99,6 +100,8 @@ def run_pipeline(
         Output directory of an earlier run on the same mesh: segmentation
         starts from its labeling (more expansion moves under the new
         constraints, as the paper's interface does).
+    workers : int
+        CPU workers of the parallel stages (face sets, restarts).
 
     Returns
     -------
@@ -111,7 +114,7 @@ def run_pipeline(
         any long work), and :class:`segment.constraints.InfeasibleConstraints`
         right after the face sets, before segmentation.
     """
-    opts = stage_options(params)
+    opts = stage_options(params, workers)
     fab = opts.fabrication
     inputs = resolve_inputs(mesh, params, fab, previous_dir)
     os.makedirs(out_dir, exist_ok=True)

@@ -9,7 +9,7 @@ import os
 
 from app.api.problems import ApiError
 from app.callbacks import CallbackRefused, CallbackUnresolvable, allow_list, check_url
-from app.db import Store
+from app.db import Creation, Store, TooManyActive
 from app.parsing import ParseFailed, Parser
 from app.settings import Settings
 from app.uploads import BadUpload, UploadTooLarge, receive
@@ -116,7 +116,7 @@ def _check_lengths(params: JobParams, bbox: dict) -> None:
         raise ApiError(422, "validation", "Invalid request", f"params.{exc}", errors=errs) from None
 
 
-def _check_callback(url: str, settings: Settings) -> None:
+def check_callback(url: str, settings: Settings) -> None:
     """422 for a callback URL the service may not call (an unresolvable host is
     accepted: it may resolve by the time the job ends, and is checked again then)."""
     try:
@@ -129,9 +129,17 @@ def _check_callback(url: str, settings: Settings) -> None:
 
 
 def create_job(
-    rt: Runtime, who: str, mesh_id: str, params: JobParams, callback_url: str | None, from_job: str | None = None
-) -> dict:
-    """Check a new job against its mesh, earlier job and the key's quota; record and enqueue it."""
+    rt: Runtime,
+    who: str,
+    mesh_id: str,
+    params: JobParams,
+    callback_url: str | None,
+    from_job: str | None = None,
+    idempotency: tuple[str, str] | None = None,
+) -> Creation:
+    """Check a new job against its mesh, earlier job and the operator's limits; record
+    it atomically with the key's quota and idempotency key (:meth:`Store.create_job`),
+    and enqueue it."""
     store, settings = rt.store, rt.settings
     mesh = store.get_mesh(who, mesh_id)
     if mesh is None:
@@ -139,6 +147,7 @@ def create_job(
     summary = json.loads(mesh["summary"])
     _check_regions(params, summary["triangles"])
     _check_lengths(params, summary["bounding_box"])
+    _check_limits(params, settings)
     if from_job is not None:
         prev = store.get_job(who, from_job)
         if prev is None:
@@ -152,18 +161,25 @@ def create_job(
                 f"on mesh {prev['mesh_id']}",
             )
     if callback_url is not None:
-        _check_callback(callback_url, settings)
-    if store.count_active(who) >= settings.max_active_jobs:
-        raise ApiError(
-            429,
-            "too-many-jobs",
-            "Too many jobs",
-            f"this key already has {settings.max_active_jobs} queued or running jobs (the limit)",
-            {"Retry-After": "10"},
-        )
-    job = store.create_job(who, mesh_id, params.model_dump(), callback_url, from_job)
-    rt.enqueue(job["id"])
-    return job_view(job)
+        check_callback(callback_url, settings)
+    try:
+        made = store.create_job(who, mesh_id, params.model_dump(), callback_url, from_job,
+                                max_active=settings.max_active_jobs, idempotency=idempotency, render=job_view)
+    except TooManyActive as exc:
+        raise ApiError(429, "too-many-jobs", "Too many jobs", str(exc), {"Retry-After": "10"}) from None
+    if made.created:
+        rt.enqueue(made.job["id"])
+    return made
+
+
+def _check_limits(params: JobParams, settings: Settings) -> None:
+    """422 when a parameter exceeds a limit the operator set for this service."""
+    for name, value, limit in (("direction_budget", params.direction_budget, settings.max_directions),
+                               ("restarts", params.restarts, settings.max_restarts)):
+        if value > limit:
+            msg = f"{value} is more than this service's limit of {limit}"
+            errs = [{"loc": ["params", name], "msg": msg, "type": "value_error"}]
+            raise ApiError(422, "validation", "Invalid request", f"params.{name}: {msg}", errors=errs)
 
 
 def job_or_404(store: Store, who: str, job_id: str) -> dict:

@@ -2,11 +2,36 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, RootModel
 
 from pipeline.params import JobParams
+
+
+def _callback_url(url: str) -> str:
+    if any(ch.isspace() or ord(ch) < 0x20 or ord(ch) == 0x7F for ch in url):
+        raise ValueError("a callback URL has no spaces or control characters")
+    parts = urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise ValueError("a callback URL is http(s)://host[:port]/path")
+    try:
+        parts.port  # noqa: B018 (raises on a bad port)
+    except ValueError:
+        raise ValueError("a callback URL's port is a number in [0, 65535]") from None
+    return url
+
+
+class CallbackUrl(RootModel[str]):
+    """An absolute http(s) URL with a host (its address is checked separately, :mod:`app.callbacks`)."""
+
+    root: Annotated[
+        str,
+        Field(min_length=8, max_length=2000, json_schema_extra={"format": "uri"},
+              description="Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256)."),
+        AfterValidator(_callback_url),
+    ]
 
 
 class ProblemModel(BaseModel):
@@ -99,12 +124,9 @@ class JobCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     mesh_id: str = Field(min_length=1, max_length=64)
     params: JobParams = Field(default_factory=lambda: JobParams())
-    callback_url: str | None = Field(
-        None,
-        max_length=2000,
-        pattern=r"^https?://",
-        description="Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256).",
-    )
+    callback_url: Annotated[str, Field(min_length=8, max_length=2000, json_schema_extra={"format": "uri"}),
+                            AfterValidator(_callback_url)] | None = Field(
+        None, description="Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256).")
     from_job: str | None = Field(
         None,
         max_length=64,

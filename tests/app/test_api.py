@@ -220,6 +220,38 @@ def test_active_job_limit_429(svc):
     assert int(r.headers["retry-after"]) > 0
 
 
+def _concurrently(n, fn):
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(n) as ex:
+        return list(ex.map(fn, range(n)))
+
+
+def test_limit_and_idempotency_hold_for_concurrent_requests(svc):
+    c, rt, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    codes = [r.status_code for r in _concurrently(12, lambda i: c.post("/v1/jobs", json={"mesh_id": mid}))]
+    assert sorted(codes) == [202] * 3 + [429] * 9  # max_active_jobs is 3
+    for j in c.get("/v1/jobs").json()["items"]:
+        c.post(f"/v1/jobs/{j['id']}/cancel")
+    h = {"Idempotency-Key": "walk-7"}
+    rs = _concurrently(6, lambda i: c.post("/v1/jobs", json={"mesh_id": mid, "params": {"seed": 3}}, headers=h))
+    assert {r.status_code for r in rs} == {202} and len({r.json()["id"] for r in rs}) == 1
+    assert len(c.get("/v1/jobs", params={"status": "queued"}).json()["items"]) == 1
+    assert len(rt.pending_job_ids() & {r.json()["id"] for r in rs}) == 1
+
+
+def test_operator_limits_are_not_job_parameters(svc):
+    c, *_ = svc
+    mid = _upload(c, _cube_stl()).json()["id"]
+    for params in ({"workers": 64}, {"max_triangles": 20_000_000}):
+        b = _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "params": params}), 422)
+        assert b["errors"][0]["loc"][-1] in params
+    for name, value in (("directions", 5000), ("restarts", 64)):
+        b = _is_problem(c.post("/v1/jobs", json={"mesh_id": mid, "params": {name: value}}), 422)
+        assert "this service's limit" in b["detail"], b
+
+
 def test_list_filter_and_cursor_pages(svc):
     c, rt, *_ = svc
     mid = _upload(c, _cube_stl()).json()["id"]

@@ -24,7 +24,7 @@ pytestmark = [
     ),
 ]
 
-TINY = {"directions": 12, "restarts": 1, "arap_iterations": 3, "workers": 1}
+TINY = {"directions": 12, "restarts": 1, "arap_iterations": 3}
 
 
 @pytest.fixture()

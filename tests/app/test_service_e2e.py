@@ -22,7 +22,7 @@ import pytest
 from helpers.live_server import LiveServer, job_pids, wait_for
 from helpers.meshes import data_path
 
-SMALL = {"directions": 16, "restarts": 1, "arap_iterations": 5, "workers": 1}
+SMALL = {"directions": 16, "restarts": 1, "arap_iterations": 5}
 
 
 @pytest.fixture()
@@ -88,7 +88,7 @@ def test_bunny_job_end_to_end(server):
 def test_cancel_running_job(server):
     srv, client = server
     mesh = _upload(client, "stanford-bunny.obj")
-    job = _job(client, mesh["id"], {"directions": 300, "restarts": 2, "workers": 1})
+    job = _job(client, mesh["id"], {"directions": 300, "restarts": 2})
     wait_for(client, job["id"], statuses=("running",), timeout=60)
     t0 = time.monotonic()
     while not job_pids(job["id"]) and time.monotonic() - t0 < 20:
@@ -255,3 +255,34 @@ def test_rerun_from_job_with_constraint(server):
     assert second["status"] == "succeeded" and second["from_job"] == first["id"], second["error"]
     rep = client.get(f"/v1/jobs/{second['id']}/report").json()
     assert rep["constraints"]["started_from_previous"] and rep["constraints"]["no_seam_faces"] > 0
+
+
+class _Hang(http.server.BaseHTTPRequestHandler):
+    def do_POST(self):  # noqa: N802 (http.server's name)
+        time.sleep(25)  # longer than the delivery's 10 s timeout
+
+    def log_message(self, *a):
+        pass
+
+
+@pytest.mark.slow
+def test_a_hanging_callback_does_not_delay_the_next_job(server):
+    """One job slot, one tenant's endpoint that never answers: the next job starts at once
+    (deliveries run on their own threads, not on the job slot)."""
+    srv, client = server
+    hook = http.server.ThreadingHTTPServer(("127.0.0.1", 0), _Hang)
+    hook.daemon_threads = True
+    threading.Thread(target=hook.serve_forever, daemon=True).start()
+    try:
+        mesh = _upload(client, "spot.obj")
+        a = _job(client, mesh["id"], SMALL, callback_url=f"http://127.0.0.1:{hook.server_port}/hook")
+        assert wait_for(client, a["id"], timeout=180)["status"] == "succeeded"
+        b = _job(client, mesh["id"], {**SMALL, "seed": 1})
+        t0 = time.monotonic()
+        while client.get(f"/v1/jobs/{b['id']}").json()["status"] == "queued":
+            assert time.monotonic() - t0 < 5, "the next job waited for the hanging callback"
+            time.sleep(0.1)
+        assert client.get(f"/v1/jobs/{a['id']}").json()["callback_status"] in ("pending", "retrying")
+        assert wait_for(client, b["id"], timeout=180)["status"] == "succeeded"
+    finally:
+        hook.shutdown()

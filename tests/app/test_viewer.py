@@ -28,7 +28,7 @@ ARTIFACTS = os.environ.get(
     "HEIGHTCUT_ARTIFACTS",
     os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "test-artifacts"),
 )
-SMALL = {"directions": 16, "restarts": 1, "arap_iterations": 5, "workers": 1}
+SMALL = {"directions": 16, "restarts": 1, "arap_iterations": 5}
 ARGS = [
     "--no-sandbox",
     "--disable-gpu",

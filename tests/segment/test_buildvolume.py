@@ -51,7 +51,7 @@ def test_every_piece_fits_the_build_volume(tmp_path):
     assert (np.ptp(mesh.V, axis=0) > box[0]).any()
     res = run_pipeline(
         mesh,
-        JobParams(direction_budget=40, restarts=1, workers=2, build_volume=box, wall_thickness=5.0),
+        JobParams(direction_budget=40, restarts=1, build_volume=box, wall_thickness=5.0),
         str(tmp_path),
         until="mold",
     )

@@ -13,7 +13,7 @@ from pipeline.run import run_pipeline
 from segment.constraints import InfeasibleConstraints, Stroke, stroke_faces
 from segment.geometry import face_graph, face_normals_areas
 
-FAST = {"directions": 40, "restarts": 1, "max_sweeps": 4, "workers": 1, "arap_iterations": 10}
+FAST = {"directions": 40, "restarts": 1, "max_sweeps": 4, "arap_iterations": 10}
 
 
 def _touching_seams(F, seg_of_face, region):

@@ -16,7 +16,7 @@ from pydantic import ValidationError
 
 from app.api import crud
 from app.api.deps import Parser, get_parser, get_runtime, get_settings, get_store, owner
-from app.api.models import JobCreate, JobList, JobOut, ProblemModel
+from app.api.models import CallbackUrl, JobCreate, JobList, JobOut, ProblemModel
 from app.api.problems import ERR, NOT_FOUND, ApiError, field_errors, first_error
 from app.db import TERMINAL, Store
 from app.settings import Settings
@@ -70,13 +70,14 @@ async def _json_body(request: Request) -> bytes:
     return raw
 
 
-def _multipart_fields(up) -> tuple[JobParams, str | None]:
+def _multipart_fields(up, settings: Settings) -> tuple[JobParams, str | None]:
     """Params and callback of a multipart job; 422 (and the upload discarded) when invalid."""
     try:
         params = JobParams(**json.loads(up.fields.get("params") or "{}"))
         cb = up.fields.get("callback_url") or None
-        if cb is not None and not cb.startswith(("http://", "https://")):
-            raise ApiError(422, "validation", "Invalid request", "callback_url must be an http(s) URL")
+        if cb is not None:
+            cb = CallbackUrl(cb).root
+            crud.check_callback(cb, settings)
         return params, cb
     except (ValidationError, json.JSONDecodeError, TypeError) as exc:
         up.discard()
@@ -152,7 +153,7 @@ async def create_job(
                 up.discard()
             return _replay(prev, body_hash)
     if multipart:
-        params, cb = _multipart_fields(up)
+        params, cb = _multipart_fields(up, settings)
         mesh = await crud.store_mesh(up, who, store, settings, parser)
         mesh_id, fj = mesh["id"], None
     else:
@@ -162,12 +163,12 @@ async def create_job(
             errs = field_errors(exc)
             raise ApiError(422, "validation", "Invalid request", first_error(errs), errors=errs) from None
         mesh_id, params, cb, fj = jc.mesh_id, jc.params, jc.callback_url, jc.from_job
-    view = await asyncio.to_thread(crud.create_job, rt, who, mesh_id, params, cb, fj)
-    stored = not idempotency_key or await asyncio.to_thread(
-        store.idempotent_put, who, idempotency_key, body_hash, 202, view)
-    if not stored:  # a concurrent request with the same key won: answer as it did
-        prev = await asyncio.to_thread(store.idempotent_get, who, str(idempotency_key))
-        view = json.loads(prev["response"])
+    idem = (idempotency_key, body_hash) if idempotency_key else None
+    made = await asyncio.to_thread(crud.create_job, rt, who, mesh_id, params, cb, fj, idem)
+    if not made.created:  # a concurrent request with the same key won: answer as it did
+        assert made.replay is not None
+        return _replay(made.replay, body_hash)
+    view = job_view(made.job)
     return JSONResponse(view, status_code=202, headers={"Location": view["links"]["self"], "Retry-After": "2"})
 
 
