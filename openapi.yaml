@@ -45,6 +45,7 @@ paths:
       tags:
       - meshes
       summary: Upload a mesh
+      description: 201 with the new mesh; 200 with the mesh stored before when this key uploaded the same bytes.
       operationId: upload_mesh_v1_meshes_post
       parameters:
       - name: authorization
@@ -64,13 +65,19 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MeshOut'
+        '200':
+          description: 'The same bytes were uploaded before: that mesh.'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MeshOut'
         '400':
           description: Empty or malformed body.
           content:
             application/problem+json:
               schema: *id001
         '413':
-          description: Larger than the upload limit.
+          description: Larger than the upload limit or the key's storage quota.
           content:
             application/problem+json:
               schema: *id001
@@ -145,6 +152,57 @@ paths:
                 $ref: '#/components/schemas/MeshOut'
         '404':
           description: Not found (or owned by another key).
+          content:
+            application/problem+json:
+              schema: *id001
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/problem+json:
+              schema: *id001
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/problem+json:
+              schema: *id001
+        '422':
+          description: Validation Error
+          content:
+            application/problem+json:
+              schema: *id001
+    delete:
+      tags:
+      - meshes
+      summary: Delete a mesh and its file
+      description: Frees the key's storage quota. Jobs that ran on it keep their results.
+      operationId: delete_mesh_v1_meshes__mesh_id__delete
+      parameters:
+      - name: mesh_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Mesh Id
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '204':
+          description: Successful Response
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/problem+json:
+              schema: *id001
+        '409':
+          description: A queued or running job uses it.
           content:
             application/problem+json:
               schema: *id001
@@ -257,9 +315,11 @@ paths:
                   description: The mesh file.
                 params:
                   type: string
-                  description: JobParams as a JSON string.
+                  description: JobParams as a JSON string (JobForm).
                 callback_url:
                   type: string
+                  format: uri
+                  maxLength: 2000
     get:
       tags:
       - jobs
@@ -1237,3 +1297,54 @@ components:
       - manufacturable
       - reasons
       title: VerdictOut
+    JobCreate:
+      additionalProperties: false
+      description: Body of ``POST /v1/jobs`` (JSON form).
+      properties:
+        mesh_id:
+          maxLength: 64
+          minLength: 1
+          title: Mesh Id
+          type: string
+        params:
+          $ref: '#/components/schemas/JobParams'
+        callback_url:
+          anyOf:
+          - description: Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256).
+            format: uri
+            maxLength: 2000
+            minLength: 8
+            type: string
+          - type: 'null'
+          default: null
+          title: Callback Url
+        from_job:
+          anyOf:
+          - maxLength: 64
+            type: string
+          - type: 'null'
+          default: null
+          description: 'A succeeded job on the same mesh: segmentation starts from its labeling (re-run with new constraints).'
+          title: From Job
+      required:
+      - mesh_id
+      title: JobCreate
+      type: object
+    JobForm:
+      additionalProperties: false
+      description: The form fields of a multipart ``POST /v1/jobs`` besides the file.
+      properties:
+        params:
+          $ref: '#/components/schemas/JobParams'
+        callback_url:
+          anyOf:
+          - description: Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256).
+            format: uri
+            maxLength: 2000
+            minLength: 8
+            type: string
+          - type: 'null'
+          default: null
+          title: Callback Url
+      title: JobForm
+      type: object

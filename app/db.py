@@ -312,6 +312,33 @@ class Store:
             r = c.execute(q).mappings().first()
         return dict(r) if r else None
 
+    def find_mesh(self, owner: str, sha256: str) -> dict | None:
+        """The owner's earliest mesh uploaded with these bytes, or None."""
+        q = meshes.select().where(meshes.c.owner == owner, meshes.c.sha256 == sha256).order_by(meshes.c.created_at)
+        with self.engine.connect() as c:
+            r = c.execute(q.limit(1)).mappings().first()
+        return dict(r) if r else None
+
+    def mesh_bytes(self, owner: str) -> int:
+        """Bytes of the owner's stored uploads."""
+        with self.engine.connect() as c:
+            return int(c.execute(sa.select(sa.func.coalesce(sa.func.sum(meshes.c.size_bytes), 0))
+                                 .where(meshes.c.owner == owner)).scalar_one())
+
+    def delete_mesh(self, owner: str, mesh_id: str) -> dict | str | None:
+        """Delete the owner's mesh record: the row, ``"in-use"`` while a queued or
+        running job uses it (nothing deleted), or None when there is none."""
+        with self._tx() as c:
+            r = c.execute(meshes.select().where(meshes.c.id == mesh_id, meshes.c.owner == owner)).mappings().first()
+            if r is None:
+                return None
+            busy = c.execute(sa.select(sa.func.count()).select_from(jobs).where(
+                jobs.c.mesh_id == mesh_id, jobs.c.status.in_(ACTIVE))).scalar_one()
+            if busy:
+                return "in-use"
+            c.execute(meshes.delete().where(meshes.c.id == mesh_id))
+        return dict(r)
+
     # ---------------------------------------------------------------- jobs
     def _lock_owner(self, c: sa.Connection, owner: str) -> None:
         """Serialise job creation per owner until the transaction ends.

@@ -99,9 +99,13 @@ def main(argv: list[str] | None = None) -> int:
                 return fail(EXIT_INPUT, problem("infeasible-constraints", "Infeasible constraints", 422, str(exc)))
             return fail(EXIT_INPUT, problem("invalid-input", "Invalid input", 422, str(exc).splitlines()[0]))
         return 0
-    except Exception as exc:
+    except Exception:
+        ref = f"{ns.job}/{os.path.basename(ns.work)}"
+        print(f"internal error, reference {ref}", file=sys.stderr)
         traceback.print_exc()
-        return fail(EXIT_ERROR, problem("internal", "Internal error", 500, f"{type(exc).__name__}: {exc}"[:500]))
+        return fail(EXIT_ERROR, problem("internal", "Internal error", 500,
+                                        f"an internal error stopped the job; the operator's log has the details "
+                                        f"(reference {ref})"))
 
 
 if __name__ == "__main__":

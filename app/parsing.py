@@ -14,6 +14,7 @@ import asyncio
 import multiprocessing as mp
 import resource
 from dataclasses import dataclass
+from multiprocessing import forkserver
 
 
 class ParseFailed(Exception):
@@ -41,6 +42,9 @@ class ParseLimits:
 
 def _child(conn, path: str, max_triangles: int, memory_bytes: int) -> None:  # pragma: no cover - in the child
     """Parse-process side: load and clean, send ("ok", summary) or (error class name, message)."""
+    from app.forkserver_guard import die_with_parent
+
+    die_with_parent()
     try:
         resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
     except (ValueError, OSError):
@@ -63,8 +67,10 @@ class Parser:
     def __init__(self, limits: ParseLimits = ParseLimits()):
         self.limits = limits
         self._sem: asyncio.Semaphore | None = None
-        # children fork from a server that has imported the loader already (milliseconds, not a second)
-        mp.get_context("forkserver").set_forkserver_preload(["pipeline.meshio"])
+        # children fork from a server that has imported the loader already (milliseconds, not a second);
+        # the server is started here, from the creating thread, and dies with this process
+        mp.get_context("forkserver").set_forkserver_preload(["pipeline.meshio", "app.forkserver_guard"])
+        forkserver.ensure_running()
 
     async def parse(self, path: str, max_triangles: int) -> dict:
         """The cleaned mesh's summary.

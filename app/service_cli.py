@@ -37,7 +37,13 @@ def _settings(ns, **kw) -> Settings:
     return Settings.from_env(data_dir=getattr(ns, "data_dir", None), **kw)
 
 
+#: Files the service creates (database, uploads, artifacts, secrets) are the service user's alone.
+SERVICE_UMASK = 0o077
+
+
 def dispatch(ns) -> int:
+    if ns.cmd != "openapi":
+        os.umask(SERVICE_UMASK)
     try:
         if ns.cmd == "openapi":
             return _openapi(ns)
@@ -75,6 +81,8 @@ def _keys(ns) -> int:
     from app.db import Store
 
     s = _settings(ns)
+    if ns.keys_cmd != "create" and not s.database_url and not os.path.exists(s.db_url.split("///", 1)[1]):
+        return _fail(f"no heightcut database in {s.data_dir} (create a key there first, or give --data-dir)")
     store = Store(s.db_url)
     store.create_schema()
     if ns.keys_cmd == "create":

@@ -55,7 +55,10 @@ class Upload:
             os.unlink(self.path)
 
 
-FIELD_LIMIT = 1 << 16  # bytes per non-file form field
+#: The form fields a multipart job may have besides the file, with their largest size in bytes.
+FIELD_LIMITS = {"params": 1 << 20, "callback_url": 2000}
+HEADER_LIMIT = 8192  # bytes of one part's headers
+PART_LIMIT = 8  # parts of one multipart body
 
 
 class _Sink:
@@ -126,13 +129,26 @@ async def receive(stream: AsyncIterator[bytes], content_type: str, limit: int, t
     fields: dict[str, str] = {}
     sinks: list[_Sink] = []
 
+    state["parts"] = 0
+
     def on_part_begin():
         state["headers"], state["name"], state["sink"], state["buf"] = {}, None, None, None
+        state["hbytes"] = 0
+        state["parts"] += 1
+        if state["parts"] > PART_LIMIT:
+            raise BadUpload(f"a multipart body has at most {PART_LIMIT} parts")
+
+    def _header_bytes(n: int) -> None:
+        state["hbytes"] += n
+        if state["hbytes"] > HEADER_LIMIT:
+            raise BadUpload(f"a part's headers are at most {HEADER_LIMIT} bytes")
 
     def on_header_field(d, s, e):
+        _header_bytes(e - s)
         state["hname"] += d[s:e]
 
     def on_header_value(d, s, e):
+        _header_bytes(e - s)
         state["hval"] += d[s:e]
 
     def on_header_end():
@@ -148,16 +164,20 @@ async def receive(stream: AsyncIterator[bytes], content_type: str, limit: int, t
                 raise BadUpload("send one file part only")
             state["sink"] = _Sink(tmp_dir)
             sinks.append(state["sink"])
-        else:
+        elif name in FIELD_LIMITS:
+            if name in fields:
+                raise BadUpload(f"form field {name!r} is given twice")
             state["buf"] = bytearray()
+        else:
+            raise BadUpload(f"unknown form field {name!r}: a job takes file, params and callback_url")
 
     def on_part_data(d, s, e):
         if state["sink"] is not None:
             state["sink"].write(d[s:e])
         else:
             state["buf"] += d[s:e]
-            if len(state["buf"]) > FIELD_LIMIT:
-                raise BadUpload(f"form field {state['name']!r} is longer than {FIELD_LIMIT} bytes")
+            if len(state["buf"]) > FIELD_LIMITS[state["name"]]:
+                raise BadUpload(f"form field {state['name']!r} is longer than {FIELD_LIMITS[state['name']]} bytes")
 
     def on_part_end():
         if state["sink"] is not None:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import ctypes
+import glob
 import hashlib
 import hmac
 import json
@@ -192,6 +193,40 @@ class Runtime:
                 "callbacks": len(orphans)}
 
 
+#: Uploads still in ``meshes/_incoming`` after this long were left by a killed server.
+INCOMING_MAX_AGE_S = 3600.0
+#: How often a worker sweeps leftovers (besides at start-up).
+SWEEP_PERIOD_S = 600.0
+
+
+def sweep_leftovers(settings: Settings, store: Store, now: float | None = None) -> dict:
+    """Remove what killed processes left behind: attempt directories of jobs that
+    are not running that attempt, and uploads older than :data:`INCOMING_MAX_AGE_S`.
+
+    Returns
+    -------
+    dict
+        ``{"attempt_dirs": n, "uploads": m}`` removed.
+    """
+    now = time.time() if now is None else now
+    removed = {"attempt_dirs": 0, "uploads": 0}
+    for tmp in glob.glob(os.path.join(settings.jobs_dir, "*", "attempt-*.tmp")):
+        job_id = os.path.basename(os.path.dirname(tmp))
+        job = store.get_job(None, job_id)
+        current = job is not None and job["status"] == "running" and tmp.endswith(f"attempt-{job['attempts']}.tmp")
+        if not current:
+            shutil.rmtree(tmp, ignore_errors=True)
+            removed["attempt_dirs"] += 1
+    incoming = os.path.join(settings.meshes_dir, "_incoming")
+    for name in os.listdir(incoming) if os.path.isdir(incoming) else []:
+        path = os.path.join(incoming, name)
+        with contextlib.suppress(OSError):
+            if now - os.path.getmtime(path) > INCOMING_MAX_AGE_S:
+                os.unlink(path)
+                removed["uploads"] += 1
+    return removed
+
+
 def make_huey(settings: Settings) -> Huey:
     if settings.queue_url.startswith("redis"):
         return RedisHuey("heightcut", url=settings.queue_url, results=False, blocking=True)
@@ -302,7 +337,8 @@ def supervise(rt: Runtime, job_id: str) -> str:
     job_dir = os.path.join(s.jobs_dir, job_id)
     work = os.path.join(job_dir, f"attempt-{claim.attempt}.tmp")
     out = os.path.join(job_dir, "out")
-    shutil.rmtree(work, ignore_errors=True)
+    for old in glob.glob(os.path.join(job_dir, "attempt-*.tmp")):  # earlier attempts died: we hold the lease
+        shutil.rmtree(old, ignore_errors=True)
     os.makedirs(work, exist_ok=True)
     env = dict(os.environ)
     env.update(s.env())
@@ -413,12 +449,18 @@ class _Beat(threading.Thread):
 
     def run(self) -> None:
         period = max(0.5, min(self.rt.settings.heartbeat_s, self.rt.settings.heartbeat_timeout_s / 4))
+        next_sweep = 0.0
         while not self.stop.is_set():
             try:
                 self.rt.store.worker_beat(
                     self.rt.worker_id, socket.gethostname(), os.getpid(), self.threads, self.started
                 )
                 self.rt.reap_once()
+                if time.monotonic() >= next_sweep:
+                    next_sweep = time.monotonic() + SWEEP_PERIOD_S
+                    swept = sweep_leftovers(self.rt.settings, self.rt.store)
+                    if any(swept.values()):
+                        log.info("removed leftovers: %s", swept)
             except Exception as exc:  # keep reaping after a database outage
                 log.warning("reaper: %s", exc)
             self.stop.wait(period)

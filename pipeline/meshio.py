@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import zipfile
 from dataclasses import dataclass
 from typing import Literal
@@ -146,7 +147,32 @@ def _looks_binary(head: bytes) -> bool:
     return sum(b < 9 or 13 < b < 32 or b > 126 for b in head) > len(head) // 20
 
 
-def _check_3mf(data: bytes) -> None:
+_TAGS_3MF = re.compile(rb"<(?:[A-Za-z_][\w.-]*:)?(vertex|triangle)[\s/>]")
+_TAG_SPAN = 64  # longer than any tag the pattern matches
+
+
+def _count_3mf_elements(stream, max_triangles: int) -> tuple[int, int]:
+    """Vertex and triangle elements of a 3MF model part, read in chunks; stops as
+    soon as a cap is passed, so an inflated part is never held in memory."""
+    n = {b"vertex": 0, b"triangle": 0}
+    carry = b""
+    while True:
+        chunk = stream.read(1 << 20)
+        buf = carry + chunk
+        cut = len(buf) if not chunk else max(0, len(buf) - _TAG_SPAN)
+        for m in _TAGS_3MF.finditer(buf, 0, len(buf)):
+            if m.start() < cut:
+                n[m.group(1)] += 1
+        if n[b"triangle"] > max_triangles:
+            raise MeshError(f"the 3MF has more than {max_triangles} triangles, the limit")
+        if n[b"vertex"] > 3 * max_triangles:
+            raise MeshError(f"the 3MF has more than {3 * max_triangles} vertices (3 per triangle of the limit)")
+        if not chunk:
+            return n[b"vertex"], n[b"triangle"]
+        carry = buf[cut:]
+
+
+def _check_3mf(data: bytes, max_triangles: int) -> None:
     try:
         zf = zipfile.ZipFile(io.BytesIO(data))
     except zipfile.BadZipFile as exc:
@@ -161,13 +187,22 @@ def _check_3mf(data: bytes) -> None:
         raise MeshError(
             f"3MF archive expands to {total} bytes, more than the limit {MAX_3MF_UNCOMPRESSED}"
         )
+    vertices = triangles = 0
+    for info in infos:
+        if info.filename.lower().endswith(".model"):
+            with zf.open(info) as fh:
+                v, t = _count_3mf_elements(fh, max_triangles - triangles)
+            vertices, triangles = vertices + v, triangles + t
+    if vertices > 3 * triangles + 16:
+        raise MeshError(f"the 3MF has {vertices} vertices for {triangles} triangles: more than 3 per triangle "
+                        "cannot all be used (unused vertices are refused)")
 
 
-def _load_raw(data: bytes, fmt: Format) -> tuple[np.ndarray, np.ndarray]:
+def _load_raw(data: bytes, fmt: Format, max_triangles: int) -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
     if fmt == "3mf":
-        _check_3mf(data)
+        _check_3mf(data, max_triangles)
     try:
         loaded = trimesh.load(
             io.BytesIO(data),
@@ -230,7 +265,7 @@ def load_mesh(
         except OSError as exc:
             raise MeshError(f"cannot read {data!s}: {exc.strerror}") from None
     fmt = sniff_format(data)
-    V, F = _load_raw(data, fmt)
+    V, F = _load_raw(data, fmt, max_triangles)
     if len(V) == 0:
         raise MeshError("the file contains no vertices")
     if len(F) == 0:

@@ -12,8 +12,10 @@ from __future__ import annotations
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
+from app.api.models import JobCreate, JobForm
 from app.api.problems import PROBLEM, install_handlers
 from app.api.routes import artifacts, health, jobs, meshes, viewer
+from app.api.security import SecurityHeaders
 from app.parsing import ParseLimits, Parser
 from app.settings import Settings
 from app.worker import Runtime
@@ -44,6 +46,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     for r in (viewer.router, health.router, meshes.router, jobs.router, artifacts.router):
         app.include_router(r)
     viewer.mount_static(app)
+    app.add_middleware(SecurityHeaders, viewer_csp=viewer.viewer_csp())
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app
 
@@ -62,9 +65,14 @@ def _openapi(app: FastAPI) -> dict:
             if any(p.get("in") == "header" and p.get("name") == "authorization" for p in op.get("parameters", [])):
                 op.setdefault("responses", {}).setdefault(
                     "401", {"description": "Missing or invalid API key.", "content": {PROBLEM: {"schema": ref}}})
-    schemas = doc.get("components", {}).get("schemas", {})
+    schemas = doc.setdefault("components", {}).setdefault("schemas", {})
     schemas.pop("HTTPValidationError", None)
     schemas.pop("ValidationError", None)
+    for model in (JobCreate, JobForm):  # request bodies the routes parse themselves (JSON or multipart)
+        sch = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        for name, sub in sch.pop("$defs", {}).items():
+            schemas.setdefault(name, sub)
+        schemas[model.__name__] = sch
     app.openapi_schema = doc
     return doc
 

@@ -3,9 +3,12 @@ them in a thread from async routes)."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import os
+
+from starlette.requests import ClientDisconnect
 
 from app.api.problems import ApiError
 from app.callbacks import CallbackRefused, CallbackUnresolvable, allow_list, check_url
@@ -43,17 +46,28 @@ async def receive_upload(request, settings: Settings):
         )
     except UploadTooLarge as exc:
         raise ApiError(413, "too-large", "Upload too large", str(exc)) from None
+    except ClientDisconnect:  # nobody reads the answer; no traceback in the log
+        raise ApiError(400, "client-disconnected", "Client disconnected", "the upload was cut off") from None
     except BadUpload as exc:
         raise ApiError(400, "bad-upload", "Malformed upload", str(exc)) from None
 
 
-async def store_mesh(up, who: str, store: Store, settings: Settings, parser: Parser) -> dict:
-    """Parse a received upload in its own process (:mod:`app.parsing`) and store it; the mesh's view.
+async def store_mesh(up, who: str, store: Store, settings: Settings, parser: Parser) -> tuple[dict, bool]:
+    """Parse a received upload in its own process (:mod:`app.parsing`) and store it.
+
+    The same bytes uploaded again by the same key give the mesh stored first.
+
+    Returns
+    -------
+    view : dict
+        The mesh's view.
+    created : bool
+        False when the mesh was stored before.
 
     Raises
     ------
     ApiError
-        400 empty, 415 unknown format, 422 an invalid mesh.
+        400 empty, 413 over the key's storage quota, 415 unknown format, 422 an invalid mesh.
     """
     from pipeline.meshio import EmptyFile, MeshError, UnknownFormat
 
@@ -62,6 +76,14 @@ async def store_mesh(up, who: str, store: Store, settings: Settings, parser: Par
     try:
         if up.size == 0:
             raise ApiError(400, "empty", "Empty upload", "the upload is empty; send the mesh file as the body")
+        same = await asyncio.to_thread(store.find_mesh, who, up.sha256)
+        if same is not None and os.path.exists(same["path"]):
+            return mesh_view(same), False
+        used = await asyncio.to_thread(store.mesh_bytes, who)
+        if used + up.size > settings.max_mesh_bytes:
+            raise ApiError(413, "quota", "Storage quota exceeded",
+                           f"this key stores {used} bytes of meshes; {up.size} more would pass its quota of "
+                           f"{settings.max_mesh_bytes} bytes: delete meshes (DELETE /v1/meshes/{{id}})")
         try:
             summary = await parser.parse(up.path, settings.max_triangles)
         except EmptyFile as exc:
@@ -77,8 +99,9 @@ async def store_mesh(up, who: str, store: Store, settings: Settings, parser: Par
         os.makedirs(d, exist_ok=True)
         path = os.path.join(d, f"original.{summary['format']}")
         os.replace(up.path, path)
-        row = store.add_mesh(who, up.sha256, summary["format"], up.size, summary, path, mesh_id)
-        return mesh_view(row)
+        row = await asyncio.to_thread(store.add_mesh, who, up.sha256, summary["format"], up.size, summary, path,
+                                      mesh_id)
+        return mesh_view(row), True
     finally:
         up.discard()
 

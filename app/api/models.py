@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 from urllib.parse import urlsplit
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, RootModel
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from pipeline.params import JobParams
 
@@ -23,15 +23,13 @@ def _callback_url(url: str) -> str:
     return url
 
 
-class CallbackUrl(RootModel[str]):
-    """An absolute http(s) URL with a host (its address is checked separately, :mod:`app.callbacks`)."""
-
-    root: Annotated[
-        str,
-        Field(min_length=8, max_length=2000, json_schema_extra={"format": "uri"},
-              description="Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256)."),
-        AfterValidator(_callback_url),
-    ]
+#: An absolute http(s) URL with a host (its address is checked separately, :mod:`app.callbacks`).
+CallbackUrl = Annotated[
+    str,
+    Field(min_length=8, max_length=2000, json_schema_extra={"format": "uri"},
+          description="Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256)."),
+    AfterValidator(_callback_url),
+]
 
 
 class ProblemModel(BaseModel):
@@ -124,15 +122,21 @@ class JobCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     mesh_id: str = Field(min_length=1, max_length=64)
     params: JobParams = Field(default_factory=lambda: JobParams())
-    callback_url: Annotated[str, Field(min_length=8, max_length=2000, json_schema_extra={"format": "uri"}),
-                            AfterValidator(_callback_url)] | None = Field(
-        None, description="Called with POST on completion, signed per Standard Webhooks (HMAC-SHA256).")
+    callback_url: CallbackUrl | None = None
     from_job: str | None = Field(
         None,
         max_length=64,
         description="A succeeded job on the same mesh: segmentation starts from its labeling "
         "(re-run with new constraints).",
     )
+
+
+class JobForm(BaseModel):
+    """The form fields of a multipart ``POST /v1/jobs`` besides the file."""
+
+    model_config = ConfigDict(extra="forbid")
+    params: JobParams = Field(default_factory=lambda: JobParams())
+    callback_url: CallbackUrl | None = None
 
 
 class Health(BaseModel):

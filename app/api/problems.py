@@ -73,13 +73,16 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException):
         titles = {404: "Not found", 405: "Method not allowed"}
+        headers = dict(getattr(exc, "headers", None) or {})
+        if exc.status_code == 405:
+            headers["Allow"] = ", ".join(allowed_methods(app, request))
         return problem_response(
             exc.status_code,
             "http",
             titles.get(exc.status_code, "HTTP error"),
             str(exc.detail),
             request.url.path,
-            getattr(exc, "headers", None),
+            headers,
         )
 
     @app.exception_handler(RequestValidationError)
@@ -98,6 +101,23 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(sa.exc.InterfaceError)
     async def _db_if(request: Request, exc: sa.exc.InterfaceError):
         return _unavailable(request)
+
+
+def allowed_methods(app: FastAPI, request: Request) -> list[str]:
+    """Every method some route answers at this path (Starlette's 405 names only the first route's)."""
+    path = request.url.path
+    methods: set[str] = set()
+
+    def walk(routes) -> None:
+        for route in routes:
+            inner = getattr(route, "original_router", None)  # an included router
+            if inner is not None:
+                walk(inner.routes)
+            elif getattr(route, "methods", None) and route.path_regex.match(path):
+                methods.update(route.methods)
+
+    walk(app.router.routes)
+    return sorted(methods)
 
 
 def _unavailable(request: Request) -> JSONResponse:

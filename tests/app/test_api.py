@@ -11,6 +11,7 @@ from helpers.bad_inputs import NAN_OBJ, NOT_A_MESH, TRUNCATED_STL, ply_tristrips
 from helpers.meshes import data_path
 
 from app.api import create_app, write_openapi
+from app.db import DatabaseUnavailable
 from app.settings import Settings
 from app.worker import Runtime, sign_webhook
 
@@ -282,6 +283,82 @@ def test_multipart_job_in_one_call(svc):
     assert job["params"]["direction_budget"] == 30 and c.get(f"/v1/meshes/{job['mesh_id']}").json()["triangles"] == 12
     b = _is_problem(c.post("/v1/jobs", files={"file": ("c.stl", _cube_stl())}, data={"params": '{"nope": 1}'}), 422)
     assert "nope" in b["detail"]
+
+
+def test_bad_multipart_jobs_leave_nothing_behind(svc):
+    c, rt, *_ = svc
+    incoming = os.path.join(rt.settings.meshes_dir, "_incoming")
+    for cb in ("http://127.0.0.1:9/hook", "http://", "https://ex.com/\r\nX-Evil: 1"):
+        b = _is_problem(c.post("/v1/jobs", files={"file": ("c.stl", _cube_stl())}, data={"callback_url": cb}), 422)
+        assert "callback_url" in b["detail"]
+    many = {f"f{i}": "x" * 60_000 for i in range(20)}
+    b = _is_problem(c.post("/v1/jobs", files={"file": ("c.stl", _cube_stl())}, data=many), 400)
+    assert "unknown form field" in b["detail"]
+    files = [("file", ("c.stl", _cube_stl()))] + [("params", (None, "{}"))] * 2
+    _is_problem(c.post("/v1/jobs", files=files), 400)
+    assert os.listdir(incoming) == [] and rt.store.mesh_bytes(rt.store.list_keys()[0]["id"]) == 0
+
+
+def test_same_bytes_same_mesh_delete_and_quota(svc, tmp_path):
+    c, rt, key_a, key_b = svc
+    r1, r2 = _upload(c, _cube_stl()), _upload(c, _cube_stl())
+    assert (r1.status_code, r2.status_code) == (201, 200) and r1.json()["id"] == r2.json()["id"]
+    r3 = _upload(c, _cube_stl(), "model/stl")  # another key's upload of the same bytes is its own
+    other = c.post("/v1/meshes", content=_cube_stl(), headers={"Authorization": f"Bearer {key_b}"})
+    assert r3.json()["id"] == r1.json()["id"] and other.status_code == 201 and other.json()["id"] != r1.json()["id"]
+    mid = r1.json()["id"]
+    job = c.post("/v1/jobs", json={"mesh_id": mid}).json()
+    _is_problem(c.delete(f"/v1/meshes/{mid}"), 409)  # a queued job uses it
+    c.post(f"/v1/jobs/{job['id']}/cancel")
+    assert c.delete(f"/v1/meshes/{mid}").status_code == 204
+    _is_problem(c.get(f"/v1/meshes/{mid}"), 404)
+    _is_problem(c.delete(f"/v1/meshes/{mid}"), 404)
+    assert not os.path.exists(os.path.join(rt.settings.meshes_dir, mid))
+    small = Settings(data_dir=str(tmp_path / "q"), max_mesh_bytes=1000, auth=False)
+    with TestClient(create_app(small, Runtime(small))) as q:
+        assert _upload(q, _cube_stl()).status_code == 201  # 684 bytes
+        b = _is_problem(_upload(q, trimesh.creation.box((2, 1, 1)).export(file_type="stl")), 413)
+        assert "quota" in b["detail"]
+
+
+def test_security_headers_allow_and_quiet_readiness(svc, monkeypatch):
+    c, rt, *_ = svc
+    r = c.put("/v1/jobs/job_x")
+    _is_problem(r, 405)
+    assert r.headers["allow"] == "DELETE, GET"
+    assert c.patch("/v1/jobs").headers["allow"] == "GET, POST"
+    for path in ("/v1/jobs", "/healthz", "/viewer/", "/viewer/static/index.html", "/docs"):
+        assert c.get(path).headers["x-content-type-options"] == "nosniff", path
+    page, static = c.get("/viewer/"), c.get("/viewer/static/index.html")
+    assert static.headers["content-security-policy"] == page.headers["content-security-policy"]
+    assert "frame-ancestors 'none'" in static.headers["content-security-policy"]
+
+    def down():
+        raise DatabaseUnavailable('connection to server at "10.0.0.5", port 5432 failed: password for hc')
+
+    monkeypatch.setattr(rt.store, "ping", down)
+    r = c.get("/readyz")
+    assert r.status_code == 503 and r.json()["checks"]["database"] == "unavailable" and "10.0.0.5" not in r.text
+
+
+def test_openapi_references_all_resolve(tmp_path):
+    doc = create_app(Settings(data_dir=str(tmp_path))).openapi()
+    refs = set()
+
+    def walk(x):
+        if isinstance(x, dict):
+            if isinstance(x.get("$ref"), str):
+                refs.add(x["$ref"])
+            for v in x.values():
+                walk(v)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v)
+
+    walk(doc)
+    names = set(doc["components"]["schemas"])
+    assert "#/components/schemas/JobCreate" in refs
+    assert {r for r in refs if r.removeprefix("#/components/schemas/") not in names} == set()
 
 
 def test_health(svc):

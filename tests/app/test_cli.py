@@ -118,6 +118,22 @@ def test_keys_create_list_revoke(tmp_path, capsys):
     assert main(["keys", "revoke", kid, "--data-dir", str(tmp_path)]) == 2  # already revoked
 
 
+def test_service_files_are_private_and_keys_list_creates_nothing(tmp_path):
+    import subprocess
+    import sys
+
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=120)
+
+    empty = tmp_path / "none"
+    r = cli("keys", "list", "--data-dir", str(empty))
+    assert r.returncode == 2 and "no heightcut database" in r.stderr and not empty.exists()
+    d = tmp_path / "data"
+    assert cli("keys", "create", "--data-dir", str(d)).returncode == 0
+    for p in (d, d / "heightcut.db"):
+        assert p.stat().st_mode & 0o077 == 0, oct(p.stat().st_mode)
+
+
 def test_constraint_flags(tmp_path, capsys):
     region = tmp_path / "r.json"
     region.write_text(json.dumps({"name": "everything", "faces": list(range(5856))}))

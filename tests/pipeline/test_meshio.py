@@ -93,3 +93,29 @@ def test_triangle_cap():
 def test_zip_bomb_3mf_refused():
     with pytest.raises(MeshError, match="entries"):
         load_mesh(zip_bomb_3mf())
+
+
+def test_3mf_elements_are_counted_while_streaming(tmp_path):
+    """A 3MF that inflates to 130 MB of unused vertices is refused by counting its
+    elements chunk by chunk: the parse stays far below 500 MB and takes seconds."""
+    import subprocess
+    import sys
+
+    from helpers.bad_inputs import vertex_bomb_3mf
+
+    bomb = tmp_path / "bomb.3mf"
+    bomb.write_bytes(vertex_bomb_3mf(4_000_000))
+    # peak RSS of the parsing process: VmHWM (ru_maxrss would carry the forking test process's peak over exec)
+    code = ("import sys\nfrom pipeline.meshio import MeshError, load_mesh\n"
+            "try:\n    load_mesh(sys.argv[1], max_triangles=int(sys.argv[2]))\n"
+            "except MeshError as exc:\n    print(exc)\n"
+            "hwm = [ln for ln in open('/proc/self/status') if ln.startswith('VmHWM')][0]\n"
+            "print(int(hwm.split()[1]) // 1024)\n")
+    for cap, needle in ((2_000_000, "unused vertices"), (1_000_000, "more than 3000000 vertices")):
+        out = subprocess.run([sys.executable, "-c", code, str(bomb), str(cap)], capture_output=True, text=True,
+                             check=True, timeout=120).stdout.splitlines()
+        assert needle in out[0], out
+        assert int(out[-1]) < 500, f"peak RSS {out[-1]} MB"
+    # a legitimate 3MF still loads, with the same triangles
+    spot = trimesh.load(data_path("spot.obj"), process=False)
+    assert len(load_mesh(spot.export(file_type="3mf")).F) == 5856

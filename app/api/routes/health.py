@@ -31,8 +31,8 @@ def readyz(store: Store = Depends(get_store), settings: Settings = Depends(get_s
         store.ping()
         checks["database"] = "ok"
         checks["workers"] = len(store.live_workers(time.time() - 3 * settings.heartbeat_timeout_s))
-    except DatabaseUnavailable as exc:
-        ok, checks["database"] = False, f"unavailable: {exc}"
+    except DatabaseUnavailable:  # the reason is in the server's log, not for anyone who asks
+        ok, checks["database"] = False, "unavailable"
     checks["storage"] = "ok" if os.access(settings.jobs_dir, os.W_OK) else "not writable"
     ok = ok and checks["storage"] == "ok"
     body = {"status": "ok" if ok else "unavailable", "checks": checks}

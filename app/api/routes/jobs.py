@@ -13,10 +13,11 @@ from typing import Literal
 from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.responses import JSONResponse, Response
 from pydantic import ValidationError
+from starlette.requests import ClientDisconnect
 
 from app.api import crud
 from app.api.deps import Parser, get_parser, get_runtime, get_settings, get_store, owner
-from app.api.models import CallbackUrl, JobCreate, JobList, JobOut, ProblemModel
+from app.api.models import JobCreate, JobForm, JobList, JobOut, ProblemModel
 from app.api.problems import ERR, NOT_FOUND, ApiError, field_errors, first_error
 from app.db import TERMINAL, Store
 from app.settings import Settings
@@ -40,8 +41,8 @@ JOB_BODY = {
                     "required": ["file"],
                     "properties": {
                         "file": {"type": "string", "format": "binary", "description": "The mesh file."},
-                        "params": {"type": "string", "description": "JobParams as a JSON string."},
-                        "callback_url": {"type": "string"},
+                        "params": {"type": "string", "description": "JobParams as a JSON string (JobForm)."},
+                        "callback_url": {"type": "string", "format": "uri", "maxLength": 2000},
                     },
                 }
             },
@@ -63,22 +64,24 @@ def etag_matches(header: str | None, etag: str) -> bool:
 
 async def _json_body(request: Request) -> bytes:
     raw = b""
-    async for chunk in request.stream():
-        raw += chunk
-        if len(raw) > MAX_JSON_BODY:
-            raise ApiError(413, "too-large", "Body too large", "a JSON job body is at most 1 MiB")
+    try:
+        async for chunk in request.stream():
+            raw += chunk
+            if len(raw) > MAX_JSON_BODY:
+                raise ApiError(413, "too-large", "Body too large", "a JSON job body is at most 1 MiB")
+    except ClientDisconnect:
+        raise ApiError(400, "client-disconnected", "Client disconnected", "the body was cut off") from None
     return raw
 
 
 def _multipart_fields(up, settings: Settings) -> tuple[JobParams, str | None]:
     """Params and callback of a multipart job; 422 (and the upload discarded) when invalid."""
     try:
-        params = JobParams(**json.loads(up.fields.get("params") or "{}"))
-        cb = up.fields.get("callback_url") or None
-        if cb is not None:
-            cb = CallbackUrl(cb).root
-            crud.check_callback(cb, settings)
-        return params, cb
+        form = JobForm(params=json.loads(up.fields.get("params") or "{}"),
+                       callback_url=up.fields.get("callback_url") or None)
+        if form.callback_url is not None:
+            crud.check_callback(form.callback_url, settings)
+        return form.params, form.callback_url
     except (ValidationError, json.JSONDecodeError, TypeError) as exc:
         up.discard()
         errs = (
@@ -154,7 +157,7 @@ async def create_job(
             return _replay(prev, body_hash)
     if multipart:
         params, cb = _multipart_fields(up, settings)
-        mesh = await crud.store_mesh(up, who, store, settings, parser)
+        mesh, _ = await crud.store_mesh(up, who, store, settings, parser)
         mesh_id, fj = mesh["id"], None
     else:
         try:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+
 from fastapi import APIRouter, Depends, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 
 from app.api import crud
 from app.api.deps import Parser, get_parser, get_settings, get_store, owner
@@ -42,10 +45,12 @@ UPLOAD_BODY = {
     status_code=201,
     response_model=MeshOut,
     summary="Upload a mesh",
+    description="201 with the new mesh; 200 with the mesh stored before when this key uploaded the same bytes.",
     openapi_extra=UPLOAD_BODY,
     responses={
+        200: {"model": MeshOut, "description": "The same bytes were uploaded before: that mesh."},
         400: {"model": ProblemModel, "description": "Empty or malformed body."},
-        413: {"model": ProblemModel, "description": "Larger than the upload limit."},
+        413: {"model": ProblemModel, "description": "Larger than the upload limit or the key's storage quota."},
         415: {"model": ProblemModel, "description": "Not a known mesh format."},
         422: {"model": ProblemModel, "description": "Unparsable, no triangles, non-finite, over the triangle cap."},
         **ERR,
@@ -59,8 +64,8 @@ async def upload_mesh(
     parser: Parser = Depends(get_parser),
 ):
     up = await crud.receive_upload(request, settings)
-    view = await crud.store_mesh(up, who, store, settings, parser)
-    return JSONResponse(view, status_code=201, headers={"Location": f"/v1/meshes/{view['id']}"})
+    view, created = await crud.store_mesh(up, who, store, settings, parser)
+    return JSONResponse(view, status_code=201 if created else 200, headers={"Location": f"/v1/meshes/{view['id']}"})
 
 
 @router.get(
@@ -71,3 +76,22 @@ def get_mesh(mesh_id: str, who: str = Depends(owner), store: Store = Depends(get
     if row is None:
         raise ApiError(404, "not-found", "Not found", f"no mesh {mesh_id}")
     return mesh_view(row)
+
+
+@router.delete(
+    "/v1/meshes/{mesh_id}",
+    status_code=204,
+    summary="Delete a mesh and its file",
+    description="Frees the key's storage quota. Jobs that ran on it keep their results.",
+    responses={404: NOT_FOUND, 409: {"model": ProblemModel, "description": "A queued or running job uses it."},
+               **ERR},
+)
+def delete_mesh(mesh_id: str, who: str = Depends(owner), store: Store = Depends(get_store)):
+    row = store.delete_mesh(who, mesh_id)
+    if row is None:
+        raise ApiError(404, "not-found", "Not found", f"no mesh {mesh_id}")
+    if row == "in-use":
+        raise ApiError(409, "in-use", "Mesh in use", f"a queued or running job uses mesh {mesh_id}; cancel it first")
+    assert isinstance(row, dict)
+    shutil.rmtree(os.path.dirname(row["path"]), ignore_errors=True)
+    return Response(status_code=204)

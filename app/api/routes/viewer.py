@@ -35,6 +35,11 @@ def _viewer_page(viewer_dir: str) -> dict:
                                       "Referrer-Policy": "no-referrer", "Cache-Control": "no-cache"}}
 
 
+def viewer_csp() -> str:
+    """The viewer page's Content-Security-Policy."""
+    return str(_viewer_page(VIEWER_DIR)["headers"]["Content-Security-Policy"])
+
+
 @router.get("/viewer/")
 @router.get("/viewer/jobs/{job_id}")
 def viewer_page(job_id: str | None = None):

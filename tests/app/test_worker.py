@@ -1,0 +1,79 @@
+"""Worker housekeeping (app.worker, app.delivery): leftovers swept, callbacks on their own threads."""
+
+import os
+import threading
+import time
+
+from app.db import Store
+from app.delivery import Deliveries
+from app.settings import Settings
+from app.worker import INCOMING_MAX_AGE_S, sweep_leftovers
+
+
+def test_sweep_removes_dead_attempts_and_stale_uploads(tmp_path):
+    s = Settings(data_dir=str(tmp_path))
+    st = Store(s.db_url)
+    st.create_schema()
+    done = st.create_job("k", "m", {}, None).job
+    running = st.create_job("k", "m", {}, None).job
+    for _ in range(2):  # attempt 1 died, attempt 2 is running
+        claim = st.claim(running["id"], "w")
+        if claim.attempt == 1:
+            st.requeue(running["id"], claim.lease, "died")
+    c = st.claim(done["id"], "w")
+    st.finish(done["id"], c.lease, "succeeded")
+    dirs = {
+        "gone": os.path.join(s.jobs_dir, "job_missing", "attempt-1.tmp"),
+        "done": os.path.join(s.jobs_dir, done["id"], "attempt-1.tmp"),
+        "old": os.path.join(s.jobs_dir, running["id"], "attempt-1.tmp"),
+        "live": os.path.join(s.jobs_dir, running["id"], "attempt-2.tmp"),
+    }
+    for d in dirs.values():
+        os.makedirs(d)
+    incoming = os.path.join(s.meshes_dir, "_incoming")
+    os.makedirs(incoming)
+    stale, fresh = os.path.join(incoming, "a.part"), os.path.join(incoming, "b.part")
+    for p in (stale, fresh):
+        open(p, "wb").close()
+    past = time.time() - INCOMING_MAX_AGE_S - 10
+    os.utime(stale, (past, past))
+    assert sweep_leftovers(s, st) == {"attempt_dirs": 3, "uploads": 1}
+    assert [k for k, d in dirs.items() if os.path.exists(d)] == ["live"]
+    assert os.listdir(incoming) == ["b.part"]
+
+
+def test_a_hanging_delivery_blocks_neither_submit_nor_the_others():
+    statuses: dict[str, list[str]] = {}
+    release = threading.Event()
+    calls: dict[str, int] = {}
+
+    def attempt(job_id):
+        calls[job_id] = calls.get(job_id, 0) + 1
+        if job_id == "hang":
+            release.wait(20)
+            return "retry"
+        if job_id == "flaky":
+            return "delivered" if calls[job_id] == 3 else "retry"
+        if job_id == "refused":
+            return "failed"
+        return "delivered"
+
+    d = Deliveries(attempt, lambda j, s: statuses.setdefault(j, []).append(s), threads=2, delays=(0.05, 0.05, 0.05))
+    t = time.perf_counter()
+    for j in ("hang", "flaky", "ok", "refused"):
+        d.submit(j)
+    assert time.perf_counter() - t < 0.1  # submit never waits for a delivery
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and not all(statuses.get(j, [""])[-1] in ("delivered", "failed")
+                                                   for j in ("flaky", "ok", "refused")):
+        time.sleep(0.02)
+    assert statuses["ok"] == ["delivered"] and statuses["refused"] == ["failed"]
+    assert statuses["flaky"] == ["retrying", "retrying", "delivered"] and calls["flaky"] == 3
+    assert d.in_flight() == {"hang"}
+    d.submit("hang")  # already under way: not doubled
+    release.set()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and statuses.get("hang", [""])[-1] != "failed":
+        time.sleep(0.02)
+    assert statuses["hang"] == ["retrying"] * 3 + ["failed"] and calls["hang"] == 4  # 1 try + 3 retries
+    d.close()
