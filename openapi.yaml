@@ -116,6 +116,7 @@ paths:
               type: object
               required:
               - file
+              additionalProperties: false
               properties:
                 file:
                   type: string
@@ -308,6 +309,7 @@ paths:
               type: object
               required:
               - file
+              additionalProperties: false
               properties:
                 file:
                   type: string

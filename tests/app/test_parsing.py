@@ -62,11 +62,13 @@ def test_sequential_then_concurrent_uploads_never_hang(client):
     def box(i):  # other bytes each time (the same bytes would give the stored mesh)
         return trimesh.creation.box((1.0 + i, 1.0, 1.0)).export(file_type="stl")
 
-    for i in range(12):
+    t = time.perf_counter()
+    for i in range(45):  # what the old pool recycled at 50 tasks
         assert client.post("/v1/meshes", content=box(i)).status_code == 201
-    with cf.ThreadPoolExecutor(8) as ex:
-        codes = list(ex.map(lambda i: client.post("/v1/meshes", content=box(100 + i)).status_code, range(8)))
-    assert codes == [201] * 8
+    with cf.ThreadPoolExecutor(10) as ex:
+        codes = list(ex.map(lambda i: client.post("/v1/meshes", content=box(100 + i)).status_code, range(10)))
+    assert codes == [201] * 10
+    assert time.perf_counter() - t < 90
 
 
 def _children(pid: int) -> list[int]:

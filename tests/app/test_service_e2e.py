@@ -286,3 +286,24 @@ def test_a_hanging_callback_does_not_delay_the_next_job(server):
         assert wait_for(client, b["id"], timeout=180)["status"] == "succeeded"
     finally:
         hook.shutdown()
+
+
+def test_a_client_cut_off_mid_upload_leaves_no_file_and_no_traceback(server):
+    import socket
+
+    srv, client = server
+    key = client.headers["Authorization"]
+    part = b'--XX\r\nContent-Disposition: form-data; name="file"; filename="a.stl"\r\n\r\n'
+    for path, ctype, body in (("/v1/meshes", "application/octet-stream", b"solid x\n" * 1000),
+                              ("/v1/jobs", "multipart/form-data; boundary=XX", part + b"solid x\n" * 1000),
+                              ("/v1/jobs", "application/json", b'{"mesh_id": "')):
+        s = socket.create_connection(("127.0.0.1", srv.port))
+        s.sendall(f"POST {path} HTTP/1.1\r\nHost: x\r\nAuthorization: {key}\r\nContent-Type: {ctype}\r\n"
+                  f"Content-Length: 5000000\r\n\r\n".encode() + body)
+        time.sleep(0.3)
+        s.close()
+    time.sleep(1.0)
+    assert client.get("/healthz").status_code == 200
+    assert os.listdir(os.path.join(srv.data_dir, "meshes", "_incoming")) == []
+    with open(srv.log_path) as fh:
+        assert "Traceback" not in fh.read()

@@ -39,6 +39,7 @@ JOB_BODY = {
                 "schema": {
                     "type": "object",
                     "required": ["file"],
+                    "additionalProperties": False,
                     "properties": {
                         "file": {"type": "string", "format": "binary", "description": "The mesh file."},
                         "params": {"type": "string", "description": "JobParams as a JSON string (JobForm)."},
