@@ -10,6 +10,7 @@ Writes one PNG per mesh into ``--out`` (default ``bench/out/quality``): the
 input beside the cast, coloured by segment, from two views. Look at them.
 
 Usage: python bench/bench_quality.py [--only spot,cow] [--meshes DIR] [--out DIR] [--no-pictures]
+       [--params JSON]
 """
 
 from __future__ import annotations
@@ -122,7 +123,9 @@ def main() -> None:
     ap.add_argument("--out", default=os.path.join(HERE, "out", "quality"))
     ap.add_argument("--only", help="comma-separated names (file stems or generated names)")
     ap.add_argument("--no-pictures", action="store_true")
+    ap.add_argument("--params", default="{}", help="job parameters as JSON (default: the defaults)")
     a = ap.parse_args()
+    params = JobParams(**json.loads(a.params))
     os.makedirs(a.out, exist_ok=True)
     jobs = []
     if os.path.isdir(a.meshes):
@@ -139,12 +142,12 @@ def main() -> None:
         mesh = load()
         out = os.path.join(a.out, name.split(" ")[0])
         t = time.perf_counter()
-        res = run_pipeline(mesh, JobParams(), out)
+        res = run_pipeline(mesh, params, out)
         rows[name] = summary(res.report, time.perf_counter() - t)
         if not a.no_pictures:
             picture(os.path.join(a.out, f"{name.split(' ')[0]}.png"), name, mesh, res)
         print(json.dumps({name: rows[name]}), file=sys.stderr)
-    print(json.dumps({"bench": "quality", "params": "defaults", "rows": rows}, indent=1))
+    print(json.dumps({"bench": "quality", "params": json.loads(a.params) or "defaults", "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

@@ -149,6 +149,10 @@ def resolve_inputs(mesh: CleanMesh, params: JobParams, fab: Fabrication, previou
 
 #: Default deviation tolerance, as a fraction of the bbox diagonal.
 DEFAULT_DEVIATION = 0.01
+#: Share of the deviation tolerance that relaxation may ask of the deformation
+#: (:attr:`segment.facesets.FaceSetOptions.max_depth`); the rest is left for
+#: ARAP spreading the correction over the neighbourhood.
+RELAX_DEPTH_SHARE = 1.0
 
 
 def deviation_tolerance(mesh: CleanMesh, params: JobParams) -> float:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -22,7 +22,7 @@ from mold.certify import Deviation, Reason, Verdict, certify, deviation
 from mold.pieces import machine_transform
 from mold.printparts import PrintPart, best_single_orientation, print_part
 from pipeline.artifacts import compact
-from pipeline.inputs import Inputs
+from pipeline.inputs import RELAX_DEPTH_SHARE, Inputs
 from pipeline.meshio import CleanMesh
 from pipeline.options import StageOptions
 from segment.ambient import accessibility
@@ -148,7 +148,10 @@ def run_facesets(mesh: CleanMesh, opts: StageOptions, inputs: Inputs, seed: int,
     V, F = mesh.V_unit, mesh.F
     timings: dict[str, float] = {}
     t = time.perf_counter()
-    fs = compute_face_sets(V, F, opts.facesets, rng=np.random.default_rng(seed), progress=progress)
+    fso = opts.facesets
+    if opts.fabrication.deform:  # relaxation may ask of the deformation only what the tolerance allows
+        fso = replace(fso, max_depth=RELAX_DEPTH_SHARE * inputs.max_deviation / mesh.scale)
+    fs = compute_face_sets(V, F, fso, rng=np.random.default_rng(seed), progress=progress)
     if inputs.box is not None:
         t2 = time.perf_counter()
         fs = trim_face_sets(V, F, fs, inputs.box)

@@ -83,6 +83,12 @@ class FaceSetOptions:
     overhang_angle : float
         Degrees; the largest overhang printed without support, measured from
         the horizontal (default 45: d . n >= -cos 45 deg).
+    max_depth : float
+        Deformation budget of relaxation, unit-cube units (default inf: the
+        paper's area test alone). A complement component is absorbed only
+        when its estimated displacement ``min(H, sqrt(a / pi))`` is at most
+        this: H its extent along d, a its projected area. A flat sliver on a
+        wall seen edge-on needs little, a limb's underside its thickness.
     """
 
     gamma: float = 0.05
@@ -91,6 +97,7 @@ class FaceSetOptions:
     workers: int = 2
     kind: Literal["height_field", "overhang"] = "height_field"
     overhang_angle: float = 45.0
+    max_depth: float = float("inf")
 
 
 @dataclass(frozen=True)
@@ -327,11 +334,67 @@ def _dfs_forest(n, indptr, adj, weight):
 
 
 @nb.njit(cache=True)
+def _shallow(extent, area, max_depth):
+    """A complement component's estimated displacement is within ``max_depth``."""
+    return min(extent, np.sqrt(area / np.pi)) <= max_depth
+
+
+@nb.njit(cache=True)
+def _rest_shallow(j, rest, pre, size, root, parent, low, g_ptr, g_adj, ranges, max_depth):
+    """:func:`_shallow` for the part of j's tree that stays with j's parent: the
+    tree before and after j's subtree in preorder, plus j's children that reach
+    above j (``ranges`` from :func:`_subtree_ranges`)."""
+    if np.sqrt(rest / np.pi) <= max_depth:
+        return True
+    sub_lo, sub_hi, pre_lo, pre_hi, suf_lo, suf_hi = ranges
+    r = root[j]
+    lo, hi = np.inf, -np.inf
+    if pre[j] > pre[r]:
+        lo, hi = pre_lo[pre[j] - 1], pre_hi[pre[j] - 1]
+    after = pre[j] + size[j]
+    if after < pre[r] + size[r]:
+        lo, hi = min(lo, suf_lo[after]), max(hi, suf_hi[after])
+    for q in range(g_ptr[j], g_ptr[j + 1]):
+        c = g_adj[q]
+        if parent[c] == j and low[c] < pre[j]:
+            lo, hi = min(lo, sub_lo[c]), max(hi, sub_hi[c])
+    return hi - lo <= max_depth
+
+
+@nb.njit(cache=True)
+def _subtree_ranges(ncomp, by_pre, parent, root, pre, size, c_lo, c_hi):
+    """Height ranges along d: of every DFS subtree, and of every preorder prefix
+    and suffix within its tree (children come after parents in preorder)."""
+    lo, hi = c_lo.copy(), c_hi.copy()
+    for p in range(ncomp - 1, -1, -1):
+        v = by_pre[p]
+        u = parent[v]
+        if u >= 0:
+            lo[u], hi[u] = min(lo[u], lo[v]), max(hi[u], hi[v])
+    pre_lo, pre_hi = np.empty(ncomp), np.empty(ncomp)
+    suf_lo, suf_hi = np.empty(ncomp), np.empty(ncomp)
+    for p in range(ncomp):
+        v = by_pre[p]
+        first = pre[root[v]] == p
+        pre_lo[p] = c_lo[v] if first else min(pre_lo[p - 1], c_lo[v])
+        pre_hi[p] = c_hi[v] if first else max(pre_hi[p - 1], c_hi[v])
+    for p in range(ncomp - 1, -1, -1):
+        v = by_pre[p]
+        r = root[v]
+        last = pre[r] + size[r] - 1 == p
+        suf_lo[p] = c_lo[v] if last else min(suf_lo[p + 1], c_lo[v])
+        suf_hi[p] = c_hi[v] if last else max(suf_hi[p + 1], c_hi[v])
+    return lo, hi, pre_lo, pre_hi, suf_lo, suf_hi
+
+
+@nb.njit(cache=True)
 def _side_sets(F, A, nbr, uv, area2, flip, ncomp, c_ptr, c_faces, g_ptr, g_adj, pa, pre, low, size, subw,
-               parent, by_pre, root, is_front, gamma, eps, marks, min_area):
+               parent, by_pre, root, is_front, gamma, eps, marks, min_area, ranges, max_depth):
     """The sets of one side (see :func:`_direction_sets`) from the shared
     component structure; ``is_front`` (ncomp,) says which components are
-    front for this side, ``flip`` (m,) which faces are flipped."""
+    front for this side, ``flip`` (m,) which faces are flipped; ``ranges``
+    the height ranges along d of :func:`_subtree_ranges`."""
+    sub_lo, sub_hi = ranges[0], ranges[1]
     m = F.shape[0]
     # nodes absorbed by each front component (Sec. 4.1): the components of
     # the component graph minus j, in j's tree, with projected area < gamma
@@ -353,11 +416,12 @@ def _side_sets(F, A, nbr, uv, area2, flip, ncomp, c_ptr, c_faces, g_ptr, g_adj, 
             c = g_adj[q]
             if parent[c] == j and (parent[j] < 0 or low[c] >= pre[j]):  # c's subtree splits off
                 rest -= subw[c]
-                if subw[c] < gamma:
+                if subw[c] < gamma and _shallow(sub_hi[c] - sub_lo[c], subw[c], max_depth):
                     for p in range(pre[c], pre[c] + size[c]):
                         nodes[nn] = by_pre[p]
                         nn += 1
-        if parent[j] >= 0 and rest < gamma:
+        if parent[j] >= 0 and rest < gamma and _rest_shallow(j, rest, pre, size, root, parent, low, g_ptr, g_adj,
+                                                             ranges, max_depth):
             # what stays connected to j's parent: the tree minus j's subtree,
             # plus j's children that do not split off
             r = root[j]
@@ -462,7 +526,7 @@ def _side_sets(F, A, nbr, uv, area2, flip, ncomp, c_ptr, c_faces, g_ptr, g_adj, 
 
 
 @nb.njit(cache=True, nogil=True)
-def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks, min_area, pair):
+def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks, min_area, pair, max_depth):
     """Relaxed face sets of direction d (and of -d when ``pair``), dominance-
     pruned, with marks.
 
@@ -502,9 +566,17 @@ def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks
     c_ptr, c_faces = group_by_key(ncomp, comp, np.arange(m))
     g_ptr, g_adj = _component_graph(ncomp, comp, cross)
     pre, low, size, subw, parent, by_pre, root = _dfs_forest(ncomp, g_ptr, g_adj, pa)
+    c_lo = np.full(ncomp, np.inf)
+    c_hi = np.full(ncomp, -np.inf)
+    for f in range(m):
+        for k in range(3):
+            v = F[f, k]
+            h = V[v, 0] * d[0] + V[v, 1] * d[1] + V[v, 2] * d[2]
+            c_lo[comp[f]], c_hi[comp[f]] = min(c_lo[comp[f]], h), max(c_hi[comp[f]], h)
+    rng = (_subtree_ranges(ncomp, by_pre, parent, root, pre, size, c_lo, c_hi), max_depth)
 
     out_d = _side_sets(F, A, nbr, uv, area2, flip, ncomp, c_ptr, c_faces, g_ptr, g_adj, pa, pre, low, size, subw,
-                       parent, by_pre, root, is_front, gamma, eps, marks, min_area)
+                       parent, by_pre, root, is_front, gamma, eps, marks, min_area, *rng)
     shared = pair
     if pair:
         for f in range(m):
@@ -513,12 +585,13 @@ def _direction_sets(V, F, N, A, adj, nbr, frame, d, gamma, front_tol, eps, marks
                 break
     if not shared:
         return shared, out_d, _side_sets(F, A, nbr, uv, area2, flip, 0, c_ptr, c_faces, g_ptr, g_adj, pa, pre, low,
-                                         size, subw, parent, by_pre, root, is_front[:0], gamma, eps, False, min_area)
+                                         size, subw, parent, by_pre, root, is_front[:0], gamma, eps, False, min_area,
+                                         *rng)
     uv2 = uv.copy()
     for v in range(uv2.shape[0]):
         uv2[v, 1] = -uv2[v, 1]
     out_m = _side_sets(F, A, nbr, uv2, -area2, front, ncomp, c_ptr, c_faces, g_ptr, g_adj, pa, pre, low, size, subw,
-                       parent, by_pre, root, ~is_front, gamma, eps, marks, min_area)
+                       parent, by_pre, root, ~is_front, gamma, eps, marks, min_area, *rng)
     return shared, out_d, out_m
 
 
@@ -534,6 +607,7 @@ def direction_face_sets(
     front_dot: float | None = None,
     nbr: FaceNeighbours | None = None,
     min_area: float = 0.0,
+    max_depth: float = np.inf,
 ) -> DirectionSets:
     """Relaxed face sets and their marks for one direction.
 
@@ -558,16 +632,18 @@ def direction_face_sets(
         Faces with d . n >= -front_dot are "front" (default ``TOL.front_dot``).
     nbr : FaceNeighbours, optional
         ``face_neighbours(F, g)``, when the caller has it.
+    max_depth : float
+        Deformation budget of relaxation (see :class:`FaceSetOptions`).
 
     Returns
     -------
     DirectionSets
     """
-    _, out, _ = _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, pair=False)
+    _, out, _ = _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, max_depth, pair=False)
     return DirectionSets(*out)
 
 
-def _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, pair):
+def _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, max_depth, pair):
     """Call :func:`_direction_sets` with the arguments of :func:`direction_face_sets`."""
     nbr = face_neighbours(F, g) if nbr is None else nbr
     d = np.asarray(d, dtype=np.float64)
@@ -576,7 +652,7 @@ def _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, pair):
     return _direction_sets(
         V, F, N, A, nbr.across, nbr.consistent, projection_frame(d), d, float(gamma),
         float(TOL.front_dot if front_dot is None else front_dot), float(TOL.overlap_area), bool(marks),
-        float(min_area), bool(pair),
+        float(min_area), bool(pair), float(max_depth),
     )
 
 
@@ -592,6 +668,7 @@ def antipodal_face_sets(
     front_dot: float | None = None,
     nbr: FaceNeighbours | None = None,
     min_area: float = 0.0,
+    max_depth: float = np.inf,
 ) -> tuple[DirectionSets, DirectionSets]:
     """:func:`direction_face_sets` of d and of -d, sharing their components.
 
@@ -600,10 +677,10 @@ def antipodal_face_sets(
     on its own.
     """
     nbr = face_neighbours(F, g) if nbr is None else nbr
-    shared, out, out_m = _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, pair=True)
+    shared, out, out_m = _kernel(V, F, N, A, g, d, gamma, marks, front_dot, nbr, min_area, max_depth, pair=True)
     if not shared:
         _, out_m, _ = _kernel(V, F, N, A, g, -np.asarray(d, dtype=np.float64), gamma, marks, front_dot, nbr,
-                              min_area, pair=False)
+                              min_area, max_depth, pair=False)
     return DirectionSets(*out), DirectionSets(*out_m)
 
 
@@ -670,7 +747,7 @@ def compute_face_sets(
     def run(D: np.ndarray) -> np.ndarray:
         done0 = len(dirs)
         res: list[DirectionSets | None] = [None] * len(D)
-        extra = (gamma, marks, front_dot, nbr, options.min_set_area)
+        extra = (gamma, marks, front_dot, nbr, options.min_set_area, options.max_depth)
         with ThreadPoolExecutor(max_workers=max(1, options.workers)) as ex:
             futs: dict = {}
             for i, j in _antipodal_pairs(D):

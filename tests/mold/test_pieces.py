@@ -166,7 +166,7 @@ def _run_mold(tmp_path, mesh_path, **params):
 
     mesh = load_mesh(str(mesh_path))
     run_pipeline(
-        mesh, JobParams(**{"restarts": 1, "workers": 1, "arap_iterations": 10, **params}), str(tmp_path / "out")
+        mesh, JobParams(**{"restarts": 1, "arap_iterations": 10, **params}), str(tmp_path / "out")
     )
     import json
 

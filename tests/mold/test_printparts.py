@@ -54,7 +54,7 @@ def test_overhang_face_sets_follow_eq17():
 @pytest.mark.slow
 def test_print_mode_on_bunny(tmp_path):
     mesh = load_mesh(data_path("stanford-bunny.obj"))
-    common = {"directions": 100, "restarts": 2, "workers": 2}
+    common = {"directions": 100, "restarts": 2}
     pr = run_pipeline(mesh, JobParams(**common, mode="print"), str(tmp_path / "print"), until="mold")
     mo = run_pipeline(mesh, JobParams(**common, mode="mold"), str(tmp_path / "mold"), until="segment")
     rep = pr.report["print"]

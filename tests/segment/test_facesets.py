@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from helpers.meshes import height_grid
 
 from segment.directions import (
@@ -71,6 +72,23 @@ def test_gamma_absorbs_dent_only_above_its_area():
     assert total > 0
 
 
+def test_depth_budget_keeps_a_deep_dent_out_and_a_shallow_one_in():
+    """Two dents of the same footprint: the relaxation's deformation budget
+    admits the shallow one's overhang and refuses the deep one's, whatever gamma."""
+    V, F = _dented_grid()
+    d = np.array([0.0, 0.0, 1.0])
+    pas, back = _complement_pa(V, F, d)
+    gamma = max(pas) * 1.01
+    depth = V[np.unique(F[back])] @ d
+    extent = float(depth.max() - depth.min())
+    need = min(extent, float(np.sqrt(max(pas) / np.pi)))
+    for budget, absorbed in ((need * 1.01, True), (need * 0.5, False)):
+        fs = compute_face_sets(V, F, FaceSetOptions(gamma=gamma, min_set_area=0, max_depth=budget),
+                               fixed_directions=d[None])
+        main = int(np.argmax(fs.area))
+        assert np.isin(back, fs.faces_of(main)).all() == absorbed, budget
+
+
 def test_every_face_covered_and_csr_sorted():
     from helpers.meshes import fold_surface
 
@@ -127,9 +145,11 @@ def test_same_seed_same_directions():
     np.testing.assert_array_equal(a, b)
 
 
-def _reference_sets(V, F, d, gamma):
+def _reference_sets(V, F, d, gamma, max_depth=np.inf):
     """Sec. 4.1 straight from the definition, on faces: each front component
-    plus every complement component touching it with projected area < gamma."""
+    plus every complement component touching it with projected area < gamma
+    (and an estimated displacement min(extent along d, sqrt(area / pi)) of at
+    most ``max_depth``)."""
     N, A = face_normals_areas(V, F)
     s = N @ d
     front = s >= -1e-9
@@ -146,16 +166,24 @@ def _reference_sets(V, F, d, gamma):
         cross = inside[g.dual_i] != inside[g.dual_j]
         touching = np.unique(np.where(inside[g.dual_i[cross]], lab[g.dual_j[cross]], lab[g.dual_i[cross]]))
         comp_pa = np.bincount(lab[out], weights=pa[out], minlength=len(F))
-        small = touching[comp_pa[touching] < gamma]
+        h = V[F] @ d  # (m, 3) corner heights
+        lo = np.full(len(F), np.inf)
+        hi = np.full(len(F), -np.inf)
+        np.minimum.at(lo, lab[out], h[out].min(axis=1))
+        np.maximum.at(hi, lab[out], h[out].max(axis=1))
+        depth = np.minimum(hi - lo, np.sqrt(comp_pa / np.pi))
+        small = touching[(comp_pa[touching] < gamma) & (depth[touching] <= max_depth)]
         sets.append(np.flatnonzero(inside | (out & np.isin(lab, small))))
     return sets
 
 
-def test_relaxed_sets_match_definition_on_real_mesh():
+@pytest.mark.parametrize("max_depth", [np.inf, 0.004])
+def test_relaxed_sets_match_definition_on_real_mesh(max_depth):
     """The component-graph relaxation (articulation points of the front/back
-    component graph) gives exactly the sets of the face-level definition;
-    the sets it drops are dominated: inside a kept set of the same direction
-    that marks none of their faces. Marks equal the pairwise reference."""
+    component graph) gives exactly the sets of the face-level definition,
+    with and without the deformation budget; the sets it drops are dominated:
+    inside a kept set of the same direction that marks none of their faces.
+    Marks equal the pairwise reference."""
     from helpers.meshes import data_path
 
     from pipeline.meshio import load_mesh
@@ -169,10 +197,11 @@ def test_relaxed_sets_match_definition_on_real_mesh():
     D /= np.linalg.norm(D, axis=1, keepdims=True)
     absorbed = 0
     for d in D:
-        fs = compute_face_sets(V, F, FaceSetOptions(gamma=0.01, min_set_area=0), fixed_directions=d[None])
+        opts = FaceSetOptions(gamma=0.01, min_set_area=0, max_depth=max_depth)
+        fs = compute_face_sets(V, F, opts, fixed_directions=d[None])
         mine = np.flatnonzero(fs.direction_index == 0)  # later ones only cover leftover faces
         got = {tuple(fs.faces_of(j)) for j in mine}
-        ref = {tuple(x) for x in _reference_sets(V, F, d, 0.01)}
+        ref = {tuple(x) for x in _reference_sets(V, F, d, 0.01, max_depth)}
         assert got <= ref
         for j in mine:
             f = fs.faces_of(j)
