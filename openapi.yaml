@@ -1179,6 +1179,12 @@ components:
           minimum: 0.0
           title: Percent
           description: Progress of the current stage.
+        overall_percent:
+          type: number
+          maximum: 100.0
+          minimum: 0.0
+          title: Overall Percent
+          description: Progress of the whole job, over all stages.
         message:
           anyOf:
           - type: string
@@ -1193,6 +1199,7 @@ components:
       required:
       - stage
       - percent
+      - overall_percent
       - message
       - updated_at
       title: ProgressOut

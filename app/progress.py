@@ -1,4 +1,6 @@
-"""Progress reporting: a bar per stage on a terminal, plain lines when piped."""
+"""Progress on the command line: a live bar per stage on a terminal (rich),
+plain lines when piped, from the same ``(stage, fraction, message)`` events
+the job record and the API report (:mod:`pipeline.progress`)."""
 
 from __future__ import annotations
 
@@ -6,12 +8,19 @@ import sys
 import time
 from typing import TextIO
 
+from pipeline.progress import overall_percent
+
+#: Piped output prints a stage's line at every this many percent (and at its end).
+PIPED_STEP = 10
+
 
 class ConsoleProgress:
     """Callable ``progress(stage, fraction, message)`` for the CLI.
 
-    On a TTY it redraws one bar per stage; otherwise it prints a plain line
-    when the stage changes or every 10 percent.
+    On a TTY: one rich bar per stage with percent, elapsed time and time
+    left. Otherwise one line when a stage starts, at every
+    :data:`PIPED_STEP` percent and when it ends, each with the stage's and
+    the whole run's percent and the elapsed seconds.
     """
 
     def __init__(self, stream: TextIO | None = None, quiet: bool = False):
@@ -19,31 +28,43 @@ class ConsoleProgress:
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self.quiet = quiet
         self.stage: str | None = None
-        self.last_pct = -1
-        self.t0 = time.perf_counter()
+        self.printed = -PIPED_STEP  # last percent printed for the current stage (piped)
+        self.t0 = self.t_stage = time.perf_counter()
+        self._bars = None
+        self._task = None
 
     def __call__(self, stage: str, fraction: float, message: str = "") -> None:
         if self.quiet:
             return
         pct = int(100 * max(0.0, min(1.0, fraction)) + 1e-9)  # floor: 100% only when done
-        if stage != self.stage:
-            if self.stage is not None and self.tty:
-                self.stream.write("\n")
-            self.stage, self.last_pct, self.t0 = stage, -1, time.perf_counter()
+        new = stage != self.stage
+        if new:
+            self.stage, self.printed, self.t_stage = stage, -PIPED_STEP, time.perf_counter()
         if self.tty:
-            n = 30
-            fill = int(n * pct / 100)
-            bar = "#" * fill + "-" * (n - fill)
-            self.stream.write(f"\r{stage:<10} [{bar}] {pct:3d}% {message[:40]:<40}")
-            if pct >= 100:
-                self.stream.write(f" {time.perf_counter() - self.t0:.1f}s")
+            self._bar(stage, pct, message, new)
+        elif new or pct >= self.printed + PIPED_STEP or (pct == 100 and self.printed != 100):
+            total = overall_percent(stage, pct)
+            self.stream.write(f"{stage}: {pct}% (run {total:.0f}%, {time.perf_counter() - self.t0:.1f} s) "
+                              f"{message}\n")
             self.stream.flush()
-        elif pct >= self.last_pct + 10 or (pct == 100 and self.last_pct != 100):
-            self.stream.write(f"{stage}: {pct}% {message}\n")
-            self.stream.flush()
-        self.last_pct = max(self.last_pct, pct) if not self.tty else pct
+            self.printed = pct
+
+    def _bar(self, stage: str, pct: int, message: str, new: bool) -> None:
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        if self._bars is None:
+            self._bars = Progress(
+                TextColumn("{task.fields[stage]:<9}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                TimeElapsedColumn(), TimeRemainingColumn(), TextColumn("{task.fields[note]}"),
+                console=Console(file=self.stream), transient=False,
+            )
+            self._bars.start()
+        if new or self._task is None:
+            self._task = self._bars.add_task(stage, total=100, stage=stage, note="")
+        self._bars.update(self._task, completed=pct, note=message[:40])
 
     def close(self) -> None:
-        if self.tty and self.stage is not None and not self.quiet:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._bars is not None:
+            self._bars.stop()
+            self._bars = None

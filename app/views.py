@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import time
 
+from pipeline.progress import overall_percent
+
 PROBLEM_BASE = "https://heightcut.dev/problems/"
 
 
@@ -40,6 +42,7 @@ def job_view(job: dict) -> dict:
         "params": json.loads(job["params"]),
         "progress": {
             "stage": job.get("stage"), "percent": float(job.get("percent") or 0.0),
+            "overall_percent": overall_percent(job.get("stage"), float(job.get("percent") or 0.0), job.get("status")),
             "message": job.get("message"), "updated_at": rfc3339(job.get("progress_at")),
         },
         "attempts": int(job.get("attempts") or 0),

@@ -1,0 +1,44 @@
+"""CLI progress (app.progress) and the overall percent of a run (pipeline.progress)."""
+
+import io
+
+from app.progress import ConsoleProgress
+from pipeline.progress import STAGE_WEIGHTS, overall_percent
+
+
+def test_piped_progress_prints_every_ten_percent_of_every_stage():
+    out = io.StringIO()
+    p = ConsoleProgress(stream=out)
+    for stage in ("facesets", "segment"):
+        for i in range(101):
+            p(stage, i / 100, f"step {i}")
+    p.close()
+    lines = out.getvalue().splitlines()
+    seg = [ln for ln in lines if ln.startswith("segment:")]
+    assert [int(ln.split()[1].rstrip("%")) for ln in seg] == list(range(0, 101, 10))
+    assert len(lines) == 22 and "(run 55%" in seg[-1]  # load 2 + facesets 8 + segment 45 of 100
+    assert all(" s) " in ln for ln in lines)
+
+
+class _Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_terminal_progress_draws_a_bar_per_stage():
+    out = _Tty()
+    p = ConsoleProgress(stream=out)
+    for stage in ("facesets", "segment"):
+        for i in range(0, 101, 25):
+            p(stage, i / 100, "working")
+    p.close()
+    text = out.getvalue()
+    assert "facesets" in text and "segment" in text and "100%" in text
+
+
+def test_overall_percent_rises_through_the_stages_to_100():
+    seq = [overall_percent(s, pct) for s in STAGE_WEIGHTS if s != "print" for pct in (0, 50, 100)]
+    assert seq == sorted(seq) and seq[0] == 0.0 and seq[-1] == 100.0
+    assert overall_percent("queued", 0.0) == 0.0 and overall_percent("certify", 40.0, "succeeded") == 100.0
+    assert overall_percent("print", 50.0) == overall_percent("mold", 50.0)
+    assert abs(sum(STAGE_WEIGHTS.values()) - 100.0) < 1e-9
