@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import TextIO
+from typing import Any, TextIO
 
 from pipeline.progress import overall_percent
 
@@ -30,8 +30,8 @@ class ConsoleProgress:
         self.stage: str | None = None
         self.printed = -PIPED_STEP  # last percent printed for the current stage (piped)
         self.t0 = self.t_stage = time.perf_counter()
-        self._bars = None
-        self._task = None
+        self._bars: Any = None  # rich.progress.Progress, imported on first use
+        self._task: Any = None
 
     def __call__(self, stage: str, fraction: float, message: str = "") -> None:
         if self.quiet:
