@@ -551,11 +551,13 @@ function showNumbers() {
   row(tb, 'pieces', rep.pieces);
   row(tb, 'seam length', `${fmt(rep.seam_length, 4)} ${unit}`);
   const hv = rep.energy ? rep.energy.hard_violations : null;
-  row(tb, 'hard violations', fmt(hv), hv ? 'bad' : 'good');
+  row(tb, 'Eq. 4 seam violations', hv === null || hv === undefined ? '—' : String(hv), hv ? 'bad' : 'good');
   if (rep.energy) row(tb, 'energy (seam + labels)', fmt(rep.energy.finite_part, 4));
   if (rep.deformation) {
-    row(tb, 'max deviation', pct(state.index.max_deviation));
-    row(tb, 'Hausdorff / diagonal', pct(rep.deformation.hausdorff_fraction));
+    // the same number as the CLI's "max deviation": the verdict's two-sided distance, input to cast
+    const vd = rep.verdict && rep.verdict.measured ? rep.verdict.measured.deviation : null;
+    row(tb, 'max deviation / diagonal', pct(vd ? vd.max_deviation_fraction : rep.deformation.hausdorff_fraction));
+    row(tb, 'max vertex displacement', pct(state.index.max_deviation));
     const bad = rep.deformation.failing_segments || [];
     row(tb, 'height fields', bad.length ? `${bad.length} segment(s) fail: ${bad.join(', ')}` : 'all', bad.length ? 'bad' : 'good');
   }
