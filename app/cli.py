@@ -168,6 +168,9 @@ def _add_service(sub) -> None:
     lst = ks.add_parser("list", help="list keys (ids and names; keys themselves are not stored)")
     data_dir(lst)
 
+    p = sub.add_parser("webhook-secret", help="print the secret that signs callbacks (created if missing)")
+    data_dir(p)
+
     p = sub.add_parser("openapi", help="print the OpenAPI document (YAML)")
     p.add_argument("--out", help="write to this file instead of stdout")
 
@@ -205,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         _add_common(sub.add_parser(name, help=help_))
     _add_service(sub)
     ns = ap.parse_args(argv)
-    if ns.cmd in ("serve", "worker", "keys", "openapi"):
+    if ns.cmd in ("serve", "worker", "keys", "openapi", "webhook-secret"):
         from app import service_cli
 
         return service_cli.dispatch(ns)

@@ -49,6 +49,13 @@ def dispatch(ns) -> int:
             return _openapi(ns)
         if ns.cmd == "keys":
             return _keys(ns)
+        if ns.cmd == "webhook-secret":
+            from app.worker import webhook_secret
+
+            s = _settings(ns)
+            os.makedirs(s.artifact_store or s.data_dir, exist_ok=True)
+            sys.stdout.write(webhook_secret(s) + "\n")
+            return 0
         if ns.cmd == "worker":
             s = _settings(ns)
             from app.worker import run_worker
@@ -162,6 +169,10 @@ def _serve(ns) -> int:
     from app.db import Store
 
     os.makedirs(s.data_dir, exist_ok=True)
+    from app.worker import webhook_secret
+
+    os.makedirs(s.artifact_store or s.data_dir, exist_ok=True)
+    webhook_secret(s)  # exists from the start, so `heightcut webhook-secret` shows it before any delivery
     if s.auth:
         st = Store(s.db_url)
         st.create_schema()

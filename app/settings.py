@@ -50,6 +50,9 @@ class Settings:
     max_mesh_bytes : int
         Stored uploads per API key, bytes (default 2 GB); a new upload beyond
         it is refused with 413 until meshes are deleted.
+    public_base_url : str
+        The API's address as its clients reach it (``https://api.example.com``);
+        webhook payloads then carry absolute URLs. Empty: relative ones.
     callback_threads : int
         Threads per process that deliver callbacks, apart from the job threads
         (default 4), so a slow endpoint delays only other callbacks.
@@ -97,6 +100,7 @@ class Settings:
     max_restarts: int = 16
     max_mesh_bytes: int = 2_000_000_000
     callback_threads: int = 4
+    public_base_url: str = ""
     job_timeout_s: float = 3600.0
     heartbeat_s: float = 2.0
     heartbeat_timeout_s: float = 30.0
@@ -172,6 +176,8 @@ class Settings:
             raise ValueError(
                 f"setting callback_allow must be addresses or networks, got {self.callback_allow!r}"
             ) from None
+        if self.public_base_url and not self.public_base_url.startswith(("http://", "https://")):
+            raise ValueError(f"setting public_base_url must be an http(s) URL, got {self.public_base_url!r}")
         for name, ok, want in checks:
             if not ok:
                 raise ValueError(f"setting {name} must be {want}, got {getattr(self, name)!r}")

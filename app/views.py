@@ -26,9 +26,10 @@ def problem(kind: str, title: str, status: int, detail: str) -> dict:
     return {"type": f"{PROBLEM_BASE}{kind}", "title": title, "status": status, "detail": detail}
 
 
-def job_view(job: dict) -> dict:
-    """The API's body of a job record."""
-    base = f"/v1/jobs/{job['id']}"
+def job_view(job: dict, base_url: str = "") -> dict:
+    """The API's body of a job record; links and artifact URLs are relative, or
+    absolute under ``base_url`` (the webhook's, from ``public_base_url``)."""
+    base = f"{base_url.rstrip('/')}/v1/jobs/{job['id']}"
     arts = json.loads(job["artifacts"]) if job.get("artifacts") else []
     for a in arts:
         a["url"] = f"{base}/artifacts/{a['name']}"

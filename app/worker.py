@@ -125,7 +125,8 @@ class Runtime:
             return "failed"
         self.store.set_callback_status(job_id, job.get("callback_status") or "pending", at=time.time())
         body = json.dumps(
-            {"type": f"job.{job['status']}", "timestamp": rfc3339(time.time()), "data": job_view(job)},
+            {"type": f"job.{job['status']}", "timestamp": rfc3339(time.time()),
+             "data": job_view(job, self.settings.public_base_url)},
             separators=(",", ":"),
         ).encode()
         msg_id = f"msg_{job_id}_{job['status']}"

@@ -132,6 +132,24 @@ def test_service_files_are_private_and_keys_list_creates_nothing(tmp_path):
     assert cli("keys", "create", "--data-dir", str(d)).returncode == 0
     for p in (d, d / "heightcut.db"):
         assert p.stat().st_mode & 0o077 == 0, oct(p.stat().st_mode)
+    first, again = cli("webhook-secret", "--data-dir", str(d)), cli("webhook-secret", "--data-dir", str(d))
+    secret = first.stdout.strip()
+    assert first.returncode == 0 and secret.startswith("whsec_") and again.stdout.strip() == secret
+    assert (d / "webhook_secret").stat().st_mode & 0o077 == 0
+
+
+def test_webhook_payload_urls_are_absolute_under_the_public_base_url():
+    import json
+
+    from app.views import job_view
+
+    job = {"id": "job_1", "status": "succeeded", "mesh_id": "m", "params": "{}", "created_at": 0.0,
+           "artifacts": json.dumps([{"name": "report.json", "media_type": "application/json", "size": 1,
+                                     "sha256": "0"}])}
+    rel, absolute = job_view(dict(job)), job_view(dict(job), "https://api.example.com/")
+    assert rel["links"]["self"] == "/v1/jobs/job_1"
+    assert absolute["links"]["report"] == "https://api.example.com/v1/jobs/job_1/report"
+    assert absolute["artifacts"][0]["url"] == "https://api.example.com/v1/jobs/job_1/artifacts/report.json"
 
 
 def test_constraint_flags(tmp_path, capsys):
