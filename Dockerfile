@@ -1,5 +1,8 @@
 # heightcut API + embedded worker. Build: docker build -t heightcut .
-FROM python:3.11-slim
+# Base image pinned to a patch release; dependencies pinned in requirements.lock
+# (python .ci/lock.py) and installed before the source is copied, so a code
+# change rebuilds only the last layers.
+FROM python:3.11.7-slim-bookworm
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
@@ -8,19 +11,26 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     HEIGHTCUT_HOST=0.0.0.0 \
     HEIGHTCUT_PORT=8000
 
-# libspatialindex for rtree (ray queries), libgomp for numba/scipy threads
+# libgomp for numba/scipy threads
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends libspatialindex-dev libgomp1 \
+    && apt-get install -y --no-install-recommends libgomp1 \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app
+COPY requirements.lock ./
+RUN pip install -r requirements.lock
+
 COPY pyproject.toml README.md ./
 COPY app ./app
 COPY pipeline ./pipeline
 COPY segment ./segment
 COPY deform ./deform
 COPY mold ./mold
-RUN pip install --no-compile . \
+# --no-deps: everything is pinned above. Then one small job compiles and caches
+# every numba kernel in the image, so the first job of a container does not pay for it.
+RUN pip install --no-deps --no-compile . \
+    && heightcut run --out /tmp/warm --quiet --directions 30 --restarts 1 \
+    && rm -rf /tmp/warm \
     && useradd --create-home --uid 10001 heightcut \
     && mkdir -p /data && chown heightcut:heightcut /data
 

@@ -4,7 +4,7 @@
 #   docker compose exec api heightcut keys create
 services:
   postgres:
-    image: postgres:16
+    image: postgres:16.6
     environment:
       POSTGRES_PASSWORD: heightcut
       POSTGRES_DB: heightcut
@@ -13,7 +13,7 @@ services:
       test: ["CMD-SHELL", "pg_isready -U postgres"]
       interval: 5s
   redis:
-    image: redis:7
+    image: redis:7.4
     command: ["redis-server", "--appendonly", "yes"]
     volumes: [redisdata:/data]
   api:
@@ -32,6 +32,9 @@ services:
   worker:
     build: .
     command: ["heightcut", "worker", "--threads", "1"]
+    # a worker serves no HTTP: the image's /healthz check does not apply; its liveness
+    # is its heartbeat in the database (GET /readyz counts live workers)
+    healthcheck: {disable: true}
     environment: *env
     volumes: [shared:/shared]
     depends_on:

@@ -1000,6 +1000,16 @@ components:
             no height field are taken out of their face sets and the labeling re-optimised, at most this many times (default
             0: off; so far it trades deviation for many more pieces).'
           default: 0
+        target_size:
+          anyOf:
+          - type: number
+            maximum: 10000000.0
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Target Size
+          description: 'Scale the input about the origin so that its longest bounding-box side is this long (in `unit`) before
+            anything else; mesh.ply and every output are then in that scale, and stroke points refer to it. Default: the input''s
+            own size.'
         max_deviation:
           anyOf:
           - type: number

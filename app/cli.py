@@ -85,6 +85,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         help="width of the contact walls between mold pieces, input units (default a fifth of the wall)",
     )
     p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
+    p.add_argument("--size", type=float, dest="target_size",
+                   help="scale the input so its longest side is this long, in --unit (default: as it is)")
     p.add_argument(
         "--params", help="JSON file with job parameters, incl. no_seam / no_deform regions (flags override it)"
     )
@@ -122,6 +124,7 @@ def _params(ns: argparse.Namespace) -> JobParams:
         "max_deviation",
         "contact_width",
         "unit",
+        "target_size",
         "overhang_angle",
         "build_volume",
         "seam_cost",
@@ -249,6 +252,8 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(f"cannot write to --out {ns.out}: {exc.strerror or exc}")
     prog.close()
     r = res.report
+    for w in r.get("warnings", []):
+        print(f"heightcut: warning: {w}", file=sys.stderr)
     if until == "facesets":
         print(
             f"{r['facesets']['face_sets']} face sets from {r['facesets']['directions_sampled']} directions -> {ns.out}"

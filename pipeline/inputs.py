@@ -147,6 +147,24 @@ def resolve_inputs(mesh: CleanMesh, params: JobParams, fab: Fabrication, previou
     return Inputs(no_seam, seam_regions, no_deform, deform_regions, previous, box, deviation_tolerance(mesh, params))
 
 
+#: Longest sides (mm) outside this range are reported as implausible for a cast.
+PLAUSIBLE_SIZE_MM = (10.0, 3000.0)
+
+
+def size_warnings(mesh: CleanMesh, unit: str) -> list[str]:
+    """Warnings when the mesh's size looks wrong for its unit (a model in metres read as mm)."""
+    from pipeline.params import UNIT_TO_M
+
+    side = float(np.ptp(mesh.V, axis=0).max())
+    mm = side * UNIT_TO_M[unit] * 1000.0
+    lo, hi = PLAUSIBLE_SIZE_MM
+    if lo <= mm <= hi:
+        return []
+    return [f"the cast's longest side is {side:.4g} {unit} ({mm:.4g} mm), {'smaller' if mm < lo else 'larger'} "
+            f"than a cast usually is ({lo:g} to {hi:g} mm): if the file was modelled in another unit, set unit "
+            f"(mm, cm, m, in) or target_size (--unit, --size)"]
+
+
 #: Default deviation tolerance, as a fraction of the bbox diagonal.
 DEFAULT_DEVIATION = 0.01
 #: Share of the deviation tolerance that relaxation may ask of the deformation

@@ -83,6 +83,12 @@ class CleanMesh:
         """Map unit-cube positions back to input units."""
         return V_unit * self.scale + self.offset
 
+    def scaled(self, factor: float) -> CleanMesh:
+        """This mesh scaled by ``factor`` about the origin (the unit cube stays the same)."""
+        from dataclasses import replace
+
+        return replace(self, V=self.V * factor, offset=self.offset * factor, scale=self.scale * factor)
+
     def summary(self) -> dict:
         lo, hi = self.V.min(axis=0), self.V.max(axis=0)
         return {

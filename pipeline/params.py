@@ -87,6 +87,12 @@ class JobParams(BaseModel):
         0, ge=0, le=10, description="Experimental: after deformation, flipped islands beyond the deviation tolerance "
         "or in segments still no height field are taken out of their face sets and the labeling re-optimised, "
         "at most this many times (default 0: off; so far it trades deviation for many more pieces).")
+    target_size: float | None = Field(
+        None, gt=0.0, le=1e7, allow_inf_nan=False,
+        description="Scale the input about the origin so that its longest bounding-box side is this long "
+        "(in `unit`) before anything else; mesh.ply and every output are then in that scale, and stroke points "
+        "refer to it. Default: the input's own size.",
+    )
     max_deviation: float | None = Field(
         None, gt=0.0, allow_inf_nan=False,
         description="Largest distance admitted between the input and the cast, both ways, input units "

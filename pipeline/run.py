@@ -13,11 +13,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from mold.assembly import Assembly
 from mold.certify import Verdict
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
-from pipeline.inputs import Inputs, resolve_inputs
+from pipeline.inputs import Inputs, resolve_inputs, size_warnings
 from pipeline.meshio import CleanMesh, write_json, write_ply
 from pipeline.options import StageOptions, stage_options
 from pipeline.params import JobParams
@@ -116,6 +118,10 @@ def run_pipeline(
     """
     opts = stage_options(params, workers)
     fab = opts.fabrication
+    factor = 1.0
+    if params.target_size is not None:
+        factor = params.target_size / max(float(np.ptp(mesh.V, axis=0).max()), 1e-300)
+        mesh = mesh.scaled(factor)
     inputs = resolve_inputs(mesh, params, fab, previous_dir)
     os.makedirs(out_dir, exist_ok=True)
     write_ply(os.path.join(out_dir, "mesh.ply"), mesh.V, mesh.F)
@@ -127,6 +133,8 @@ def run_pipeline(
     rep: dict = {
         "schema_version": REPORT_SCHEMA_VERSION,
         "unit": params.unit,
+        "warnings": size_warnings(mesh, params.unit),
+        "scale": {"factor": factor, "longest_side": float(np.ptp(mesh.V, axis=0).max())},
         "params": params.model_dump(),
         "input": mesh.summary(),
         "facesets": report.facesets_summary(fs, len(mesh.F)),

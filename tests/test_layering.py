@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import os
+import tomllib
 
 import pytest
 
@@ -129,3 +130,28 @@ def test_every_package_is_installed_and_shipped():
     for pkg in LAYERS:
         assert f'"{pkg}*"' in pyproject, f"pyproject.toml does not install {pkg}"
         assert f"COPY {pkg} ./{pkg}" in dockerfile, f"the Dockerfile does not copy {pkg}"
+
+
+def test_docker_image_is_pinned_and_layered():
+    """Dependencies come from the lock file before the source is copied (a code change
+    does not reinstall them); the base image and every core dependency are pinned;
+    the compose worker, which serves no HTTP, has no HTTP healthcheck."""
+    import re
+
+    with open(os.path.join(ROOT, "Dockerfile")) as fh:
+        docker = fh.read()
+    assert re.search(r"^FROM python:\d+\.\d+\.\d+-slim-\w+$", docker, re.M)
+    assert docker.index("COPY requirements.lock") < docker.index("RUN pip install -r requirements.lock") \
+        < docker.index("COPY app ./app")
+    assert "--no-deps" in docker and "heightcut run" in docker  # numba kernels compiled into the image
+    with open(os.path.join(ROOT, "requirements.lock")) as fh:
+        pins = {ln.split("==")[0] for ln in fh if "==" in ln}
+    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as fh:
+        deps = tomllib.load(fh)["project"]["dependencies"]
+    for dep in deps:
+        name = re.split(r"[\[<>=!~ ]", dep, maxsplit=1)[0].lower().replace("_", "-")
+        assert name in pins, f"{name} is not pinned in requirements.lock"
+    with open(os.path.join(ROOT, "docker-compose.yml")) as fh:
+        compose = fh.read()
+    worker = compose[compose.index("  worker:"):]
+    assert "healthcheck: {disable: true}" in worker.split("\n\n")[0]
