@@ -77,3 +77,29 @@ def test_a_hanging_delivery_blocks_neither_submit_nor_the_others():
         time.sleep(0.02)
     assert statuses["hang"] == ["retrying"] * 3 + ["failed"] and calls["hang"] == 4  # 1 try + 3 retries
     d.close()
+
+
+def test_an_internal_job_error_names_a_reference_not_the_exception(tmp_path, monkeypatch, capsys):
+    import json
+
+    import pipeline.run
+    from app import jobrun
+    from helpers.meshes import data_path
+
+    monkeypatch.setenv("HEIGHTCUT_DATA_DIR", str(tmp_path))
+    s = Settings.from_env()
+    st = Store(s.db_url)
+    st.create_schema()
+    st.add_mesh("k", "0" * 64, "obj", 1, {"triangles": 5856}, data_path("spot.obj"), "mesh_1")
+    job = st.create_job("k", "mesh_1", {"directions": 12}, None).job
+
+    def boom(*a, **kw):
+        raise RuntimeError("password=hunter2 at /srv/secret/config.py")
+
+    monkeypatch.setattr(pipeline.run, "run_pipeline", boom)
+    work = tmp_path / "attempt-1.tmp"
+    work.mkdir()
+    assert jobrun.main(["--job", job["id"], "--lease", "x", "--work", str(work)]) == 1
+    err = json.loads((work / "_error.json").read_text())
+    assert "hunter2" not in json.dumps(err) and f"reference {job['id']}/attempt-1.tmp" in err["detail"]
+    assert "hunter2" in capsys.readouterr().err  # the operator's log keeps the traceback
