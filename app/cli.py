@@ -22,78 +22,52 @@ def _default_mesh() -> str:
     return str(resources.files("app") / "data" / DEMO_MESH)
 
 
-def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "mesh",
-        nargs="?",
-        default=None,
-        help="input mesh (STL, OBJ, PLY, OFF, GLB/glTF, 3MF); default: the embedded spot.obj",
-    )
+def _add_common(p: argparse.ArgumentParser, cmd: str) -> None:
+    """The flags of facesets, segment or run: each command takes those of the stages it runs."""
+    level = {"facesets": 0, "segment": 1, "run": 2}[cmd]
+    p.add_argument("mesh", nargs="?", default=None,
+                   help="input mesh (STL, OBJ, PLY, OFF, GLB/glTF, 3MF); default: the embedded spot.obj")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument(
-        "--direction-budget",
-        "--directions",
-        type=int,
-        dest="direction_budget",
-        help="directions sampled on the Gauss sphere (default 600)",
-    )
+    p.add_argument("--direction-budget", "--directions", type=int, dest="direction_budget",
+                   help="directions sampled on the Gauss sphere (default 600)")
     p.add_argument("--gamma", type=float, help="relaxation threshold, unit-cube area (default 0.05)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
-    p.add_argument("--label-cost", type=float, dest="label_cost", help="lambda per label, unit cube (default 1000)")
-    p.add_argument("--restarts", type=int, help="alpha-expansion restarts (default 4)")
-    p.add_argument(
-        "--mode", choices=["mold", "mill", "print"], help="mold (shell constraint), mill or print (default mold)"
-    )
+    p.add_argument("--mode", choices=["mold", "mill", "print"],
+                   help="mold (shell constraint), mill or print (default mold)")
     p.add_argument("--overhang-angle", type=float, dest="overhang_angle", help="print mode: degrees (default 45)")
-    p.add_argument(
-        "--build-volume",
-        type=float,
-        nargs=3,
-        metavar=("DX", "DY", "DZ"),
-        dest="build_volume",
-        help="largest piece, input units (DZ along the piece's direction)",
-    )
-    p.add_argument(
-        "--no-seam",
-        dest="no_seam",
-        metavar="JSON",
-        help="JSON file: a region {name, faces, strokes: [{points, radius, metric}]} or a list of them",
-    )
-    p.add_argument(
-        "--no-deform", dest="no_deform", metavar="JSON", help="JSON file: no-deformation region(s), as --no-seam"
-    )
-    p.add_argument(
-        "--seam-cost",
-        choices=["length", "hidden"],
-        dest="seam_cost",
-        help="seam cost: length, or hidden in folds by ambient occlusion (default length)",
-    )
-    p.add_argument(
-        "--hidden-power", type=float, dest="hidden_power", help="exponent of the accessibility weight (default 2)"
-    )
-    p.add_argument("--workers", type=int, default=2, help="CPU worker processes of this run (default 2)")
-    p.add_argument("--max-triangles", type=int, default=2_000_000, dest="max_triangles",
-                   help="refuse larger meshes (default 2,000,000)")
-    p.add_argument("--wall-thickness", type=float, dest="wall_thickness", help="mold wall beyond the cast, input units")
+    p.add_argument("--build-volume", type=float, nargs=3, metavar=("DX", "DY", "DZ"), dest="build_volume",
+                   help="largest piece, input units (DZ along the piece's direction)")
     p.add_argument("--max-deviation", type=float, dest="max_deviation",
                    help="largest distance between input and cast, input units (default 1%% of the diagonal)")
-    p.add_argument("--strict", action="store_true", help="exit 3 when the result is not manufacturable")
-    p.add_argument(
-        "--contact-width",
-        type=float,
-        dest="contact_width",
-        help="width of the contact walls between mold pieces, input units (default a fifth of the wall)",
-    )
     p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
     p.add_argument("--size", type=float, dest="target_size",
                    help="scale the input so its longest side is this long, in --unit (default: as it is)")
-    p.add_argument(
-        "--params", help="JSON file with job parameters, incl. no_seam / no_deform regions (flags override it)"
-    )
-    p.add_argument(
-        "--from", dest="from_dir", help="start segmentation from the labeling in this earlier output directory"
-    )
+    p.add_argument("--params", help="JSON file with job parameters, incl. no_seam / no_deform regions "
+                   "(flags override it)")
+    p.add_argument("--workers", type=int, default=2, help="CPU worker processes of this run (default 2)")
+    p.add_argument("--max-triangles", type=int, default=2_000_000, dest="max_triangles",
+                   help="refuse larger meshes (default 2,000,000)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    if level >= 1:  # segmentation
+        p.add_argument("--label-cost", type=float, dest="label_cost",
+                       help="lambda per label, unit cube (default 1000)")
+        p.add_argument("--restarts", type=int, help="alpha-expansion restarts (default 4)")
+        p.add_argument("--no-seam", dest="no_seam", metavar="JSON",
+                       help="JSON file: a region {name, faces, strokes: [{points, radius, metric}]} or a list")
+        p.add_argument("--no-deform", dest="no_deform", metavar="JSON",
+                       help="JSON file: no-deformation region(s), as --no-seam")
+        p.add_argument("--seam-cost", choices=["length", "hidden"], dest="seam_cost",
+                       help="seam cost: length, or hidden in folds by ambient occlusion (default length)")
+        p.add_argument("--hidden-power", type=float, dest="hidden_power",
+                       help="exponent of the accessibility weight (default 2)")
+        p.add_argument("--from", dest="from_dir",
+                       help="start segmentation from the labeling in this earlier output directory")
+    if level >= 2:  # deformation and pieces
+        p.add_argument("--wall-thickness", type=float, dest="wall_thickness",
+                       help="mold wall beyond the cast, input units")
+        p.add_argument("--contact-width", type=float, dest="contact_width",
+                       help="width of the contact walls between mold pieces, input units (default a fifth of the wall)")
+        p.add_argument("--strict", action="store_true", help="exit 3 when the result is not manufacturable")
 
 
 class _InputFileError(ValueError):
@@ -208,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         ("segment", "face sets + alpha-expansion segmentation"),
         ("run", "the whole pipeline: segment, deform, mold pieces"),
     ):
-        _add_common(sub.add_parser(name, help=help_))
+        _add_common(sub.add_parser(name, help=help_), name)
     _add_service(sub)
     ns = ap.parse_args(argv)
     if ns.cmd in ("serve", "worker", "keys", "openapi", "webhook-secret"):
@@ -242,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(f"--out {ns.out} is a file, not a directory")
     prog = ConsoleProgress(quiet=ns.quiet)
     try:
-        res = run_pipeline(mesh, params, ns.out, until=until, progress=prog, previous_dir=ns.from_dir,
+        res = run_pipeline(mesh, params, ns.out, until=until, progress=prog, previous_dir=getattr(ns, "from_dir", None),
                            workers=ns.workers)
     except ValueError as exc:
         prog.close()
@@ -260,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     else:
         print(f"{_verdict_line(r)}; {_summary(r)} -> {ns.out}")
-        if ns.strict and r["verdict"]["manufacturable"] is False:
+        if getattr(ns, "strict", False) and r["verdict"]["manufacturable"] is False:
             return EXIT_NOT_MANUFACTURABLE
     return 0
 
@@ -284,7 +258,8 @@ def _verdict_line(r: dict) -> str:
 
 
 def _summary(r: dict) -> str:
-    line = (f"{r['pieces']} pieces, seam length {r['seam_length']:.4g}, "
+    what = "pieces" if "mold" in r else "segments"
+    line = (f"{r['pieces']} {what}, seam length {r['seam_length']:.4g}, "
             f"hard violations {r['energy']['hard_violations']}")
     dev = r["verdict"].get("measured", {}).get("deviation")
     if dev is not None:

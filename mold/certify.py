@@ -181,6 +181,32 @@ def seam_tangents(V: np.ndarray, F: np.ndarray) -> tuple:
     return g.dual_i, g.dual_j, tangent(g.dual_i), tangent(g.dual_j), 0.5 * (p + q)
 
 
+def check_build_volume(sizes: np.ndarray, box: tuple[float, float, float], tol: float) -> tuple[list[Reason], dict]:
+    """Every piece's stock within the build box.
+
+    Parameters
+    ----------
+    sizes : (P, 3) float64
+        Each piece's extent in its machine frame: across the tool (x, y) and
+        along it (z), input units (as ``mill/manifest.json``'s ``stock_size``).
+    box : (dx, dy, dz)
+        The build volume: dz along the tool, dx and dy across it in either order.
+    tol : float
+        Slack, input units.
+    """
+    bx = sorted(box[:2])
+    over = []
+    for p, (x, y, z) in enumerate(np.asarray(sizes, dtype=np.float64)):
+        a, b = sorted((x, y))
+        if a > bx[0] + tol or b > bx[1] + tol or z > box[2] + tol:
+            over.append(p)
+    measured = {"box": list(box), "pieces_over": over}
+    reasons = [Reason("build_volume", f"piece {p} is {sizes[p][0]:.4g} x {sizes[p][1]:.4g} x {sizes[p][2]:.4g}, "
+                      f"more than the build volume {box[0]:g} x {box[1]:g} x {box[2]:g}", {"piece": p})
+               for p in over]
+    return reasons, measured
+
+
 def check_shell(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
                 tol: CheckTolerances = CHECK_TOL) -> tuple[list[Reason], dict]:
     """Eq. 4 at every seam edge of the deformed surface (mold pieces pulled apart)."""

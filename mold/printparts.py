@@ -44,6 +44,11 @@ class PrintPart:
     fan_caps : int
         Loops whose projection was not simple (fan triangulation used).
     watertight : bool
+        Every half-edge paired with its opposite (closed and consistently wound).
+    volume : float
+        Signed enclosed volume, input units cubed: negative when the surface
+        closes around the outside (a bowl's inner face capped at its rim), so
+        the part is inside out and cannot be printed as it is.
     """
 
     V: np.ndarray
@@ -54,6 +59,7 @@ class PrintPart:
     base_loops: int
     fan_caps: int
     watertight: bool
+    volume: float = 0.0
 
 
 def boundary_loops(F: np.ndarray) -> list[np.ndarray]:
@@ -195,5 +201,7 @@ def _close(V, F, d, cos_hang, plate_tol, fan: bool) -> PrintPart:
     key, rev = he[:, 0] * n + he[:, 1], he[:, 1] * n + he[:, 0]
     _, cnt = np.unique(key, return_counts=True)
     watertight = bool(np.all(cnt == 1) and np.isin(rev, key).all())
+    a, b, c = Vp[Fp[:, 0]], Vp[Fp[:, 1]], Vp[Fp[:, 2]]
+    volume = float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
     return PrintPart(Vp, Fp, len(Fl), np.asarray(d, dtype=np.float64), overhang_area(Vp, Fp, d, cos_hang, plate_tol),
-                     len(loops), fans, watertight)
+                     len(loops), fans, watertight, volume)

@@ -81,7 +81,7 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
         name = f"piece_{s:02d}.stl"
         tm.export(os.path.join(pieces_dir, name))
         tool = fab.tool_side * D[s]
-        T = machine_transform(tool, p.V, None if frames is None else frames[s][0])
+        T = piece_transform(p, tool, frames, s)
         tm_m = tm.copy()
         tm_m.apply_transform(T)
         tm_m.export(os.path.join(mill_dir, name))
@@ -124,6 +124,22 @@ def set_3mf_unit(path: str, unit: str) -> None:
                 data = data.replace(b'unit="millimeter"', f'unit="{UNIT_3MF[unit]}"'.encode(), 1)
             z.writestr(info, data)
     os.replace(tmp, path)
+
+
+def piece_transform(solid, tool: np.ndarray, frames: np.ndarray | None, s: int) -> np.ndarray:
+    """4x4 machine frame of piece ``s``: tool axis to +Z, its build frame's u to X, min corner at 0."""
+    return machine_transform(tool, solid.V, None if frames is None else frames[s][0])
+
+
+def stock_sizes(asm: Assembly, segment_directions: np.ndarray, fab: Fabrication,
+                frames: np.ndarray | None) -> np.ndarray:
+    """(P, 3) float64: each piece's extent in its machine frame (``mill/manifest.json``'s ``stock_size``)."""
+    out = np.zeros((len(asm.solids), 3))
+    for s, p in enumerate(asm.solids):
+        T = piece_transform(p, fab.tool_side * segment_directions[s], frames, s)
+        W = p.V @ T[:3, :3].T
+        out[s] = W.max(0) - W.min(0)
+    return out
 
 
 def write_print_parts(out_dir: str, pp: PrintStage) -> tuple[list[str], list[np.ndarray]]:

@@ -160,7 +160,8 @@ def size_warnings(mesh: CleanMesh, unit: str) -> list[str]:
     lo, hi = PLAUSIBLE_SIZE_MM
     if lo <= mm <= hi:
         return []
-    return [f"the cast's longest side is {side:.4g} {unit} ({mm:.4g} mm), {'smaller' if mm < lo else 'larger'} "
+    in_mm = "" if unit == "mm" else f" ({mm:.4g} mm)"
+    return [f"the cast's longest side is {side:.4g} {unit}{in_mm}, {'smaller' if mm < lo else 'larger'} "
             f"than a cast usually is ({lo:g} to {hi:g} mm): if the file was modelled in another unit, set unit "
             f"(mm, cm, m, in) or target_size (--unit, --size)"]
 

@@ -82,8 +82,9 @@ def segmentation_labels(mesh: CleanMesh, stage: SegmentationStage) -> dict:
     seg = stage.segmentation
     _, A = face_normals_areas(mesh.V, mesh.F)
     seg_area = np.bincount(seg.segment_of_face, weights=A, minlength=seg.n_segments)
+    # print mode marks nothing (no occlusion) while its overhanging faces count as flipped: occluded is 0 there
     return labels_json(seg.segment_of_face, seg.segment_directions, seg_area, seg.seg_flipped,
-                       seg.seg_marked - seg.seg_flipped)
+                       np.maximum(seg.seg_marked - seg.seg_flipped, 0))
 
 
 def segmentation_report(mesh: CleanMesh, stage: SegmentationStage, labels: dict) -> dict:
@@ -221,7 +222,8 @@ def print_report(pp: PrintStage, seg_stage: SegmentationStage, overhang_angle: f
             "transform": pp.transforms[s].tolist(),
             "overhang_area": float(pp.print_overhang[s]),
             "overhang_area_along_segment_direction": part.overhang_area,
-            "watertight": part.watertight,
+            "watertight": part.watertight, "volume": part.volume,
+            "valid": bool(part.watertight and part.volume > 0),
             "base_loops": part.base_loops, "fan_caps": part.fan_caps,
             "size": (Vm.max(0) - Vm.min(0)).tolist(),
         })
@@ -232,4 +234,5 @@ def print_report(pp: PrintStage, seg_stage: SegmentationStage, overhang_angle: f
         "total_overhang_area": float(sum(r["overhang_area"] for r in manifest)),
         "best_single_orientation": {"direction": pp.best_direction.tolist(), "overhang_area": pp.best_overhang},
         "all_watertight": all(p.watertight for p in pp.parts),
+        "all_valid": all(p.watertight and p.volume > 0 for p in pp.parts),
     }

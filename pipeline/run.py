@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 
 from mold.assembly import Assembly
-from mold.certify import Verdict
+from mold.certify import Verdict, check_build_volume
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
 from pipeline.inputs import Inputs, resolve_inputs, size_warnings
@@ -162,8 +162,9 @@ def run_pipeline(
         _later_stages(result, params, opts, inputs, out_dir, until, progress, timings)
         t = time.perf_counter()
         progress("certify", 0.0, "checking the result")
-        result.verdict = run_certify(mesh, segs.segmentation, result.deformation, result.pieces,
-                                     result.print_parts, opts, inputs.max_deviation)
+        result.verdict = _with_build_volume(
+            run_certify(mesh, segs.segmentation, result.deformation, result.pieces, result.print_parts, opts,
+                        inputs.max_deviation), result, params)
         progress("certify", 1.0, "manufacturable" if result.verdict.manufacturable else "not manufacturable")
         timings["certify"] = time.perf_counter() - t
     export.write_viewer(out_dir, mesh, segs, result.deformation, params.unit, inputs.no_seam, inputs.no_deform)
@@ -171,6 +172,21 @@ def run_pipeline(
     result.report = {"verdict": report.verdict_json(result.verdict, until), **rep}
     write_json(os.path.join(out_dir, "report.json"), result.report)
     return result
+
+
+def _with_build_volume(verdict: Verdict, result: PipelineResult, params: JobParams) -> Verdict:
+    """The verdict plus the build volume, checked on the pieces as exported: the
+    deformation moves segments after the face sets were trimmed to the box."""
+    if params.build_volume is None or result.pieces is None or result.segmentation is None:
+        return verdict
+    seg = result.segmentation.segmentation
+    fr = result.facesets.facesets.frames
+    sizes = export.stock_sizes(result.pieces, seg.segment_directions, result.fabrication,
+                               None if fr is None else fr[seg.seg_label])
+    diag = float(np.linalg.norm(np.ptp(result.mesh.V, axis=0)))
+    reasons, measured = check_build_volume(sizes, params.build_volume, 1e-6 * diag)
+    return Verdict(verdict.manufacturable and not reasons, verdict.reasons + reasons,
+                   {**verdict.measured, "build_volume": measured})
 
 
 def _segment(mesh: CleanMesh, fs, opts: StageOptions, inputs: Inputs, params: JobParams, progress: Progress,

@@ -248,11 +248,15 @@ def run_certify(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage | None
                 prints: PrintStage | None, opts: StageOptions, max_deviation: float) -> Verdict:
     """The verdict on the outputs (:func:`mold.certify.certify`); print parts are
     checked for being closed (they are the input, undeformed)."""
-    fab = opts.fabrication
     if prints is not None:
         reasons = [Reason("watertight", f"printed part {s} is not a closed surface", {"piece": s})
                    for s, p in enumerate(prints.parts) if not p.watertight]
-        return Verdict(not reasons, reasons, {"parts": len(prints.parts)})
+        reasons += [Reason("volume", f"printed part {s} is inside out (volume {p.volume:.4g}): its surface closes "
+                           "around the outside, so it cannot be printed as it is", {"piece": s})
+                    for s, p in enumerate(prints.parts) if p.watertight and p.volume <= 0]
+        return Verdict(not reasons, reasons, {"parts": len(prints.parts),
+                                              "volumes": [p.volume for p in prints.parts]})
+    fab = opts.fabrication
     assert dfm is not None
     kind: PieceKind = "mold" if fab.pieces == "mold" else "mill"
     return certify(mesh.V, mesh.F, dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions,

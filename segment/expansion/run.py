@@ -56,7 +56,8 @@ def run_expansion(
     skipped = 0
     # Warm-up: while hard terms are violated, sweep with them softened to a
     # finite cost that grows tenfold per phase; then the exact energy.
-    base = max(0.01 * problem.options.label_cost, 10.0 * float(np.median(problem.length)))
+    base = max(0.01 * problem.options.label_cost,
+               10.0 * float(np.median(problem.length)) if len(problem.length) else 0.0)
     # the last soft phase makes a violation dearer than a label, so the exact
     # phase does not start from a labeling that saved labels by breaking seams
     top = max(1000 * base, 10 * problem.options.label_cost)

@@ -224,3 +224,26 @@ def test_bad_output_and_region_files_name_their_flag(tmp_path, capsys):
     assert main(["run", "--out", str(tmp_path / "o"), "--no-seam", str(tmp_path / "missing.json"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "--no-seam" in err and "--params" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_each_command_lists_only_its_own_flags(capsys):
+    helps = {}
+    for cmd in ("facesets", "segment", "run"):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        helps[cmd] = capsys.readouterr().out
+    assert "--directions" in helps["facesets"] and "--label-cost" not in helps["facesets"]
+    assert "--label-cost" in helps["segment"] and "--wall-thickness" not in helps["segment"]
+    assert all(f in helps["run"] for f in ("--label-cost", "--wall-thickness", "--strict", "--size"))
+
+
+def test_a_single_open_triangle_runs_without_numpy_warnings(tmp_path):
+    import subprocess
+    import sys
+
+    tri = tmp_path / "tri.obj"
+    tri.write_text("v 0 0 0\nv 10 0 0\nv 0 10 0\nf 1 2 3\n")
+    r = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-m", "app.cli", "run", str(tri), "--out",
+                        str(tmp_path / "out"), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "Warning" not in r.stderr, r.stderr
+    assert "1 pieces" in r.stdout

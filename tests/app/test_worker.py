@@ -82,9 +82,10 @@ def test_a_hanging_delivery_blocks_neither_submit_nor_the_others():
 def test_an_internal_job_error_names_a_reference_not_the_exception(tmp_path, monkeypatch, capsys):
     import json
 
+    from helpers.meshes import data_path
+
     import pipeline.run
     from app import jobrun
-    from helpers.meshes import data_path
 
     monkeypatch.setenv("HEIGHTCUT_DATA_DIR", str(tmp_path))
     s = Settings.from_env()

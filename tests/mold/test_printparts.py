@@ -34,6 +34,28 @@ def test_hemisphere_closed_by_a_planar_disc():
     assert part.overhang_area == pytest.approx(2 * np.pi * (1 - np.cos(np.radians(45))), rel=0.05)
 
 
+def test_a_bowl_capped_at_its_rim_is_inside_out_and_the_verdict_says_so():
+    """A dome's inner face (normals towards the centre, as a bowl's inside) closes
+    around the outside: negative volume. The half-edge test alone calls it
+    watertight; the verdict must not."""
+    from types import SimpleNamespace
+
+    from pipeline.stages import run_certify
+
+    s = trimesh.intersections.slice_mesh_plane(trimesh.creation.icosphere(3), [0, 0, 1.0], [0, 0, 0])
+    s.merge_vertices()
+    V, dome = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    cos45 = np.cos(np.radians(45))
+    good = print_part(V, dome, np.array([0.0, 0, 1.0]), cos45, 1e-3)
+    bowl = print_part(V, dome[:, ::-1], np.array([0.0, 0, -1.0]), cos45, 1e-3)
+    assert good.watertight and good.volume == pytest.approx(trimesh.Trimesh(good.V, good.F).volume)
+    assert bowl.watertight and bowl.volume == pytest.approx(-good.volume)
+    verdict = run_certify(None, None, None, None, SimpleNamespace(parts=[good, bowl]), None, 1.0)
+    assert verdict.manufacturable is False
+    assert [(r.check, r.where["piece"]) for r in verdict.reasons] == [("volume", 1)]
+    assert "inside out" in verdict.reasons[0].detail
+
+
 def test_overhang_face_sets_follow_eq17():
     s = trimesh.creation.icosphere(2)
     V, F = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)

@@ -63,3 +63,24 @@ def test_every_piece_fits_the_build_volume(tmp_path):
         assert all(a <= b + 1e-6 for a, b in zip(sorted([sx, sy]), sorted(box[:2]), strict=False)), p
         assert sz <= box[2] + 1e-6, p
     print("pieces in an 80 mm box:", len(pieces), [np.round(p["stock_size"], 1).tolist() for p in pieces])
+
+
+def test_pieces_over_the_build_volume_are_named_by_the_verdict(tmp_path):
+    """The box is checked on the exported pieces (deformation moves segments after
+    trimming): exactly the pieces whose mill stock exceeds it are named."""
+    from mold.certify import check_build_volume
+
+    reasons, _ = check_build_volume(np.array([[0.5, 0.6, 0.3], [0.59, 0.49, 0.317], [0.7, 0.1, 0.1]]),
+                                    (0.6, 0.5, 0.3), 1e-9)
+    assert [r.where["piece"] for r in reasons] == [1, 2]  # 0.317 over 0.3; 0.7 across over 0.6
+    mesh = load_mesh(data_path("spot.obj"))
+    box = (0.9, 0.9, 0.5)
+    res = run_pipeline(mesh, JobParams(mode="mill", direction_budget=40, restarts=1, build_volume=box),
+                       str(tmp_path), until="mold")
+    man = json.loads((tmp_path / "mill" / "manifest.json").read_text())["pieces"]
+    over = {p["piece"] for p in man
+            if sorted(p["stock_size"][:2])[0] > sorted(box[:2])[0] + 1e-6
+            or sorted(p["stock_size"][:2])[1] > sorted(box[:2])[1] + 1e-6 or p["stock_size"][2] > box[2] + 1e-6}
+    named = {r["where"]["piece"] for r in res.report["verdict"]["reasons"] if r["check"] == "build_volume"}
+    assert named == over
+    assert res.report["verdict"]["measured"]["build_volume"]["box"] == list(box)
