@@ -222,6 +222,101 @@ paths:
           content:
             application/problem+json:
               schema: *id001
+  /v1/samples:
+    get:
+      tags:
+      - meshes
+      summary: Names of the sample meshes
+      operationId: list_samples_v1_samples_get
+      parameters:
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: object
+                additionalProperties:
+                  type: array
+                  items:
+                    type: string
+                title: Response List Samples V1 Samples Get
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/problem+json:
+              schema: *id001
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/problem+json:
+              schema: *id001
+        '422':
+          description: Validation Error
+          content:
+            application/problem+json:
+              schema: *id001
+  /v1/samples/{name}:
+    get:
+      tags:
+      - meshes
+      summary: Download a sample mesh
+      operationId: get_sample_v1_samples__name__get
+      parameters:
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Name
+      - name: authorization
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: '`Bearer <API key>`'
+          title: Authorization
+        description: '`Bearer <API key>`'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            model/obj:
+              schema:
+                type: string
+                format: binary
+        '404':
+          description: Not found (or owned by another key).
+          content:
+            application/problem+json:
+              schema: *id001
+        '401':
+          description: Missing or invalid API key.
+          content:
+            application/problem+json:
+              schema: *id001
+        '503':
+          description: Job database unavailable; retry after Retry-After seconds.
+          content:
+            application/problem+json:
+              schema: *id001
+        '422':
+          description: Validation Error
+          content:
+            application/problem+json:
+              schema: *id001
   /v1/jobs:
     post:
       tags:

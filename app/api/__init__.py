@@ -14,7 +14,7 @@ from fastapi.openapi.utils import get_openapi
 
 from app.api.models import JobCreate, JobForm
 from app.api.problems import PROBLEM, install_handlers
-from app.api.routes import artifacts, health, jobs, meshes, viewer
+from app.api.routes import artifacts, health, jobs, meshes, samples, viewer
 from app.api.security import SecurityHeaders
 from app.parsing import ParseLimits, Parser
 from app.settings import Settings
@@ -43,7 +43,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     app.state.parser = parser
     app.state.key_cache = {}
     install_handlers(app)
-    for r in (viewer.router, health.router, meshes.router, jobs.router, artifacts.router):
+    for r in (viewer.router, health.router, meshes.router, samples.router, jobs.router, artifacts.router):
         app.include_router(r)
     viewer.mount_static(app)
     app.add_middleware(SecurityHeaders, viewer_csp=viewer.viewer_csp())

@@ -361,6 +361,17 @@ def test_openapi_references_all_resolve(tmp_path):
     assert {r for r in refs if r.removeprefix("#/components/schemas/") not in names} == set()
 
 
+def test_sample_meshes_come_from_the_server(svc):
+    c, *_ = svc
+    assert "spot.obj" in c.get("/v1/samples").json()["items"]
+    r = c.get("/v1/samples/spot.obj")
+    with open(os.path.join(ROOT, "app", "data", "spot.obj"), "rb") as fh:
+        assert r.status_code == 200 and r.content == fh.read()
+    for name in ("nope.obj", "..%2F..%2Fpyproject.toml", "__init__.py"):
+        _is_problem(c.get(f"/v1/samples/{name}"), 404)
+    assert c.get("/v1/samples", headers={"Authorization": "Bearer hck_wrong"}).status_code == 401
+
+
 def test_health(svc):
     c, *_ = svc
     assert c.get("/healthz").json()["status"] == "ok"

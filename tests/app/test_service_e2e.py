@@ -230,15 +230,24 @@ def test_readme_walkthrough_runs_verbatim(server, tmp_path):
         readme = fh.read()
     block = re.search(r"<!-- walkthrough:start -->\n```sh\n(.*?)```\n<!-- walkthrough:end -->", readme, re.S).group(1)
     key = client.headers["Authorization"].split()[1]
-    env = {**os.environ, "HC": srv.url, "KEY": key, "MESH": os.path.join(root, "app", "data", "spot.obj")}
-    out = subprocess.run(
-        ["bash", "-euo", "pipefail", "-c", block], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
-    )
-    assert out.returncode == 0, out.stderr + out.stdout
-    assert out.stdout.strip().splitlines()[-1].startswith("succeeded")
-    assert json.load(open(tmp_path / "report.json"))["pieces"] >= 2
-    assert zipfile.ZipFile(tmp_path / "bundle.zip").testzip() is None
-    assert (tmp_path / "piece_00.stl").stat().st_size > 84
+    env = {k: v for k, v in os.environ.items() if k != "MESH"}
+    env.update(HC=srv.url, KEY=key)
+    jobs = []
+    for run in range(2):  # the block is safe to run again, against the same server
+        out = subprocess.run(["bash", "-c", block], cwd=tmp_path, env=env, capture_output=True, text=True,
+                             timeout=300)
+        assert out.returncode == 0, f"run {run}: " + out.stderr + out.stdout
+        assert out.stdout.strip().splitlines()[-1].startswith("succeeded")
+        assert json.load(open(tmp_path / "report.json"))["pieces"] >= 2
+        assert zipfile.ZipFile(tmp_path / "bundle.zip").testzip() is None
+        assert (tmp_path / "piece_00.stl").stat().st_size > 84
+        jobs.append(json.load(open(tmp_path / "report.json"))["params"])
+    meshes = {j["mesh_id"] for j in client.get("/v1/jobs").json()["items"]}
+    assert len(client.get("/v1/jobs").json()["items"]) == 2 and len(meshes) == 1  # one mesh, two jobs
+    # a refused request stops the block at once, with the problem on the terminal
+    bad = subprocess.run(["bash", "-c", block], cwd=tmp_path, env={**env, "KEY": "hck_wrong"}, capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode != 0 and "401" in bad.stderr and "unbound" not in bad.stderr, bad.stderr
 
 
 def test_rerun_from_job_with_constraint(server):
