@@ -13,7 +13,7 @@ paths:
       tags:
       - health
       summary: Liveness
-      operationId: healthz_healthz_get
+      operationId: healthz
       responses:
         '200':
           description: Successful Response
@@ -26,7 +26,7 @@ paths:
       tags:
       - health
       summary: 'Readiness: database, storage, workers'
-      operationId: readyz_readyz_get
+      operationId: readyz
       responses:
         '200':
           description: Successful Response
@@ -46,18 +46,27 @@ paths:
       - meshes
       summary: Upload a mesh
       description: 201 with the new mesh; 200 with the mesh stored before when this key uploaded the same bytes.
-      operationId: upload_mesh_v1_meshes_post
-      parameters:
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
+      operationId: upload_mesh
+      requestBody:
+        description: The mesh file, as the raw body (any Content-Type, e.g. model/stl, application/octet-stream) or as multipart/form-data
+          with a part named `file`. The format is sniffed from the bytes. At most HEIGHTCUT_MAX_UPLOAD_BYTES (default 200
+          MB), checked while streaming.
+        content:
+          application/octet-stream:
+            schema:
+              type: string
+              format: binary
+          multipart/form-data:
+            schema:
+              properties:
+                file:
+                  type: string
+                  format: binary
+              additionalProperties: false
+              type: object
+              required:
+              - file
+        required: true
       responses:
         '201':
           description: Successful Response
@@ -101,32 +110,16 @@ paths:
           content:
             application/problem+json:
               schema: *id001
-      requestBody:
-        required: true
-        description: The mesh file, as the raw body (any Content-Type, e.g. model/stl, application/octet-stream) or as multipart/form-data
-          with a part named `file`. The format is sniffed from the bytes. At most HEIGHTCUT_MAX_UPLOAD_BYTES (default 200
-          MB), checked while streaming.
-        content:
-          application/octet-stream:
-            schema:
-              type: string
-              format: binary
-          multipart/form-data:
-            schema:
-              type: object
-              required:
-              - file
-              additionalProperties: false
-              properties:
-                file:
-                  type: string
-                  format: binary
+      security:
+      - apiKey: []
   /v1/meshes/{mesh_id}:
     get:
       tags:
       - meshes
       summary: A mesh's summary
-      operationId: get_mesh_v1_meshes__mesh_id__get
+      operationId: get_mesh
+      security:
+      - apiKey: []
       parameters:
       - name: mesh_id
         in: path
@@ -134,16 +127,6 @@ paths:
         schema:
           type: string
           title: Mesh Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '200':
           description: Successful Response
@@ -176,7 +159,9 @@ paths:
       - meshes
       summary: Delete a mesh and its file
       description: Frees the key's storage quota. Jobs that ran on it keep their results.
-      operationId: delete_mesh_v1_meshes__mesh_id__delete
+      operationId: delete_mesh
+      security:
+      - apiKey: []
       parameters:
       - name: mesh_id
         in: path
@@ -184,16 +169,6 @@ paths:
         schema:
           type: string
           title: Mesh Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '204':
           description: Successful Response
@@ -227,30 +202,19 @@ paths:
       tags:
       - meshes
       summary: Names of the sample meshes
-      operationId: list_samples_v1_samples_get
-      parameters:
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
+      operationId: list_samples
       responses:
         '200':
           description: Successful Response
           content:
             application/json:
               schema:
-                type: object
                 additionalProperties:
-                  type: array
                   items:
                     type: string
-                title: Response List Samples V1 Samples Get
+                  type: array
+                type: object
+                title: Response List Samples
         '401':
           description: Missing or invalid API key.
           content:
@@ -261,17 +225,16 @@ paths:
           content:
             application/problem+json:
               schema: *id001
-        '422':
-          description: Validation Error
-          content:
-            application/problem+json:
-              schema: *id001
+      security:
+      - apiKey: []
   /v1/samples/{name}:
     get:
       tags:
       - meshes
       summary: Download a sample mesh
-      operationId: get_sample_v1_samples__name__get
+      operationId: get_sample
+      security:
+      - apiKey: []
       parameters:
       - name: name
         in: path
@@ -279,16 +242,6 @@ paths:
         schema:
           type: string
           title: Name
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '200':
           description: Successful Response
@@ -325,7 +278,9 @@ paths:
       description: JSON `{mesh_id, params, callback_url}`, or multipart with the mesh as `file` and `params` as a JSON string
         (upload and job in one call). An `Idempotency-Key` header replays the first response for the same key and body; the
         same key with another body is refused with 422.
-      operationId: create_job_v1_jobs_post
+      operationId: create_job
+      security:
+      - apiKey: []
       parameters:
       - name: idempotency-key
         in: header
@@ -336,16 +291,6 @@ paths:
             maxLength: 200
           - type: 'null'
           title: Idempotency-Key
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '202':
           description: Successful Response
@@ -421,7 +366,9 @@ paths:
       tags:
       - jobs
       summary: List jobs, newest first
-      operationId: list_jobs_v1_jobs_get
+      operationId: list_jobs
+      security:
+      - apiKey: []
       parameters:
       - name: status
         in: query
@@ -455,16 +402,6 @@ paths:
             maxLength: 500
           - type: 'null'
           title: Cursor
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '200':
           description: Successful Response
@@ -497,7 +434,9 @@ paths:
       tags:
       - jobs
       summary: A job's status, progress and artifacts
-      operationId: get_job_v1_jobs__job_id__get
+      operationId: get_job
+      security:
+      - apiKey: []
       parameters:
       - name: job_id
         in: path
@@ -513,16 +452,6 @@ paths:
           - type: string
           - type: 'null'
           title: If-None-Match
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '200':
           description: Successful Response
@@ -556,7 +485,9 @@ paths:
       tags:
       - jobs
       summary: Delete a job and its files
-      operationId: delete_job_v1_jobs__job_id__delete
+      operationId: delete_job
+      security:
+      - apiKey: []
       parameters:
       - name: job_id
         in: path
@@ -564,16 +495,6 @@ paths:
         schema:
           type: string
           title: Job Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '204':
           description: Successful Response
@@ -603,7 +524,9 @@ paths:
       - jobs
       summary: Cancel a job
       description: A queued job is canceled at once; a running one is stopped by its worker within seconds.
-      operationId: cancel_job_v1_jobs__job_id__cancel_post
+      operationId: cancel_job
+      security:
+      - apiKey: []
       parameters:
       - name: job_id
         in: path
@@ -611,16 +534,6 @@ paths:
         schema:
           type: string
           title: Job Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '202':
           description: Successful Response
@@ -658,7 +571,9 @@ paths:
       tags:
       - jobs
       summary: report.json of a finished job
-      operationId: get_report_v1_jobs__job_id__report_get
+      operationId: get_report
+      security:
+      - apiKey: []
       parameters:
       - name: job_id
         in: path
@@ -666,23 +581,13 @@ paths:
         schema:
           type: string
           title: Job Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '200':
-          description: Successful Response
+          description: report.json (see Report).
           content:
             application/json:
               schema:
-                type: object
+                $ref: '#/components/schemas/Report'
         '404':
           description: Not found (or owned by another key).
           content:
@@ -708,7 +613,9 @@ paths:
       tags:
       - jobs
       summary: Download one artifact
-      operationId: get_artifact_v1_jobs__job_id__artifacts__name__get
+      operationId: get_artifact
+      security:
+      - apiKey: []
       parameters:
       - name: job_id
         in: path
@@ -730,22 +637,10 @@ paths:
           - type: string
           - type: 'null'
           title: If-None-Match
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '200':
           description: The file, streamed.
           content:
-            application/json:
-              schema: {}
             application/octet-stream:
               schema:
                 type: string
@@ -777,7 +672,9 @@ paths:
       tags:
       - jobs
       summary: All artifacts as one zip
-      operationId: get_bundle_v1_jobs__job_id__bundle_zip_get
+      operationId: get_bundle
+      security:
+      - apiKey: []
       parameters:
       - name: job_id
         in: path
@@ -785,22 +682,10 @@ paths:
         schema:
           type: string
           title: Job Id
-      - name: authorization
-        in: header
-        required: false
-        schema:
-          anyOf:
-          - type: string
-          - type: 'null'
-          description: '`Bearer <API key>`'
-          title: Authorization
-        description: '`Bearer <API key>`'
       responses:
         '200':
           description: The zip.
           content:
-            application/json:
-              schema: {}
             application/zip:
               schema:
                 type: string
@@ -843,6 +728,7 @@ components:
           title: Sha256
         url:
           type: string
+          format: uri-reference
           title: Url
       type: object
       required:
@@ -930,15 +816,24 @@ components:
           description: Attempts started (a worker that died counts).
         created_at:
           type: string
+          format: date-time
           title: Created At
+          examples:
+          - '2026-12-15T20:31:07.123Z'
         started_at:
           anyOf:
           - type: string
+            format: date-time
+            examples:
+            - '2026-12-15T20:31:07.123Z'
           - type: 'null'
           title: Started At
         finished_at:
           anyOf:
           - type: string
+            format: date-time
+            examples:
+            - '2026-12-15T20:31:07.123Z'
           - type: 'null'
           title: Finished At
         error:
@@ -975,8 +870,10 @@ components:
         links:
           additionalProperties:
             type: string
+            format: uri-reference
           type: object
           title: Links
+          description: self, cancel; report and bundle once succeeded.
       type: object
       required:
       - id
@@ -1219,7 +1116,10 @@ components:
           title: Watertight
         created_at:
           type: string
+          format: date-time
           title: Created At
+          examples:
+          - '2026-12-15T20:31:07.123Z'
       type: object
       required:
       - id
@@ -1298,6 +1198,9 @@ components:
         updated_at:
           anyOf:
           - type: string
+            format: date-time
+            examples:
+            - '2026-12-15T20:31:07.123Z'
           - type: 'null'
           title: Updated At
       type: object
@@ -1355,6 +1258,105 @@ components:
       type: object
       title: Region
       description: 'Faces of a constraint region: explicit indices of mesh.ply and/or brush strokes.'
+    Report:
+      properties:
+        verdict:
+          $ref: '#/components/schemas/ReportVerdict'
+        schema_version:
+          type: integer
+          title: Schema Version
+          description: Changes when a key is renamed or removed.
+        unit:
+          type: string
+          enum:
+          - mm
+          - cm
+          - m
+          - in
+          title: Unit
+        warnings:
+          items:
+            type: string
+          type: array
+          title: Warnings
+          description: Plausibility warnings, e.g. a size unlikely for the unit.
+        scale:
+          additionalProperties:
+            type: number
+          type: object
+          title: Scale
+          description: factor applied by target_size and the longest side after it.
+        params:
+          $ref: '#/components/schemas/JobParams'
+        input:
+          additionalProperties: true
+          type: object
+          title: Input
+          description: 'The cleaned input: counts, bounding box, bodies, what cleaning removed.'
+        facesets:
+          additionalProperties: true
+          type: object
+          title: Facesets
+        pieces:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Pieces
+          description: Segments (mold and mill pieces, or print parts).
+        energy:
+          anyOf:
+          - additionalProperties: true
+            type: object
+          - type: 'null'
+          title: Energy
+          description: 'total (null when a hard constraint is violated), finite_part, seam, label_cost, hard_violations: seam
+            edges where Eq. 4 fails or that border a face marked in its set.'
+        timings_s:
+          additionalProperties:
+            type: number
+          type: object
+          title: Timings S
+      additionalProperties: true
+      type: object
+      required:
+      - verdict
+      - schema_version
+      - unit
+      - warnings
+      - scale
+      - params
+      - input
+      - facesets
+      - timings_s
+      title: Report
+      description: '``report.json`` (schema_version 2): the verdict first, then what each stage did.
+
+        Sections of stages that did not run are absent; new keys may be added within a version.'
+    ReportVerdict:
+      properties:
+        manufacturable:
+          anyOf:
+          - type: boolean
+          - type: 'null'
+          title: Manufacturable
+          description: Every check of the outputs passed (report.json's verdict has the measurements); null when the run stopped
+            before there was a mold to check.
+        reasons:
+          items:
+            $ref: '#/components/schemas/ReasonOut'
+          type: array
+          title: Reasons
+        measured:
+          additionalProperties: true
+          type: object
+          title: Measured
+          description: The numbers behind every check, failed or not.
+      type: object
+      required:
+      - manufacturable
+      - reasons
+      - measured
+      title: ReportVerdict
     Stroke:
       properties:
         points:
@@ -1414,6 +1416,13 @@ components:
     JobCreate:
       additionalProperties: false
       description: Body of ``POST /v1/jobs`` (JSON form).
+      examples:
+      - callback_url: https://shop.example.com/hooks/heightcut
+        mesh_id: mesh_5f2c8e0a91b3d4e6f7a8
+        params:
+          direction_budget: 300
+          max_deviation: 0.5
+          unit: mm
       properties:
         mesh_id:
           maxLength: 64
@@ -1462,3 +1471,50 @@ components:
           title: Callback Url
       title: JobForm
       type: object
+    WebhookPayload:
+      description: 'The body POSTed to a job''s ``callback_url`` when it finishes (Standard Webhooks headers:
+
+        ``webhook-id``, ``webhook-timestamp``, ``webhook-signature: v1,<base64 HMAC-SHA256>``).'
+      properties:
+        type:
+          enum:
+          - job.succeeded
+          - job.failed
+          - job.canceled
+          title: Type
+          type: string
+        timestamp:
+          examples:
+          - '2026-12-15T20:31:07.123Z'
+          format: date-time
+          title: Timestamp
+          type: string
+        data:
+          $ref: '#/components/schemas/JobOut'
+      required:
+      - type
+      - timestamp
+      - data
+      title: WebhookPayload
+      type: object
+  securitySchemes:
+    apiKey:
+      type: http
+      description: 'An API key from `heightcut keys create`, sent as `Authorization: Bearer hck_...`.'
+      scheme: bearer
+      bearerFormat: hck_...
+webhooks:
+  jobFinished:
+    post:
+      summary: A job finished
+      description: Sent to the job's callback_url once it succeeded, failed or was canceled; retried with backoff until a
+        2xx answer. Verify the signature with the secret that `heightcut webhook-secret` prints.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/WebhookPayload'
+      responses:
+        '200':
+          description: Received (any 2xx).

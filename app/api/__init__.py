@@ -12,7 +12,7 @@ from __future__ import annotations
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from app.api.models import JobCreate, JobForm
+from app.api.models import JobCreate, JobForm, WebhookPayload
 from app.api.problems import PROBLEM, install_handlers
 from app.api.routes import artifacts, health, jobs, meshes, samples, viewer
 from app.api.security import SecurityHeaders
@@ -37,6 +37,8 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             "All errors are application/problem+json (RFC 9457)."
         ),
         license_info={"name": "GPL-3.0-or-later", "identifier": "GPL-3.0-or-later"},
+        docs_url=None,  # served by app.api.routes.viewer from the package: works offline
+        generate_unique_id_function=lambda route: route.name,  # operationId = the route function's name
     )
     app.state.runtime = runtime or Runtime(settings)
     app.state.settings = settings
@@ -62,13 +64,22 @@ def _openapi(app: FastAPI) -> dict:
             for code, resp in op.get("responses", {}).items():
                 if code.isdigit() and int(code) >= 400:
                     resp["content"] = {PROBLEM: {"schema": ref}}
-            if any(p.get("in") == "header" and p.get("name") == "authorization" for p in op.get("parameters", [])):
+            if op.get("security"):
                 op.setdefault("responses", {}).setdefault(
                     "401", {"description": "Missing or invalid API key.", "content": {PROBLEM: {"schema": ref}}})
     schemas = doc.setdefault("components", {}).setdefault("schemas", {})
     schemas.pop("HTTPValidationError", None)
     schemas.pop("ValidationError", None)
-    for model in (JobCreate, JobForm):  # request bodies the routes parse themselves (JSON or multipart)
+    doc["webhooks"] = {"jobFinished": {"post": {
+        "summary": "A job finished",
+        "description": "Sent to the job's callback_url once it succeeded, failed or was canceled; retried with "
+                       "backoff until a 2xx answer. Verify the signature with the secret that "
+                       "`heightcut webhook-secret` prints.",
+        "requestBody": {"required": True, "content": {"application/json": {
+            "schema": {"$ref": "#/components/schemas/WebhookPayload"}}}},
+        "responses": {"200": {"description": "Received (any 2xx)."}},
+    }}}
+    for model in (JobCreate, JobForm, WebhookPayload):  # bodies the routes parse or send themselves
         sch = model.model_json_schema(ref_template="#/components/schemas/{model}")
         for name, sub in sch.pop("$defs", {}).items():
             schemas.setdefault(name, sub)

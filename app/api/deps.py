@@ -9,7 +9,8 @@ from __future__ import annotations
 import asyncio
 import time
 
-from fastapi import Header, Request
+from fastapi import Depends, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from app.api.problems import ApiError
 from app.db import Store
@@ -37,15 +38,20 @@ def get_parser(request: Request) -> Parser:
     return request.app.state.parser
 
 
-async def owner(request: Request, authorization: str | None = Header(None, description="`Bearer <API key>`")) -> str:
+#: The API key scheme (an "Authorize" button in /docs); errors are ours, as problem+json.
+BEARER = HTTPBearer(auto_error=False, scheme_name="apiKey", bearerFormat="hck_...",
+                    description="An API key from `heightcut keys create`, sent as `Authorization: Bearer hck_...`.")
+
+
+async def owner(request: Request, credentials: HTTPAuthorizationCredentials | None = Depends(BEARER)) -> str:
     """The id of the caller's API key ("local" without auth); 401 otherwise."""
     settings: Settings = request.app.state.settings
     if not settings.auth:
         return "local"
     hdr = {"WWW-Authenticate": 'Bearer realm="heightcut"'}
-    if not authorization or not authorization.lower().startswith("bearer "):
+    if credentials is None or credentials.scheme.lower() != "bearer" or not credentials.credentials.strip():
         raise ApiError(401, "unauthorized", "Unauthorized", "send an API key as 'Authorization: Bearer <key>'", hdr)
-    key = authorization[7:].strip()
+    key = credentials.credentials.strip()
     cache: dict[str, tuple[str | None, float]] = request.app.state.key_cache
     now = time.monotonic()
     hit = cache.get(key)

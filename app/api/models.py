@@ -32,6 +32,12 @@ CallbackUrl = Annotated[
 ]
 
 
+#: An RFC 3339 UTC time with milliseconds.
+DateTime = Annotated[str, Field(json_schema_extra={"format": "date-time"}, examples=["2026-12-15T20:31:07.123Z"])]
+#: A URL relative to the API (absolute in webhooks when a public base URL is set).
+UriRef = Annotated[str, Field(json_schema_extra={"format": "uri-reference"})]
+
+
 class ProblemModel(BaseModel):
     """RFC 9457 problem details."""
 
@@ -58,7 +64,7 @@ class MeshOut(BaseModel):
     bounding_box: BBox
     bodies: int = Field(description="Connected bodies.")
     watertight: bool
-    created_at: str
+    created_at: DateTime
 
 
 class ProgressOut(BaseModel):
@@ -66,7 +72,7 @@ class ProgressOut(BaseModel):
     percent: float = Field(ge=0, le=100, description="Progress of the current stage.")
     overall_percent: float = Field(ge=0, le=100, description="Progress of the whole job, over all stages.")
     message: str | None
-    updated_at: str | None
+    updated_at: DateTime | None
 
 
 class ArtifactOut(BaseModel):
@@ -74,7 +80,7 @@ class ArtifactOut(BaseModel):
     media_type: str
     size: int
     sha256: str
-    url: str
+    url: UriRef
 
 
 class ReasonOut(BaseModel):
@@ -98,9 +104,9 @@ class JobOut(BaseModel):
     params: JobParams
     progress: ProgressOut
     attempts: int = Field(description="Attempts started (a worker that died counts).")
-    created_at: str
-    started_at: str | None
-    finished_at: str | None
+    created_at: DateTime
+    started_at: DateTime | None
+    finished_at: DateTime | None
     error: ProblemModel | None = None
     artifacts: list[ArtifactOut] = []
     callback_url: str | None = None
@@ -109,7 +115,40 @@ class JobOut(BaseModel):
     verdict: VerdictOut | None = Field(
         None, description="Of a succeeded job: whether the mold can be made. A job that ran to the end "
         "succeeds either way; read this.")
-    links: dict[str, str]
+    links: dict[str, UriRef] = Field(description="self, cancel; report and bundle once succeeded.")
+
+
+class WebhookPayload(BaseModel):
+    """The body POSTed to a job's ``callback_url`` when it finishes (Standard Webhooks headers:
+    ``webhook-id``, ``webhook-timestamp``, ``webhook-signature: v1,<base64 HMAC-SHA256>``)."""
+
+    type: Literal["job.succeeded", "job.failed", "job.canceled"]
+    timestamp: DateTime
+    data: JobOut
+
+
+class ReportVerdict(VerdictOut):
+    measured: dict[str, Any] = Field(description="The numbers behind every check, failed or not.")
+
+
+class Report(BaseModel):
+    """``report.json`` (schema_version 2): the verdict first, then what each stage did.
+    Sections of stages that did not run are absent; new keys may be added within a version."""
+
+    model_config = ConfigDict(extra="allow")
+    verdict: ReportVerdict
+    schema_version: int = Field(description="Changes when a key is renamed or removed.")
+    unit: Literal["mm", "cm", "m", "in"]
+    warnings: list[str] = Field(description="Plausibility warnings, e.g. a size unlikely for the unit.")
+    scale: dict[str, float] = Field(description="factor applied by target_size and the longest side after it.")
+    params: JobParams
+    input: dict[str, Any] = Field(description="The cleaned input: counts, bounding box, bodies, what cleaning removed.")
+    facesets: dict[str, Any]
+    pieces: int | None = Field(None, description="Segments (mold and mill pieces, or print parts).")
+    energy: dict[str, Any] | None = Field(None, description="total (null when a hard constraint is violated), "
+                                          "finite_part, seam, label_cost, hard_violations: seam edges where "
+                                          "Eq. 4 fails or that border a face marked in its set.")
+    timings_s: dict[str, float]
 
 
 class JobList(BaseModel):
@@ -120,7 +159,11 @@ class JobList(BaseModel):
 class JobCreate(BaseModel):
     """Body of ``POST /v1/jobs`` (JSON form)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "mesh_id": "mesh_5f2c8e0a91b3d4e6f7a8",
+        "params": {"direction_budget": 300, "unit": "mm", "max_deviation": 0.5},
+        "callback_url": "https://shop.example.com/hooks/heightcut",
+    }]})
     mesh_id: str = Field(min_length=1, max_length=64)
     params: JobParams = Field(default_factory=lambda: JobParams())
     callback_url: CallbackUrl | None = None

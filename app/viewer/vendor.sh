@@ -14,3 +14,12 @@ cp "$T/examples/jsm/controls/OrbitControls.js" "$D/addons/controls/"
 cp "$T/examples/jsm/loaders/GLTFLoader.js" "$D/addons/loaders/"
 cp "$T/examples/jsm/utils/BufferGeometryUtils.js" "$T/examples/jsm/utils/SkeletonUtils.js" "$D/addons/utils/"
 sed -i "1s/.*/three $VERSION from the npm registry (MIT, see LICENSE), unmodified:/" "$D/VERSION"
+
+# Swagger UI for /docs (served from the package, so the docs work offline)
+SW_VERSION="${SWAGGER_UI_VERSION:-5.35.0}"
+(cd "$TMP" && npm install --silent --no-audit --no-fund "swagger-ui-dist@$SW_VERSION")
+S="$TMP/node_modules/swagger-ui-dist"
+D="$HERE/vendor/swagger-ui"
+mkdir -p "$D"
+cp "$S/swagger-ui-bundle.js" "$S/swagger-ui.css" "$S/LICENSE" "$S/favicon-32x32.png" "$D/"
+echo "swagger-ui-dist $SW_VERSION from the npm registry (Apache-2.0, see LICENSE), unmodified: swagger-ui-bundle.js, swagger-ui.css, favicon-32x32.png" > "$D/VERSION"

@@ -372,6 +372,34 @@ def test_sample_meshes_come_from_the_server(svc):
     assert c.get("/v1/samples", headers={"Authorization": "Bearer hck_wrong"}).status_code == 401
 
 
+def test_openapi_for_integrators(tmp_path, svc):
+    """Bearer scheme (an Authorize button), operation ids = function names, a webhooks
+    section, date-time formats, the report's schema, downloads without a JSON type."""
+    doc = create_app(Settings(data_dir=str(tmp_path))).openapi()
+    assert doc["components"]["securitySchemes"]["apiKey"] == {
+        "type": "http", "scheme": "bearer", "bearerFormat": "hck_...", "description": doc["components"][
+            "securitySchemes"]["apiKey"]["description"]}
+    ops = {o["operationId"]: (p, m, o) for p, item in doc["paths"].items() for m, o in item.items()}
+    names = {"upload_mesh", "create_job", "get_job", "list_jobs", "cancel_job", "get_artifact", "delete_mesh"}
+    assert names <= set(ops)
+    assert all(o.get("security") == [{"apiKey": []}] for name, (_, _, o) in ops.items()
+               if name not in ("healthz", "readyz"))
+    assert not any(p.get("name") == "authorization" for _, _, o in ops.values() for p in o.get("parameters", []))
+    hook = doc["webhooks"]["jobFinished"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+    assert hook == {"$ref": "#/components/schemas/WebhookPayload"}
+    job = doc["components"]["schemas"]["JobOut"]["properties"]
+    assert job["created_at"]["format"] == "date-time"
+    assert list(ops["get_artifact"][2]["responses"]["200"]["content"]) == ["application/octet-stream"]
+    assert ops["get_report"][2]["responses"]["200"]["content"]["application/json"]["schema"] == {
+        "$ref": "#/components/schemas/Report"}
+    assert "examples" in doc["components"]["schemas"]["JobCreate"]
+    c, *_ = svc
+    page = c.get("/docs")
+    assert page.status_code == 200 and "cdn" not in page.text and "jsdelivr" not in page.text
+    for asset in ("swagger-ui-bundle.js", "swagger-ui.css"):
+        assert c.get(f"/viewer/static/vendor/swagger-ui/{asset}").status_code == 200
+
+
 def test_health(svc):
     c, *_ = svc
     assert c.get("/healthz").json()["status"] == "ok"

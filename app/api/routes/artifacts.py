@@ -11,6 +11,7 @@ from fastapi.responses import FileResponse, Response
 
 from app.api import crud
 from app.api.deps import get_settings, get_store, owner
+from app.api.models import Report
 from app.api.problems import ERR, NOT_FOUND, ApiError
 from app.api.routes.jobs import etag_matches
 from app.db import Store
@@ -22,7 +23,7 @@ router = APIRouter(tags=["jobs"])
 @router.get(
     "/v1/jobs/{job_id}/report",
     summary="report.json of a finished job",
-    responses={200: {"content": {"application/json": {"schema": {"type": "object"}}}}, 404: NOT_FOUND, **ERR},
+    responses={200: {"model": Report, "description": "report.json (see Report)."}, 404: NOT_FOUND, **ERR},
 )
 def get_report(
     job_id: str,
@@ -37,6 +38,7 @@ def get_report(
 @router.get(
     "/v1/jobs/{job_id}/artifacts/{name:path}",
     summary="Download one artifact",
+    response_class=FileResponse,
     responses={
         200: {
             "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
@@ -71,6 +73,7 @@ def get_artifact(
 @router.get(
     "/v1/jobs/{job_id}/bundle.zip",
     summary="All artifacts as one zip",
+    response_class=FileResponse,
     responses={
         200: {
             "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}},

@@ -53,6 +53,17 @@ def viewer_config(settings: Settings = Depends(get_settings)):
     return {"auth": settings.auth, "max_upload_bytes": settings.max_upload_bytes}
 
 
+@router.get("/docs")
+def swagger_ui():
+    """Swagger UI for openapi.json, its script and style from the package (no CDN)."""
+    from fastapi.openapi.docs import get_swagger_ui_html
+
+    base = "/viewer/static/vendor/swagger-ui"
+    return get_swagger_ui_html(openapi_url="/openapi.json", title="heightcut API",
+                               swagger_js_url=f"{base}/swagger-ui-bundle.js", swagger_css_url=f"{base}/swagger-ui.css",
+                               swagger_favicon_url=f"{base}/favicon-32x32.png")
+
+
 def mount_static(app: FastAPI) -> None:
     """The viewer's scripts and styles under /viewer/static."""
     app.mount("/viewer/static", StaticFiles(directory=VIEWER_DIR), name="viewer-static")
