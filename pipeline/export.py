@@ -15,6 +15,7 @@ import trimesh
 
 from mold.assembly import Assembly
 from mold.pieces import machine_transform
+from mold.toolreach import tool_reach
 from pipeline.artifacts import artifact_entry, segment_colors
 from pipeline.fabrication import Fabrication
 from pipeline.meshio import CleanMesh, write_json, write_ply
@@ -86,8 +87,13 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
         tm_m.apply_transform(T)
         tm_m.export(os.path.join(mill_dir, name))
         lo, hi = tm_m.vertices.min(0), tm_m.vertices.max(0)
+        reach = tool_reach(np.asarray(tm_m.vertices), np.asarray(tm_m.faces, dtype=np.int64))
         manifest.append({
             "piece": s, "file": f"mill/{name}", "stock_size": (hi - lo).tolist(), "cut_depth": float(hi[2] - lo[2]),
+            "origin": "the stock's min corner is (0, 0, 0); +Z is the tool axis, the stock's top at z = stock_size[2]",
+            "milled_depth": reach.cut_depth, "base_thickness": reach.base_thickness,
+            "min_concave_radius": reach.min_concave_radius, "sharp_concave_edges": reach.sharp_concave_edges,
+            "steepest_wall_deg": reach.steepest_wall_deg,
             "direction_world": D[s].tolist(), "tool_axis_world": tool.tolist(), "transform": T.tolist(), "unit": unit,
         })
         scene.add_geometry(tm, node_name=f"piece_{s:02d}", geom_name=f"piece_{s:02d}")

@@ -75,6 +75,9 @@ def test_run_cli_sphere(tmp_path):
         assert os.path.getsize(out / a["name"]) == a["size"]
     man = json.loads((out / "mill" / "manifest.json").read_text())
     assert len(man["pieces"]) == 2
+    for p in man["pieces"]:  # the cavity is a hemisphere of radius 20 in a block: its depth, steep rim, base
+        assert 19.0 < p["milled_depth"] < 22.0 and p["steepest_wall_deg"] > 80.0 and p["base_thickness"] > 0
+        assert p["min_concave_radius"] is not None and "origin" in p
 
 
 def test_bad_input_exit_2_one_line(tmp_path):
