@@ -316,3 +316,27 @@ def test_a_client_cut_off_mid_upload_leaves_no_file_and_no_traceback(server):
     assert os.listdir(os.path.join(srv.data_dir, "meshes", "_incoming")) == []
     with open(srv.log_path) as fh:
         assert "Traceback" not in fh.read()
+
+
+def test_python_client_against_a_live_server(server, tmp_path):
+    from app.client import ApiError, Client
+
+    srv, client = server
+    hc = Client(srv.url, api_key=client.headers["Authorization"].split()[1])
+    mesh = hc.upload(hc.sample("spot.obj"))
+    assert mesh["triangles"] == 5856 and hc.upload(data_path("spot.obj"))["id"] == mesh["id"]
+    job = hc.create_job(mesh["id"], SMALL)
+    seen = []
+    done = hc.wait(job["id"], poll_s=0.5, timeout_s=180, progress=lambda j: seen.append(j["progress"]))
+    assert done["status"] == "succeeded" and seen[-1]["overall_percent"] == 100.0
+    assert [p["overall_percent"] for p in seen] == sorted(p["overall_percent"] for p in seen)
+    assert hc.report(job["id"])["verdict"]["manufacturable"] == done["verdict"]["manufacturable"]
+    piece = hc.download(job["id"], "pieces/piece_00.stl", str(tmp_path / "p.stl"))
+    assert os.path.getsize(piece) > 84
+    assert zipfile.ZipFile(hc.download_bundle(job["id"], str(tmp_path / "b.zip"))).testzip() is None
+    with pytest.raises(ApiError) as bad:
+        Client(srv.url, api_key="hck_wrong").job(job["id"])
+    assert bad.value.status == 401 and "unknown or revoked" in bad.value.problem["detail"]
+    with pytest.raises(ApiError) as missing:
+        hc.job("job_nope")
+    assert missing.value.status == 404
