@@ -169,6 +169,12 @@ def write_print_parts(out_dir: str, pp: PrintStage) -> tuple[list[str], list[np.
     return files, frames
 
 
+def input_up_axis(fmt: str) -> str:
+    """The up axis a file format implies: glTF is Y up by its specification; the
+    CAD and print formats (STL, 3MF, PLY, OFF) and OBJ are taken as Z up."""
+    return "y" if fmt in ("glb", "gltf") else "z"
+
+
 def write_viewer(out_dir: str, mesh: CleanMesh, seg_stage: SegmentationStage, dfm: DeformationStage | None,
                  unit: str, no_seam: np.ndarray | None, no_deform: np.ndarray | None) -> None:
     """The browser viewer's arrays (``viewer.bin`` / ``viewer.json``, see :mod:`pipeline.viewerdata`)."""
@@ -179,4 +185,4 @@ def write_viewer(out_dir: str, mesh: CleanMesh, seg_stage: SegmentationStage, df
                   "segment_deformed": dfm.deformation.segment_of_face}
     write_viewer_data(out_dir, mesh.V, mesh.F, seg.segment_of_face, seg.segment_directions,
                       segment_colors(seg.n_segments), unit, UNIT_TO_M[unit],
-                      no_seam=no_seam, no_deform=no_deform, **kw)
+                      no_seam=no_seam, no_deform=no_deform, input_up=input_up_axis(mesh.format), **kw)

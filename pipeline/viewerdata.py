@@ -51,6 +51,7 @@ def write_viewer_data(
     segment_deformed: np.ndarray | None = None,
     no_seam: np.ndarray | None = None,
     no_deform: np.ndarray | None = None,
+    input_up: str = "z",
 ) -> dict:
     """Write ``viewer.bin`` and ``viewer.json`` into ``out_dir``.
 
@@ -75,6 +76,8 @@ def write_viewer_data(
     segment_deformed : (k,) int64, optional
     no_seam, no_deform : (m,) bool, optional
         Constraint masks of this job.
+    input_up : {"z", "y"}
+        The input's up axis, the viewer's default (the user may switch).
 
     Returns
     -------
@@ -107,6 +110,7 @@ def write_viewer_data(
         "unit": unit,
         "unit_to_m": unit_to_m,
         "y_up": Y_UP,
+        "input_up": input_up,
         "diagonal": diag,
         "max_deviation": max_dev,
         "vertices": int(len(V)),

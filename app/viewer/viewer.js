@@ -6,6 +6,7 @@ import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 
 const $ = (id) => document.getElementById(id);
 const KEY = 'heightcut.apiKey';
+const UP_KEY = 'heightcut.up';  // the up axis the user chose, kept for the session
 const TERMINAL = new Set(['succeeded', 'failed', 'canceled']);
 const params = new URLSearchParams(location.search);
 
@@ -146,7 +147,7 @@ const state = {
   painted: null, brush: 'off', painting: false, lastHit: null,
 };
 
-let renderer, scene, camera, controls, world, surfaceMeshes = {}, arrows, pieces = [];
+let renderer, scene, camera, controls, root, world, surfaceMeshes = {}, arrows, pieces = [];
 let centroids = null;
 
 function initScene() {
@@ -162,6 +163,11 @@ function initScene() {
   key.position.set(0.5, 1, 0.8);
   camera.add(key);
   scene.add(camera);
+  // everything shown hangs from root: its rotation turns the chosen up axis to the screen's up
+  root = new THREE.Group();
+  root.name = 'up-root';
+  root.matrixAutoUpdate = false;
+  scene.add(root);
   controls = new OrbitControls(camera, renderer.domElement);
   controls.enableDamping = false;
   controls.addEventListener('change', render);
@@ -188,13 +194,36 @@ function worldMatrix(index) {
   return m;
 }
 
-/** Direction given in input coordinates, in the viewer's (glTF) frame. */
-function toView(d) {
+/** Direction given in input coordinates, in the frame of root's children (input Z up, glTF). */
+function toLocal(d) {
   const y = state.index.y_up;
   return new THREE.Vector3(
     y[0][0] * d[0] + y[0][1] * d[1] + y[0][2] * d[2],
     y[1][0] * d[0] + y[1][1] * d[1] + y[1][2] * d[2],
     y[2][0] * d[0] + y[2][1] * d[1] + y[2][2] * d[2]).normalize();
+}
+
+/** Direction given in input coordinates, on screen (after the up-axis choice). */
+function toView(d) { return toLocal(d).applyMatrix4(root.matrix).normalize(); }
+
+/** root's rotation for an input whose up axis is ``up`` ('z': as is; 'y': undo the Z-up to Y-up turn). */
+function upMatrix(up) {
+  const m = new THREE.Matrix4();
+  if (up === 'y') {
+    const y = state.index.y_up;  // a rotation: its inverse is its transpose
+    m.set(y[0][0], y[1][0], y[2][0], 0, y[0][1], y[1][1], y[2][1], 0, y[0][2], y[1][2], y[2][2], 0, 0, 0, 0, 1);
+  }
+  return m;
+}
+
+function setUp(up) {
+  state.up = up;
+  sessionStorage.setItem(UP_KEY, up);
+  for (const r of document.querySelectorAll('input[name=up]')) r.checked = r.value === up;
+  root.matrix.copy(upMatrix(up));
+  root.updateMatrixWorld(true);
+  document.body.dataset.up = up;
+  frame();
 }
 
 function material() {
@@ -208,7 +237,7 @@ function buildSurfaces() {
   world = new THREE.Group();
   world.matrixAutoUpdate = false;
   world.matrix.copy(worldMatrix(index));
-  scene.add(world);
+  root.add(world);
   surfaceMeshes.original = new THREE.Mesh(soup(data.V, data.F), material());
   surfaceMeshes.original.name = 'surface-original';
   world.add(surfaceMeshes.original);
@@ -245,11 +274,11 @@ function buildSurfaces() {
   for (const seg of index.segments) {
     const s = seg.id, w = Math.max(acc[4 * s + 3], 1e-300);
     const origin = new THREE.Vector3(acc[4 * s] / w, acc[4 * s + 1] / w, acc[4 * s + 2] / w).applyMatrix4(wm);
-    const arrow = new THREE.ArrowHelper(toView(seg.direction), origin, len, srgb(seg.color).getHex(), 0.25 * len, 0.12 * len);
+    const arrow = new THREE.ArrowHelper(toLocal(seg.direction), origin, len, srgb(seg.color).getHex(), 0.25 * len, 0.12 * len);
     arrow.name = `direction-${s}`;
     arrows.add(arrow);
   }
-  scene.add(arrows);
+  root.add(arrows);
   recolor();
   frame();
 }
@@ -335,12 +364,12 @@ async function loadPieces(buffer) {
   });
   gltf.scene.name = 'pieces';
   gltf.scene.visible = false;
-  scene.add(gltf.scene);
+  root.add(gltf.scene);
   const mold = state.report.mold || {};
   const per = new Map((mold.pieces || []).map((p) => [p.piece, p]));
   pieces = [...found.entries()].sort((a, b) => a[0] - b[0]).map(([s, obj]) => {
     obj.traverse((o) => { if (o.isMesh) o.material = pieceMaterial(s); });
-    return { segment: s, mesh: obj, base: obj.position.clone(), dir: toView(state.index.segments[s].direction), info: per.get(s) || {} };
+    return { segment: s, mesh: obj, base: obj.position.clone(), dir: toLocal(state.index.segments[s].direction), info: per.get(s) || {} };
   });
   const tbody = $('piece-list').querySelector('tbody');
   tbody.replaceChildren();
@@ -493,6 +522,7 @@ async function rerun() {
     const a = document.createElement('a');
     a.href = `/viewer/jobs/${done.id}`; a.id = 'rerun-link'; a.textContent = `open job ${done.id.slice(0, 8)} (${done.status})`;
     $('progress-text').replaceChildren(a);
+    a.scrollIntoView({ block: 'nearest' });
     if (done.status !== 'succeeded') showProblem(done.error || { title: `Job ${done.status}` });
   } finally {
     $('rerun').disabled = false;
@@ -503,10 +533,11 @@ async function rerun() {
 
 async function follow(job, title) {
   $('progress-box').hidden = false;
+  $('progress-box').scrollIntoView({ block: 'nearest' });
   $('progress-title').textContent = title;
   for (;;) {
     const p = job.progress || {};
-    $('progress').value = p.percent || 0;
+    $('progress').value = p.overall_percent ?? p.percent ?? 0;
     $('progress-text').textContent = `${job.status}${p.stage ? ` · ${p.stage}` : ''} · ${fmt(p.percent || 0, 3)} %${p.message ? ` · ${p.message}` : ''}`;
     if (TERMINAL.has(job.status)) return job;
     await new Promise((r) => setTimeout(r, 1000));
@@ -656,6 +687,8 @@ async function openJob(id) {
   for (const r of document.querySelectorAll('input[name=color]')) r.onchange = () => { state.color = r.value; recolor(); };
   $('show-surface').onchange = () => setSurface(state.surface);
   $('show-arrows').onchange = () => { arrows.visible = $('show-arrows').checked; render(); };
+  for (const r of document.querySelectorAll('input[name=up]')) r.onchange = () => setUp(r.value);
+  setUp(sessionStorage.getItem(UP_KEY) || index.input_up || 'z');
   initPainting();
   if (names.has('preview.glb')) {
     await loadPieces(await api(art('preview.glb'), {}, 'buffer'));

@@ -108,6 +108,18 @@ def _open(browser, live, job_id):
     return page, errors
 
 
+#: JS: whether the element with this id lies in the visible part of every scrolling ancestor and the window.
+IN_VIEW = """(id) => {
+  const el = document.getElementById(id); const r = el.getBoundingClientRect();
+  for (let p = el.parentElement; p; p = p.parentElement) {
+    if (/(auto|scroll)/.test(getComputedStyle(p).overflowY)) {
+      const q = p.getBoundingClientRect(); if (r.bottom <= q.top || r.top >= q.bottom) return false;
+    }
+  }
+  return r.bottom > 0 && r.top < innerHeight;
+}"""
+
+
 def _pixels(page) -> np.ndarray:
     from PIL import Image
 
@@ -260,6 +272,7 @@ def test_painted_stroke_becomes_a_job_without_seam_through_it(live, browser):
     page.click("#rerun")
     page.wait_for_function("document.body.dataset.rerunJob !== undefined", timeout=20_000)
     page.wait_for_selector("#progress-box:not([hidden])")
+    assert page.evaluate(IN_VIEW, "progress-box"), "the re-run's progress is outside the visible panel"
     page.wait_for_function("document.body.dataset.rerunStatus !== undefined", timeout=300_000)
     new_id = page.evaluate("document.body.dataset.rerunJob")
     assert page.evaluate("document.body.dataset.rerunStatus") == "succeeded", page.inner_text("#error")
@@ -272,11 +285,39 @@ def test_painted_stroke_becomes_a_job_without_seam_through_it(live, browser):
     print(f"seam edges touching the stroke ({len(painted)} faces): {crossed} before, {after} after")
     assert after == 0
 
+    assert page.evaluate(IN_VIEW, "rerun-link"), "the re-run's result link is outside the visible panel"
     # the link opens the new job, with the stroke drawn as a constraint
     page.click("#rerun-link")
     page.wait_for_function("document.body.dataset.state === 'ready'", timeout=90_000)
     assert sorted(page.evaluate("heightcut.paintedFaces('no_seam')")) == sorted(painted.tolist())
     page.screenshot(path=os.path.join(_shots(), "rerun-result.png"))
+    assert not errors, errors
+    page.close()
+
+
+def test_the_up_axis_is_the_inputs_and_the_users_choice_is_kept(live, browser):
+    """spot.obj is taken as Z up; choosing Y turns the model so that +Y is up on screen,
+    and the choice survives a reload of the page."""
+    _, client, _, job = live
+    page, errors = _open(browser, live, job["id"])
+    assert page.evaluate("heightcut.state.index.input_up") == "z" and page.evaluate("document.body.dataset.up") == "z"
+    _, V, _, _ = _labels(client, job["id"])
+    c = V.mean(axis=0)
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+
+    def screen_up(axis):
+        tip = (c + 0.3 * diag * np.eye(3)[axis]).tolist()
+        a, b = page.evaluate(f"heightcut.project({c.tolist()})"), page.evaluate(f"heightcut.project({tip})")
+        return a["y"] - b["y"]  # pixels the axis points up on screen
+
+    assert screen_up(2) > 0.7 * max(abs(screen_up(0)), abs(screen_up(1)), 1.0)
+    page.check("#up-y")
+    assert page.evaluate("document.body.dataset.up") == "y"
+    assert screen_up(1) > 0.7 * max(abs(screen_up(0)), abs(screen_up(2)), 1.0)
+    page.reload()
+    page.wait_for_function("document.body.dataset.state === 'ready'", timeout=90_000)
+    assert page.evaluate("document.body.dataset.up") == "y" and page.is_checked("#up-y")
+    page.screenshot(path=os.path.join(_shots(), "up-y.png"))
     assert not errors, errors
     page.close()
 

@@ -79,3 +79,9 @@ def test_viewer_routes(tmp_path):
         assert c.get("/viewer/static/viewer.js").status_code == 200
         # the page is not part of the API's contract
         assert not any(p.startswith("/viewer") for p in app.openapi()["paths"])
+
+
+def test_the_viewer_takes_the_up_axis_of_the_input_format():
+    from pipeline.export import input_up_axis
+
+    assert [input_up_axis(f) for f in ("glb", "gltf", "stl", "3mf", "obj", "ply")] == ["y", "y", "z", "z", "z", "z"]
