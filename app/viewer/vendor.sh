@@ -23,3 +23,12 @@ D="$HERE/vendor/swagger-ui"
 mkdir -p "$D"
 cp "$S/swagger-ui-bundle.js" "$S/swagger-ui.css" "$S/LICENSE" "$S/favicon-32x32.png" "$D/"
 echo "swagger-ui-dist $SW_VERSION from the npm registry (Apache-2.0, see LICENSE), unmodified: swagger-ui-bundle.js, swagger-ui.css, favicon-32x32.png" > "$D/VERSION"
+
+# three-mesh-bvh: the brush's ray and sphere queries (BVH instead of a scan of every face)
+BVH_VERSION="${BVH_VERSION:-0.9.18}"
+(cd "$TMP" && npm install --silent --no-audit --no-fund "three-mesh-bvh@$BVH_VERSION")
+B="$TMP/node_modules/three-mesh-bvh"
+D="$HERE/vendor/three-mesh-bvh"
+mkdir -p "$D"
+cp "$B/build/index.module.js" "$B/LICENSE" "$D/"
+echo "three-mesh-bvh $BVH_VERSION from the npm registry (MIT, see LICENSE), unmodified: build/index.module.js" > "$D/VERSION"

@@ -3,6 +3,7 @@
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { INTERSECTED, MeshBVH, NOT_INTERSECTED, acceleratedRaycast } from 'three-mesh-bvh';
 
 const $ = (id) => document.getElementById(id);
 const KEY = 'heightcut.apiKey';
@@ -184,6 +185,14 @@ function initScene() {
 
 function render() { if (renderer) renderer.render(scene, camera); }
 
+let renderQueued = false;
+/** Render at the next frame, once however many changes come before it (brush moves). */
+function requestRender() {
+  if (renderQueued) return;
+  renderQueued = true;
+  requestAnimationFrame(() => { renderQueued = false; render(); });
+}
+
 function worldMatrix(index) {
   const s = index.unit_to_m, y = index.y_up;
   const m = new THREE.Matrix4();
@@ -240,6 +249,10 @@ function buildSurfaces() {
   root.add(world);
   surfaceMeshes.original = new THREE.Mesh(soup(data.V, data.F), material());
   surfaceMeshes.original.name = 'surface-original';
+  // a BVH (three-mesh-bvh) makes the brush's ray and sphere queries logarithmic, not a scan of every face
+  const g0 = surfaceMeshes.original.geometry;
+  g0.boundsTree = new MeshBVH(g0);
+  surfaceMeshes.original.raycast = acceleratedRaycast;
   world.add(surfaceMeshes.original);
   if (data.V_deformed) {
     surfaceMeshes.deformed = new THREE.Mesh(soup(data.V_deformed, data.F_deformed), material());
@@ -283,32 +296,49 @@ function buildSurfaces() {
   frame();
 }
 
-function recolor() {
-  const { index, data, painted } = state;
-  const segColors = index.segments.map((s) => srgb(s.color));
+/** The colour of corner k of face f of a surface ('original' or 'deformed'). */
+function cornerColor(which, f, k, pal) {
+  const { data, painted } = state;
+  const F = which === 'original' ? data.F : data.F_deformed;
+  const seg = which === 'original' ? data.segment : data.segment_d;
+  let c = state.color === 'deviation' && data.deviation ? pal.dev(F[3 * f + k]) : pal.seg[seg[f]];
+  if (which === 'original' && painted) {
+    const ns = painted.no_seam[f], nd = painted.no_deform[f];
+    if (ns && nd) c = pal.both; else if (ns) c = pal.seam; else if (nd) c = pal.deform;
+  }
+  return c;
+}
+
+function palette() {
+  const { index, data } = state;
   const dev = data.deviation, scale = Math.max(index.max_deviation, 1e-12);
-  const devColor = (v) => { const t = heat(dev[v] / scale); return srgb([t[0] * 255, t[1] * 255, t[2] * 255]); };
-  const paintSeam = srgb([244, 244, 244]), paintDeform = srgb([64, 64, 64]), paintBoth = srgb([150, 150, 150]);
-  for (const [which, mesh] of Object.entries(surfaceMeshes)) {
-    const F = which === 'original' ? data.F : data.F_deformed;
-    const seg = which === 'original' ? data.segment : data.segment_d;
-    const col = mesh.geometry.getAttribute('color');
-    const arr = col.array;
-    const m = F.length / 3;
-    for (let f = 0; f < m; f++) {
-      for (let k = 0; k < 3; k++) {
-        let c;
-        if (state.color === 'deviation' && dev) c = devColor(F[3 * f + k]);
-        else c = segColors[seg[f]];
-        if (which === 'original' && painted) {
-          const ns = painted.no_seam[f], nd = painted.no_deform[f];
-          if (ns && nd) c = paintBoth; else if (ns) c = paintSeam; else if (nd) c = paintDeform;
-        }
-        const o = 9 * f + 3 * k;
-        arr[o] = c.r; arr[o + 1] = c.g; arr[o + 2] = c.b;
-      }
+  return {
+    seg: index.segments.map((s) => srgb(s.color)),
+    dev: (v) => { const t = heat(dev[v] / scale); return srgb([t[0] * 255, t[1] * 255, t[2] * 255]); },
+    seam: srgb([244, 244, 244]), deform: srgb([64, 64, 64]), both: srgb([150, 150, 150]),
+  };
+}
+
+function writeColors(which, faces, pal) {
+  const col = surfaceMeshes[which].geometry.getAttribute('color');
+  const arr = col.array;
+  let lo = Infinity, hi = -1;
+  for (const f of faces) {
+    for (let k = 0; k < 3; k++) {
+      const c = cornerColor(which, f, k, pal), o = 9 * f + 3 * k;
+      arr[o] = c.r; arr[o + 1] = c.g; arr[o + 2] = c.b;
     }
-    col.needsUpdate = true;
+    if (f < lo) lo = f;
+    if (f > hi) hi = f;
+  }
+  if (hi >= lo) { col.clearUpdateRanges(); col.addUpdateRange(9 * lo, 9 * (hi - lo + 1)); col.needsUpdate = true; }
+}
+
+function recolor() {
+  const pal = palette();
+  for (const which of Object.keys(surfaceMeshes)) {
+    const m = (which === 'original' ? state.data.F : state.data.F_deformed).length / 3;
+    writeColors(which, { [Symbol.iterator]: function* () { for (let f = 0; f < m; f++) yield f; } }, pal);
   }
   $('legend').hidden = state.color !== 'deviation';
   render();
@@ -317,8 +347,8 @@ function recolor() {
 /** Fit the camera to the surface (and the pieces, where shown), keeping the view direction if asked. */
 function frame(keepDirection = false) {
   const box = new THREE.Box3().setFromObject(surfaceMeshes.original);
-  const root = scene.getObjectByName('pieces');
-  if (root && root.visible) box.expandByObject(root);
+  const shown = scene.getObjectByName('pieces');
+  if (shown && shown.visible) box.expandByObject(shown);
   const sphere = box.getBoundingSphere(new THREE.Sphere());
   const r = Math.max(sphere.radius, 1e-9);
   const dir = keepDirection ? camera.position.clone().sub(controls.target).normalize() : new THREE.Vector3(0.6, 0.45, 1).normalize();
@@ -411,8 +441,8 @@ function setExplode(t) {
 }
 
 function showPieces(on) {
-  const root = scene.getObjectByName('pieces');
-  if (root) root.visible = on;
+  const shown = scene.getObjectByName('pieces');
+  if (shown) shown.visible = on;
   document.body.dataset.pieces = on ? 'shown' : 'hidden';
   frame(true);
 }
@@ -420,6 +450,7 @@ function showPieces(on) {
 // ---------------------------------------------------------------- painting (Sec. 5.3)
 
 const raycaster = new THREE.Raycaster();
+raycaster.firstHitOnly = true;  // three-mesh-bvh: the nearest hit only
 
 function brushRadius() { return (+$('radius').value / 1000) * state.index.diagonal; }
 
@@ -432,33 +463,44 @@ function hitAt(clientX, clientY) {
   return world.worldToLocal(hits[0].point.clone());  // input units
 }
 
-function paintAround(p) {
-  const r2 = brushRadius() ** 2, m = state.index.faces;
-  const on = state.brush !== 'erase' ? 1 : 0;
-  for (let f = 0; f < m; f++) {
-    const dx = centroids[3 * f] - p.x, dy = centroids[3 * f + 1] - p.y, dz = centroids[3 * f + 2] - p.z;
-    if (dx * dx + dy * dy + dz * dz <= r2) {
-      if (state.brush === 'erase') { state.painted.no_seam[f] = 0; state.painted.no_deform[f] = 0; }
-      else state.painted[state.brush][f] = on;
-    }
-  }
+/** Paint (or erase) every face whose centroid lies within the brush of p (input units); adds them to ``changed``. */
+function paintAround(p, changed) {
+  const r = brushRadius(), r2 = r * r, painted = state.painted;
+  const g = surfaceMeshes.original.geometry, index = g.index.array;
+  g.boundsTree.shapecast({
+    intersectsBounds: (box) => (box.distanceToPoint(p) <= r ? INTERSECTED : NOT_INTERSECTED),
+    intersectsTriangle: (_tri, t) => {
+      const f = Math.floor(index[3 * t] / 3);  // the soup's corners 3f, 3f+1, 3f+2 are face f's
+      const dx = centroids[3 * f] - p.x, dy = centroids[3 * f + 1] - p.y, dz = centroids[3 * f + 2] - p.z;
+      if (dx * dx + dy * dy + dz * dz > r2) return false;
+      for (const k of ['no_seam', 'no_deform']) {
+        const v = state.brush === 'erase' ? 0 : (state.brush === k ? 1 : painted[k][f]);
+        if (painted[k][f] !== v) { state.counts[k] += v - painted[k][f]; painted[k][f] = v; changed.add(f); }
+      }
+      return false;
+    },
+  });
 }
 
+/** One brush move to p: paint along the segment from the last hit, recolour only the faces that changed. */
 function paintStroke(p) {
-  const last = state.lastHit, r = brushRadius();
+  const last = state.lastHit, r = brushRadius(), changed = new Set();
   if (last) {
     const steps = Math.min(64, Math.ceil(last.distanceTo(p) / (0.5 * r)));
-    for (let i = 1; i < steps; i++) paintAround(last.clone().lerp(p, i / steps));
+    for (let i = 1; i < steps; i++) paintAround(last.clone().lerp(p, i / steps), changed);
   }
-  paintAround(p);
+  paintAround(p, changed);
   state.lastHit = p;
+  if (changed.size) { writeColors('original', changed, palette()); requestRender(); }
+  updateCounts();
+}
+
+function countPainted() {
+  for (const k of ['no_seam', 'no_deform']) { let n = 0; for (const x of state.painted[k]) n += x; state.counts[k] = n; }
 }
 
 function updateCounts() {
-  for (const k of ['no_seam', 'no_deform']) {
-    let n = 0; for (const x of state.painted[k]) n += x;
-    $(`count-${k}`).textContent = String(n);
-  }
+  for (const k of ['no_seam', 'no_deform']) $(`count-${k}`).textContent = String(state.counts[k]);
 }
 
 function setBrush(b) {
@@ -477,18 +519,20 @@ function initPainting() {
   state.painted = { no_seam: new Uint8Array(m), no_deform: new Uint8Array(m) };
   for (const f of state.data.no_seam) state.painted.no_seam[f] = 1;
   for (const f of state.data.no_deform) state.painted.no_deform[f] = 1;
+  state.counts = { no_seam: 0, no_deform: 0 };
+  countPainted();
   const el = renderer.domElement;
   el.addEventListener('pointerdown', (e) => {
     if (state.brush === 'off' || e.button !== 0) return;
     state.painting = true; state.lastHit = null;
     el.setPointerCapture(e.pointerId);
     const p = hitAt(e.clientX, e.clientY);
-    if (p) { paintStroke(p); recolor(); updateCounts(); }
+    if (p) paintStroke(p);
   });
   el.addEventListener('pointermove', (e) => {
     if (!state.painting) return;
     const p = hitAt(e.clientX, e.clientY);
-    if (p) { paintStroke(p); recolor(); updateCounts(); } else state.lastHit = null;
+    if (p) paintStroke(p); else state.lastHit = null;
   });
   const end = () => { state.painting = false; state.lastHit = null; };
   el.addEventListener('pointerup', end);
@@ -496,7 +540,9 @@ function initPainting() {
   const showRadius = () => { $('radius-text').textContent = `${fmt(brushRadius(), 3)} ${state.index.unit}`; };
   $('radius').oninput = showRadius; showRadius();
   for (const r of document.querySelectorAll('input[name=brush]')) r.onchange = () => setBrush(r.value);
-  $('clear-paint').onclick = () => { state.painted.no_seam.fill(0); state.painted.no_deform.fill(0); recolor(); updateCounts(); };
+  $('clear-paint').onclick = () => {
+    state.painted.no_seam.fill(0); state.painted.no_deform.fill(0); countPainted(); recolor(); updateCounts();
+  };
   $('rerun').onclick = () => rerun().catch(fail);
   updateCounts();
   $('paint-box').hidden = false;
@@ -735,6 +781,21 @@ window.heightcut = {
   },
   hit(clientX, clientY) { const p = hitAt(clientX, clientY); return p && [p.x, p.y, p.z]; },
   paintedFaces: (kind) => facesOf(state.painted[kind]),
+  /** Script time (ms) of one brush move at each client point, as a drag through them with ``brush``. */
+  timePaint(points, brush = 'no_seam') {
+    setBrush(brush);
+    state.lastHit = null;
+    const ms = [];
+    for (const [x, y] of points) {
+      const t = performance.now();
+      const p = hitAt(x, y);
+      if (p) paintStroke(p); else state.lastHit = null;
+      ms.push(performance.now() - t);
+    }
+    state.lastHit = null;
+    setBrush('off');
+    return ms;
+  },
   lookAt([x, y, z], [nx, ny, nz], distance) {
     const p = new THREE.Vector3(x, y, z).applyMatrix4(world.matrixWorld);
     const n = toView([nx, ny, nz]);

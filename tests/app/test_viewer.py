@@ -344,3 +344,47 @@ def test_problem_json_errors_are_shown(live, browser):
     page2.wait_for_function("document.body.dataset.state === 'ready'", timeout=90_000)
     page.close()
     page2.close()
+
+
+def test_painting_stays_fast_at_400k_faces(live, browser):
+    """One brush move (ray, stroke and recolouring) costs under 5 ms of script at 400k faces:
+    the brush asks a BVH instead of scanning every face, and recolours only what changed."""
+    import json as _json
+
+    from app.db import Store
+    from app.settings import Settings
+    from app.worker import list_artifacts
+    from pipeline.artifacts import segment_colors
+    from pipeline.viewerdata import write_viewer_data
+
+    srv, client, key, _ = live
+    n = 448  # 2 * 447^2 = 399,618 faces
+    x = np.linspace(0.0, 200.0, n)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    V = np.stack([X, Y, 10.0 * np.sin(X / 20.0) * np.cos(Y / 25.0)], -1).reshape(-1, 3)
+    q = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
+    F = np.concatenate([np.stack([q, q + n, q + n + 1], 1), np.stack([q, q + n + 1, q + 1], 1)]).astype(np.int64)
+    seg = (V[F].mean(axis=1)[:, 0] // 50.0).astype(np.int64).clip(0, 3)
+    st = Store(Settings(data_dir=srv.data_dir).db_url)
+    job = st.create_job(st.key_owner(key), "mesh_synthetic", {}, None).job
+    out = os.path.join(Settings(data_dir=srv.data_dir).jobs_dir, job["id"], "out")
+    os.makedirs(out)
+    write_viewer_data(out, V, F, seg, np.tile([0.0, 0.0, 1.0], (4, 1)), segment_colors(4), "mm", 1e-3)
+    verdict = {"manufacturable": True, "reasons": []}
+    with open(os.path.join(out, "report.json"), "w") as fh:
+        _json.dump({"verdict": {**verdict, "measured": {}}, "schema_version": 2, "unit": "mm", "pieces": 4,
+                    "input": {"triangles": len(F)}, "timings_s": {}}, fh)
+    claim = st.claim(job["id"], "test")
+    assert st.finish(job["id"], claim.lease, "succeeded", artifacts=list_artifacts(out), verdict=verdict)
+    page, errors = _open(browser, live, job["id"])
+    assert page.evaluate("heightcut.state.index.faces") == len(F)
+    page.evaluate("heightcut.view([0, 0, 1])")
+    pts = [page.evaluate(f"heightcut.project([{a}, {b}, 0])") for a, b in zip(np.linspace(20, 180, 60),
+                                                                              np.linspace(30, 170, 60), strict=True)]
+    ms = np.array(page.evaluate("(pts) => heightcut.timePaint(pts)", [[p["x"], p["y"]] for p in pts]))
+    painted = len(page.evaluate("heightcut.paintedFaces('no_seam')"))
+    print(f"400k faces: brush move median {np.median(ms):.2f} ms, max {ms.max():.2f} ms, {painted} faces painted")
+    assert painted > 1000 and int(page.inner_text("#count-no_seam")) == painted
+    assert np.median(ms) < 5.0, ms
+    assert not errors, errors
+    page.close()
