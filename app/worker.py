@@ -21,9 +21,8 @@ from __future__ import annotations
 import base64
 import contextlib
 import ctypes
+import datetime
 import glob
-import hashlib
-import hmac
 import json
 import logging
 import os
@@ -36,6 +35,7 @@ import threading
 import time
 import uuid
 
+import tenacity
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey
 
@@ -65,17 +65,17 @@ EXIT_TRANSIENT = 3  # jobrun: the database was unreachable (re-queued like a cra
 
 
 def _retrying(fn, *args, patience_s: float = 300.0, **kw):
-    """Call a job-record write, retrying through a database outage (up to ``patience_s``)."""
-    delay, t0 = 0.5, time.monotonic()
-    while True:
-        try:
-            return fn(*args, **kw)
-        except Exception as exc:
-            if time.monotonic() - t0 > patience_s:
-                raise
-            log.warning("database write %s failed (%s); retrying in %.1f s", getattr(fn, "__name__", fn), exc, delay)
-            time.sleep(delay)
-            delay = min(5.0, delay * 2)
+    """Call a job-record write, retrying through a database outage: waits 0.5, 1, 2, 4, 5, 5 ... s
+    (tenacity), for at most ``patience_s``, then raises the last error."""
+    retry = tenacity.Retrying(
+        stop=tenacity.stop_after_delay(patience_s),
+        wait=tenacity.wait_exponential(multiplier=0.5, min=0.5, max=5.0),
+        before_sleep=lambda state: log.warning("database write %s failed (%s); retrying in %.1f s",
+                                               getattr(fn, "__name__", fn), state.outcome.exception(),
+                                               state.next_action.sleep),
+        reraise=True,
+    )
+    return retry(fn, *args, **kw)
 
 
 class Runtime:
@@ -261,13 +261,14 @@ def webhook_secret(settings: Settings) -> str:
 
 
 def sign_webhook(secret: str, msg_id: str, timestamp: int, body: bytes) -> dict[str, str]:
-    """Standard Webhooks headers: HMAC-SHA256 over ``id.timestamp.body``, base64, ``v1,`` prefix."""
-    key = base64.b64decode(secret.removeprefix("whsec_"))
-    sig = hmac.new(key, f"{msg_id}.{timestamp}.".encode() + body, hashlib.sha256).digest()
+    """Standard Webhooks headers (the reference library): ``v1,`` + base64 HMAC-SHA256 over ``id.timestamp.body``."""
+    from standardwebhooks.webhooks import Webhook
+
+    when = datetime.datetime.fromtimestamp(timestamp, tz=datetime.UTC)
     return {
         "webhook-id": msg_id,
         "webhook-timestamp": str(timestamp),
-        "webhook-signature": "v1," + base64.b64encode(sig).decode(),
+        "webhook-signature": Webhook(secret).sign(msg_id, when, body),
     }
 
 

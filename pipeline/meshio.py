@@ -385,6 +385,9 @@ def _orient_closed_bodies_outward(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 def write_ply(path: str, V: np.ndarray, F: np.ndarray, face_colors: np.ndarray | None = None) -> None:
     """Write a binary little-endian PLY with optional per-face RGB colours.
 
+    Coordinates are float64: mesh.ply is the reference of face indices and
+    stroke points and must round-trip exactly (trimesh's exporter writes float32).
+
     Parameters
     ----------
     V : (n, 3) float64

@@ -104,3 +104,29 @@ def test_an_internal_job_error_names_a_reference_not_the_exception(tmp_path, mon
     err = json.loads((work / "_error.json").read_text())
     assert "hunter2" not in json.dumps(err) and f"reference {job['id']}/attempt-1.tmp" in err["detail"]
     assert "hunter2" in capsys.readouterr().err  # the operator's log keeps the traceback
+
+
+def test_record_writes_retry_through_an_outage_then_give_up():
+    from app.worker import _retrying
+
+    calls = []
+
+    def flaky():
+        calls.append(time.monotonic())
+        if len(calls) < 3:
+            raise OSError("database unreachable")
+        return "written"
+
+    assert _retrying(flaky, patience_s=30) == "written" and len(calls) == 3
+    assert 0.4 < calls[1] - calls[0] < 1.5  # backoff starts at half a second
+
+    def down():
+        raise OSError("still down")
+
+    t = time.monotonic()
+    try:
+        _retrying(down, patience_s=0.8)
+    except OSError as exc:
+        assert "still down" in str(exc) and time.monotonic() - t < 5
+    else:
+        raise AssertionError("a write that never succeeds must raise")
