@@ -125,14 +125,17 @@ def _add_service(sub) -> None:
     data_dir(p)
     p.add_argument("--host", help="bind address (default 127.0.0.1)")
     p.add_argument("--port", type=int, help="port (default 8000)")
-    p.add_argument("--workers", type=int, help="concurrent jobs of the embedded worker (default 1)")
+    p.add_argument("--jobs", "--workers", dest="workers", type=int, metavar="N",
+                   help="jobs run at once by the embedded worker (default 1; the CPU workers of one job are "
+                   "HEIGHTCUT_JOB_WORKERS)")
     p.add_argument("--no-workers", action="store_true", help="API only; jobs run in `heightcut worker` processes")
     p.add_argument("--no-auth", action="store_true", help="no API keys (loopback addresses only)")
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
 
     p = sub.add_parser("worker", help="job worker process (for API nodes started with --no-workers)")
     data_dir(p)
-    p.add_argument("--threads", type=int, default=None, help="concurrent jobs (default: HEIGHTCUT_WORKERS or 1)")
+    p.add_argument("--jobs", "--threads", dest="threads", type=int, default=None, metavar="N",
+                   help="jobs run at once (default: HEIGHTCUT_WORKERS or 1)")
 
     p = sub.add_parser("keys", help="create, revoke and list API keys")
     ks = p.add_subparsers(dest="keys_cmd", required=True)

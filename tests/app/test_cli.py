@@ -238,6 +238,10 @@ def test_each_command_lists_only_its_own_flags(capsys):
     assert "--directions" in helps["facesets"] and "--label-cost" not in helps["facesets"]
     assert "--label-cost" in helps["segment"] and "--wall-thickness" not in helps["segment"]
     assert all(f in helps["run"] for f in ("--label-cost", "--wall-thickness", "--strict", "--size"))
+    for cmd in ("serve", "worker"):  # concurrent jobs, not the CPU workers of one job
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        assert "--jobs N" in capsys.readouterr().out
 
 
 def test_a_single_open_triangle_runs_without_numpy_warnings(tmp_path):
