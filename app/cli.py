@@ -13,7 +13,7 @@ from importlib import resources
 
 from pydantic import ValidationError
 
-from pipeline.params import JobParams
+from pipeline.params import JobParams, stored_params
 
 DEMO_MESH = "spot.obj"
 
@@ -85,8 +85,7 @@ def _read_json(flag: str, path: str):
 def _params(ns: argparse.Namespace) -> JobParams:
     base: dict = _read_json("--params", ns.params) if ns.params else {}
     if isinstance(base, dict):  # files written before these became flags of the run, not job parameters
-        base.pop("workers", None)
-        base.pop("max_triangles", None)
+        base = stored_params(base)
     for k in (
         "direction_budget",
         "gamma",

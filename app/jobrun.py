@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         from app.db import Store
         from app.settings import Settings
         from pipeline.meshio import MeshError, load_mesh
-        from pipeline.params import JobParams
+        from pipeline.params import JobParams, stored_params
         from pipeline.run import run_pipeline
 
         settings = Settings.from_env()
@@ -77,10 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             return fail(
                 EXIT_INPUT, problem("not-found", "Mesh not found", 404, f"mesh {job['mesh_id']} no longer exists")
             )
-        stored = json.loads(job["params"])
-        for legacy in ("workers", "max_triangles"):  # jobs recorded when these were job parameters
-            stored.pop(legacy, None)
-        params = JobParams(**stored)
+        params = JobParams(**stored_params(json.loads(job["params"])))
         progress = DbProgress(store, ns.job, ns.lease)
         progress("load", 0.0, "loading mesh")
         try:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import time
 
+from pipeline.params import stored_params
 from pipeline.progress import overall_percent
 
 PROBLEM_BASE = "https://heightcut.dev/problems/"
@@ -40,7 +41,7 @@ def job_view(job: dict, base_url: str = "") -> dict:
         "id": job["id"],
         "status": job["status"],
         "mesh_id": job["mesh_id"],
-        "params": json.loads(job["params"]),
+        "params": stored_params(json.loads(job["params"])),
         "progress": {
             "stage": job.get("stage"), "percent": float(job.get("percent") or 0.0),
             "overall_percent": overall_percent(job.get("stage"), float(job.get("percent") or 0.0), job.get("status")),

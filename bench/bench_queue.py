@@ -25,7 +25,7 @@ sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 from service_helpers import LiveServer, WorkerProc, wait_for  # noqa: E402
 from services import PrivatePostgres, PrivateRedis  # noqa: E402
 
-PARAMS = {"directions": 20, "restarts": 1, "arap_iterations": 3, "workers": 1}
+PARAMS = {"directions": 20, "restarts": 1, "arap_iterations": 3}
 
 
 def run(n_workers: int, n_jobs: int) -> dict:

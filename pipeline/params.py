@@ -43,6 +43,15 @@ class Region(BaseModel):
     strokes: list[Stroke] = Field(default_factory=list, max_length=10_000)
 
 
+#: Keys of jobs recorded when these were job parameters (now the operator's settings); dropped on reading.
+LEGACY_PARAMS = ("workers", "max_triangles")
+
+
+def stored_params(raw: dict) -> dict:
+    """Job parameters as stored, without :data:`LEGACY_PARAMS`."""
+    return {k: v for k, v in raw.items() if k not in LEGACY_PARAMS}
+
+
 class JobParams(BaseModel):
     """Parameters of a heightcut run."""
 

@@ -152,7 +152,7 @@ def test_two_workers_never_hold_one_job(cluster):
 
     st = Store(cluster["pg"].url)
     st.create_schema()
-    job = st.create_job("k", "m", {}, None)
+    job = st.create_job("k", "m", {}, None).job
     results = []
     barrier = threading.Barrier(8)
 

@@ -57,6 +57,7 @@ def test_a_parse_over_its_memory_limit_fails_cleanly(tmp_path):
         assert r.status_code == 422 and "memory" in r.json()["detail"], r.text
 
 
+@pytest.mark.slow
 def test_sequential_then_concurrent_uploads_never_hang(client):
     """What wedged the old pool: many uploads in a row, then several at once."""
     def box(i):  # other bytes each time (the same bytes would give the stored mesh)

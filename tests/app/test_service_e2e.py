@@ -220,6 +220,7 @@ def test_job_time_limit(tmp_path):
         srv.stop()
 
 
+@pytest.mark.slow
 def test_readme_walkthrough_runs_verbatim(server, tmp_path):
     import re
     import subprocess

@@ -130,3 +130,17 @@ def test_record_writes_retry_through_an_outage_then_give_up():
         assert "still down" in str(exc) and time.monotonic() - t < 5
     else:
         raise AssertionError("a write that never succeeds must raise")
+
+
+def test_jobs_stored_with_operator_keys_still_read():
+    """Jobs recorded when workers and max_triangles were job parameters: the view drops them
+    (so the viewer's re-run posts valid params) and the job still parses."""
+    import json
+
+    from app.views import job_view
+    from pipeline.params import JobParams, stored_params
+
+    old = {"direction_budget": 30, "workers": 4, "max_triangles": 100000}
+    view = job_view({"id": "job_1", "status": "queued", "mesh_id": "m", "params": json.dumps(old), "created_at": 0.0})
+    assert view["params"] == {"direction_budget": 30}
+    assert JobParams(**stored_params(old)).direction_budget == 30
