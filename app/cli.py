@@ -48,6 +48,8 @@ def _add_common(p: argparse.ArgumentParser, cmd: str) -> None:
     p.add_argument("--max-triangles", type=int, default=2_000_000, dest="max_triangles",
                    help="refuse larger meshes (default 2,000,000)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--memory-budget", dest="memory_budget", metavar="SIZE",
+                   help="address-space limit of this run and its worker processes, e.g. 4G (default: none)")
     if level >= 1:  # segmentation
         p.add_argument("--label-cost", type=float, dest="label_cost",
                        help="lambda per label, unit cube (default 1000)")
@@ -206,13 +208,24 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(f"invalid parameter {loc}: {err['msg']}")
     except _InputFileError as exc:
         return _fail(str(exc))
+    from app.memory import apply_limit, describe, lift_limit
+    from app.settings import parse_size
+
+    try:
+        budget = parse_size(ns.memory_budget, "--memory-budget") if ns.memory_budget else 0
+    except ValueError as exc:
+        return _fail(str(exc))
     path = ns.mesh or _default_mesh()
     if not os.path.exists(path):
         return _fail(f"no such file: {path}")
+    apply_limit(budget)
     try:
         mesh = load_mesh(path, max_triangles=ns.max_triangles)
     except MeshError as exc:
         return _fail(f"{path}: {exc}")
+    except MemoryError:
+        lift_limit()
+        return _fail(f"{path}: loading needs more memory than --memory-budget {describe(budget)}")
     until: Stage = {"facesets": "facesets", "segment": "segment", "run": "mold"}[ns.cmd]  # type: ignore[assignment]
     if os.path.exists(ns.out) and not os.path.isdir(ns.out):
         return _fail(f"--out {ns.out} is a file, not a directory")
@@ -226,6 +239,11 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # unwritable or full output directory
         prog.close()
         return _fail(f"cannot write to --out {ns.out}: {exc.strerror or exc}")
+    except MemoryError:
+        lift_limit()
+        prog.close()
+        return _fail(f"the run needs more memory than --memory-budget {describe(budget)}: lower --directions or "
+                     "--restarts, or raise the budget")
     prog.close()
     r = res.report
     for w in r.get("warnings", []):

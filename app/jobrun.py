@@ -16,8 +16,9 @@ import sys
 import time
 import traceback
 
+from app.memory import apply_limit, describe, lift_limit
 from app.views import problem
-from app.worker import EXIT_ERROR, EXIT_INPUT, EXIT_TRANSIENT
+from app.worker import EXIT_ERROR, EXIT_INPUT, EXIT_MEMORY, EXIT_TRANSIENT
 
 
 class DbProgress:
@@ -54,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             json.dump(err, fh)
         return code
 
+    limit = 0
     try:
         import sqlalchemy as sa
 
@@ -78,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
                 EXIT_INPUT, problem("not-found", "Mesh not found", 404, f"mesh {job['mesh_id']} no longer exists")
             )
         params = JobParams(**stored_params(json.loads(job["params"])))
+        limit = settings.job_memory_bytes
+        apply_limit(limit)
         progress = DbProgress(store, ns.job, ns.lease)
         progress("load", 0.0, "loading mesh")
         try:
@@ -96,6 +100,12 @@ def main(argv: list[str] | None = None) -> int:
                 return fail(EXIT_INPUT, problem("infeasible-constraints", "Infeasible constraints", 422, str(exc)))
             return fail(EXIT_INPUT, problem("invalid-input", "Invalid input", 422, str(exc).splitlines()[0]))
         return 0
+    except MemoryError:
+        lift_limit()
+        return fail(EXIT_MEMORY, problem(
+            "memory-limit", "Memory limit exceeded", 422,
+            f"the job needed more memory than its limit of {describe(limit)} (HEIGHTCUT_MEMORY_BUDGET); it is not "
+            "retried, as it would fail again: lower direction_budget or restarts, or raise the budget"))
     except Exception:
         ref = f"{ns.job}/{os.path.basename(ns.work)}"
         print(f"internal error, reference {ref}", file=sys.stderr)

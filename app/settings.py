@@ -12,6 +12,32 @@ import os
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+_SIZE_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+
+
+def parse_size(text: str, name: str = "size") -> int:
+    """Bytes of a size such as ``4G``, ``500M``, ``1.5G`` or ``1048576`` (binary units).
+
+    Raises
+    ------
+    ValueError
+        Naming ``name`` and the expected form.
+    """
+    t = text.strip().upper().removesuffix("B").removesuffix("I")
+    unit = t[-1:] if t[-1:] in _SIZE_UNITS and not t[-1:].isdigit() else ""
+    try:
+        value = float(t[: len(t) - len(unit)] if unit else t)
+    except ValueError:
+        raise ValueError(f"{name} must be a size such as 4G or 500M, got {text!r}") from None
+    if not (value >= 0 and value < float("inf")):
+        raise ValueError(f"{name} must be a size such as 4G or 500M, got {text!r}")
+    return int(value * _SIZE_UNITS[unit])
+
+
+def machine_memory() -> int:
+    """Physical memory of this machine, bytes."""
+    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -50,6 +76,11 @@ class Settings:
     max_mesh_bytes : int
         Stored uploads per API key, bytes (default 2 GB); a new upload beyond
         it is refused with 413 until meshes are deleted.
+    memory_budget : str
+        Address-space limit of one job process and of each process it starts
+        (``4G``, ``500M``, plain bytes); empty: 80% of the machine's memory over
+        the job slots (``workers``). A job over it fails at once with a clear
+        error and is not retried: it would fail again.
     public_base_url : str
         The API's address as its clients reach it (``https://api.example.com``);
         webhook payloads then carry absolute URLs. Empty: relative ones.
@@ -101,6 +132,7 @@ class Settings:
     max_mesh_bytes: int = 2_000_000_000
     callback_threads: int = 4
     public_base_url: str = ""
+    memory_budget: str = ""
     job_timeout_s: float = 3600.0
     heartbeat_s: float = 2.0
     heartbeat_timeout_s: float = 30.0
@@ -176,6 +208,7 @@ class Settings:
             raise ValueError(
                 f"setting callback_allow must be addresses or networks, got {self.callback_allow!r}"
             ) from None
+        parse_size(self.memory_budget or "0", "memory_budget")
         if self.public_base_url and not self.public_base_url.startswith(("http://", "https://")):
             raise ValueError(f"setting public_base_url must be an http(s) URL, got {self.public_base_url!r}")
         for name, ok, want in checks:
@@ -184,6 +217,13 @@ class Settings:
 
     def replace(self, **kw: Any) -> Settings:
         return dataclasses.replace(self, **kw)
+
+    @property
+    def job_memory_bytes(self) -> int:
+        """The memory budget of one job process, bytes (see ``memory_budget``)."""
+        if self.memory_budget:
+            return parse_size(self.memory_budget, "memory_budget")
+        return int(0.8 * machine_memory() / max(1, self.workers))
 
     @property
     def db_url(self) -> str:

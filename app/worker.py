@@ -62,6 +62,7 @@ MEDIA_TYPES = {
 EXIT_INPUT = 2  # jobrun: the input or the params were refused (no retry)
 EXIT_ERROR = 1  # jobrun: an unexpected error (no retry; the log is kept)
 EXIT_TRANSIENT = 3  # jobrun: the database was unreachable (re-queued like a crash)
+EXIT_MEMORY = 4  # jobrun: the job outgrew its memory limit (deterministic: no retry)
 
 
 def _retrying(fn, *args, patience_s: float = 300.0, **kw):
@@ -405,7 +406,7 @@ def supervise(rt: Runtime, job_id: str) -> str:
             outcome = "succeeded"
         else:  # lost the lease at the last moment; the new owner redoes it
             outcome = "lease-lost"
-    elif rc in (EXIT_INPUT, EXIT_ERROR) and os.path.exists(err_path):
+    elif rc in (EXIT_INPUT, EXIT_ERROR, EXIT_MEMORY) and os.path.exists(err_path):
         with open(err_path) as fh:
             err = json.load(fh)
         _retrying(store.finish, job_id, claim.lease, "failed", error=err, message=err.get("detail", "failed"))

@@ -217,7 +217,7 @@ def _load_raw(data: bytes, fmt: Format, max_triangles: int) -> tuple[np.ndarray,
             skip_materials=True,
             maintain_order=True,
         )
-    except MeshError:
+    except (MeshError, MemoryError):  # out of memory is not a malformed file
         raise
     except Exception as exc:  # trimesh raises many types on malformed files
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__

@@ -254,3 +254,16 @@ def test_a_single_open_triangle_runs_without_numpy_warnings(tmp_path):
                         str(tmp_path / "out"), "--quiet"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "Warning" not in r.stderr, r.stderr
     assert "1 pieces" in r.stdout
+
+
+def test_a_run_over_its_memory_budget_stops_with_one_line():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "app.cli", "run", "--out", "/tmp/hc-mem-test", "--quiet",
+                        "--memory-budget", "300M"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "--memory-budget 300 MiB" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    bad = subprocess.run([sys.executable, "-m", "app.cli", "run", "--out", "/tmp/hc-mem-test", "--memory-budget",
+                          "lots"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "size such as 4G" in bad.stderr

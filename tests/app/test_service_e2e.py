@@ -341,3 +341,19 @@ def test_python_client_against_a_live_server(server, tmp_path):
     with pytest.raises(ApiError) as missing:
         hc.job("job_nope")
     assert missing.value.status == 404
+
+
+def test_a_job_over_its_memory_budget_fails_once_with_that_reason(tmp_path):
+    srv = LiveServer(str(tmp_path / "data"), workers=1, env={"HEIGHTCUT_MEMORY_BUDGET": "400M"})
+    os.makedirs(srv.data_dir, exist_ok=True)
+    key = srv.create_key()
+    srv.start()
+    try:
+        with httpx.Client(base_url=srv.url, headers={"Authorization": f"Bearer {key}"}, timeout=30) as client:
+            mesh = _upload(client, "spot.obj")
+            done = wait_for(client, _job(client, mesh["id"])["id"], timeout=120)
+            assert done["status"] == "failed" and done["attempts"] == 1, done
+            assert done["error"]["type"].endswith("/memory-limit") and "not retried" in done["error"]["detail"]
+            assert "400 MiB" in done["error"]["detail"]
+    finally:
+        srv.stop()

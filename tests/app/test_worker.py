@@ -144,3 +144,20 @@ def test_jobs_stored_with_operator_keys_still_read():
     view = job_view({"id": "job_1", "status": "queued", "mesh_id": "m", "params": json.dumps(old), "created_at": 0.0})
     assert view["params"] == {"direction_budget": 30}
     assert JobParams(**stored_params(old)).direction_budget == 30
+
+
+def test_memory_budget_sizes_and_default():
+    import pytest
+
+    from app.settings import parse_size
+
+    assert [parse_size(x) for x in ("4G", "500M", "1.5g", "2048", "64KiB", "1GB")] == [
+        4 << 30, 500 << 20, int(1.5 * (1 << 30)), 2048, 64 << 10, 1 << 30]
+    for bad in ("lots", "-1G", "inf", "4Q"):
+        with pytest.raises(ValueError, match="size such as"):
+            parse_size(bad)
+    with pytest.raises(ValueError, match="memory_budget"):
+        Settings.from_env({"HEIGHTCUT_MEMORY_BUDGET": "many"})
+    assert Settings(memory_budget="3G").job_memory_bytes == 3 << 30
+    two = Settings(workers=2).job_memory_bytes
+    assert 0 < two < Settings(workers=1).job_memory_bytes  # shared between the job slots
