@@ -1,0 +1,157 @@
+"""Pipeline benchmark: time and peak resident memory of each stage of ``run``.
+
+Runs the whole pipeline (defaults, 600 directions) on the shared bunny
+Loop-subdivided and decimated to 50k, 100k, 200k and 400k faces (one body,
+as ``bench_facesets.py`` makes them) and on a mesh of 50 separate spheres.
+Each case runs in a fresh process; a sampler thread reads the resident set
+of that process and of every process it started (the restart workers) from
+/proc every 0.2 s and charges it to the stage running then, so numpy's and
+numba's allocations count (tracemalloc would miss them). Prints JSON and
+writes ``pipeline.png`` (time and peak memory against faces) into ``--out``.
+
+Usage: python bench/bench_pipeline.py [--sizes 50000,100000] [--bodies 50] [--directions 600] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, ".."))
+
+
+def tree_rss(pid: int) -> int:
+    """Resident bytes of ``pid`` and all its descendants."""
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            with open(f"/proc/{p}/status") as fh:
+                for line in fh:
+                    if line.startswith("VmRSS:"):
+                        total += int(line.split()[1]) * 1024
+            for t in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{t}/children") as fh:
+                    todo += [int(c) for c in fh.read().split()]
+        except (OSError, ValueError):
+            continue
+    return total
+
+
+def case(kind: str, size: int, directions: int) -> dict:
+    """One run in this process: per-stage seconds and peak tree RSS."""
+    import numpy as np
+    import trimesh
+
+    from pipeline.meshio import clean_mesh
+    from pipeline.params import JobParams
+    from pipeline.run import run_pipeline
+
+    if kind == "bodies":
+        parts = [trimesh.creation.icosphere(3, radius=8.0).apply_translation([30.0 * (i % 10), 30.0 * (i // 10), 0])
+                 for i in range(size)]
+        m = trimesh.util.concatenate(parts)
+        V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    else:
+        from bench_facesets import bunny_mesh
+
+        V, F = bunny_mesh(size)
+        V = V * 100.0  # a 100 mm bunny
+    mesh = clean_mesh(V, F)
+    stage = {"name": "setup"}
+    peaks: dict[str, int] = {}
+    seconds: dict[str, float] = {}
+    started = {"t": time.perf_counter()}
+    done = threading.Event()
+
+    def sample():
+        while not done.is_set():
+            s = stage["name"]
+            peaks[s] = max(peaks.get(s, 0), tree_rss(os.getpid()))
+            done.wait(0.2)
+
+    def progress(name: str, fraction: float, message: str) -> None:
+        if name != stage["name"]:
+            now = time.perf_counter()
+            seconds[stage["name"]] = seconds.get(stage["name"], 0.0) + now - started["t"]
+            stage["name"], started["t"] = name, now
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    t0 = time.perf_counter()
+    res = run_pipeline(mesh, JobParams(direction_budget=directions), f"/tmp/bench-pipeline-{os.getpid()}",
+                       progress=progress)
+    total = time.perf_counter() - t0
+    progress("end", 1.0, "")
+    done.set()
+    th.join()
+    peaks.pop("setup", None)
+    seconds.pop("setup", None)
+    return {"case": kind, "size": size, "faces": int(len(mesh.F)), "bodies": int(mesh.bodies),
+            "directions": directions, "seconds": total, "stage_seconds": seconds,
+            "stage_peak_rss_mb": {k: v / 2**20 for k, v in peaks.items()},
+            "peak_rss_mb": max(peaks.values()) / 2**20 if peaks else None,
+            "pieces": res.report.get("pieces"), "manufacturable": res.report["verdict"]["manufacturable"]}
+
+
+def plot(rows: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    one = sorted((r for r in rows if r["case"] == "bunny"), key=lambda r: r["faces"])
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    for r in rows:
+        mark = "o" if r["case"] == "bunny" else "s"
+        a.plot(r["faces"], r["seconds"], mark, color="C0" if r["case"] == "bunny" else "C3")
+        b.plot(r["faces"], r["peak_rss_mb"] / 1024, mark, color="C0" if r["case"] == "bunny" else "C3")
+    if one:
+        a.plot([r["faces"] for r in one], [r["seconds"] for r in one], "-", color="C0", label="bunny, one body")
+        b.plot([r["faces"] for r in one], [r["peak_rss_mb"] / 1024 for r in one], "-", color="C0")
+    a.axhline(90, ls=":", color="k", label="90 s target (400k)")
+    b.axhline(4, ls=":", color="k", label="4 GB target")
+    a.set(xlabel="faces", ylabel="run, s", title="time")
+    b.set(xlabel="faces", ylabel="peak RSS of the process tree, GB", title="memory (squares: many bodies)")
+    a.legend()
+    b.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", default="50000,100000,200000,400000")
+    ap.add_argument("--bodies", type=int, default=50, help="spheres of the many-body case (0: none)")
+    ap.add_argument("--directions", type=int, default=600)
+    ap.add_argument("--out", default=os.path.join(HERE, "out", "pipeline"))
+    ap.add_argument("--case", nargs=2, metavar=("KIND", "SIZE"), help=argparse.SUPPRESS)  # the child's job
+    a = ap.parse_args()
+    if a.case:
+        print(json.dumps(case(a.case[0], int(a.case[1]), a.directions)))
+        return
+    os.makedirs(a.out, exist_ok=True)
+    cases = [("bunny", int(s)) for s in a.sizes.split(",") if s] + ([("bodies", a.bodies)] if a.bodies else [])
+    rows = []
+    for kind, size in cases:
+        out = subprocess.run([sys.executable, __file__, "--case", kind, str(size), "--directions", str(a.directions)],
+                             capture_output=True, text=True, env={**os.environ, "PYTHONPATH": HERE})
+        if out.returncode != 0:
+            rows.append({"case": kind, "size": size, "error": out.stderr.strip().splitlines()[-1:]})
+            continue
+        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        print(json.dumps(rows[-1]), file=sys.stderr)
+    ok = [r for r in rows if "error" not in r]
+    if ok:
+        plot(ok, os.path.join(a.out, "pipeline.png"))
+    print(json.dumps({"bench": "pipeline", "directions": a.directions, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
