@@ -89,7 +89,11 @@ class Client:
     # -------------------------------------------------------------- meshes
     def upload(self, mesh: str | bytes) -> dict:
         """Upload a mesh file (path or bytes); the mesh's summary. The same bytes give the stored mesh."""
-        data = mesh if isinstance(mesh, bytes) else open(mesh, "rb").read()
+        if isinstance(mesh, bytes):
+            data = mesh
+        else:
+            with open(mesh, "rb") as fh:
+                data = fh.read()
         with self._request("POST", "/v1/meshes", data, {"Content-Type": "application/octet-stream"}) as r:
             return json.loads(r.read())
 

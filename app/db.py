@@ -408,14 +408,6 @@ class Store:
                     response=json.dumps(render(row) if render else {}), created_at=now, job_id=row["id"]))
         return Creation(job=row, created=True)
 
-    def count_active(self, owner: str) -> int:
-        with self.engine.connect() as c:
-            return int(
-                c.execute(
-                    sa.select(sa.func.count()).select_from(jobs).where(jobs.c.owner == owner, jobs.c.status.in_(ACTIVE))
-                ).scalar_one()
-            )
-
     def get_job(self, owner: str | None, job_id: str) -> dict | None:
         q = jobs.select().where(jobs.c.id == job_id)
         if owner is not None:

@@ -159,10 +159,12 @@ def create_job(
     callback_url: str | None,
     from_job: str | None = None,
     idempotency: tuple[str, str] | None = None,
+    callback_checked: bool = False,
 ) -> Creation:
     """Check a new job against its mesh, earlier job and the operator's limits; record
     it atomically with the key's quota and idempotency key (:meth:`Store.create_job`),
-    and enqueue it."""
+    and enqueue it. ``callback_checked``: the caller checked ``callback_url`` already
+    (a multipart job, before its mesh was stored)."""
     store, settings = rt.store, rt.settings
     mesh = store.get_mesh(who, mesh_id)
     if mesh is None:
@@ -183,7 +185,7 @@ def create_job(
                 f"from_job must be a succeeded job on mesh {mesh_id}; {from_job} is {prev['status']} "
                 f"on mesh {prev['mesh_id']}",
             )
-    if callback_url is not None:
+    if callback_url is not None and not callback_checked:
         check_callback(callback_url, settings)
     try:
         made = store.create_job(who, mesh_id, params.model_dump(), callback_url, from_job,

@@ -319,11 +319,12 @@ function palette() {
   };
 }
 
+/** Write the colours of ``faces`` (an iterable of face indices; null: every face) of one surface. */
 function writeColors(which, faces, pal) {
   const col = surfaceMeshes[which].geometry.getAttribute('color');
   const arr = col.array;
   let lo = Infinity, hi = -1;
-  for (const f of faces) {
+  for (const f of faces ?? Array.from({ length: arr.length / 9 }, (_, i) => i)) {
     for (let k = 0; k < 3; k++) {
       const c = cornerColor(which, f, k, pal), o = 9 * f + 3 * k;
       arr[o] = c.r; arr[o + 1] = c.g; arr[o + 2] = c.b;
@@ -336,10 +337,7 @@ function writeColors(which, faces, pal) {
 
 function recolor() {
   const pal = palette();
-  for (const which of Object.keys(surfaceMeshes)) {
-    const m = (which === 'original' ? state.data.F : state.data.F_deformed).length / 3;
-    writeColors(which, { [Symbol.iterator]: function* () { for (let f = 0; f < m; f++) yield f; } }, pal);
-  }
+  for (const which of Object.keys(surfaceMeshes)) writeColors(which, null, pal);
   $('legend').hidden = state.color !== 'deviation';
   render();
 }

@@ -168,7 +168,7 @@ async def create_job(
             raise ApiError(422, "validation", "Invalid request", first_error(errs), errors=errs) from None
         mesh_id, params, cb, fj = jc.mesh_id, jc.params, jc.callback_url, jc.from_job
     idem = (idempotency_key, body_hash) if idempotency_key else None
-    made = await asyncio.to_thread(crud.create_job, rt, who, mesh_id, params, cb, fj, idem)
+    made = await asyncio.to_thread(crud.create_job, rt, who, mesh_id, params, cb, fj, idem, multipart)
     if not made.created:  # a concurrent request with the same key won: answer as it did
         assert made.replay is not None
         return _replay(made.replay, body_hash)
