@@ -24,6 +24,7 @@ import numpy as np
 
 from mold.pieces import (
     ContactWalls,
+    PieceBack,
     Solid,
     body_count,
     cavity_check,
@@ -59,11 +60,16 @@ class AssemblyOptions:
     contact_width : float or None
         mold: the contact walls' width, input units (default None: a fifth
         of ``wall``, halved while pieces overlap or get blocked).
+    back : {"shell", "plane"}
+        mold: the piece is its patch swept ``wall`` along +d (shell,
+        default), or swept to a plane ``wall`` beyond its highest point
+        (a block, Sec. 8.1). Milled parts always get a flat base.
     """
 
     kind: PieceKind
     wall: float
     contact_width: float | None = None
+    back: PieceBack = "shell"
 
 
 @dataclass
@@ -128,7 +134,8 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
     S = len(D)
     walls = None if width is None else contact_walls(V, F, segment_of_face, D, width)
     if walls is not None:
-        solids = [sweep_solid(walls.patch_V[s], walls.patch_faces[s], D[s], options.wall) for s in range(S)]
+        solids = [sweep_solid(walls.patch_V[s], walls.patch_faces[s], D[s], options.wall, options.back)
+                  for s in range(S)]
     else:
         solids = [sweep_solid(V, F[segment_of_face == s], -D[s], options.wall) for s in range(S)]
     man = [to_manifold(p) for p in solids]

@@ -43,6 +43,14 @@ from segment.geometry import connected_components, face_graph, face_normals_area
 CAVITY_TOLERANCE = 1e-4
 
 
+#: Rounds of the contact walls' own removal test (each takes the walls off the
+#: seam edges whose built triangles still lead their piece).
+MAX_WALL_ROUNDS = 8
+
+#: The back of a mold piece: a plane orthogonal to its direction, or a shell.
+PieceBack = Literal["plane", "shell"]
+
+
 @dataclass(frozen=True)
 class Solid:
     """A closed triangle mesh: V (n, 3) float64, F (m, 3) int64, outward."""
@@ -63,8 +71,9 @@ def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
-def sweep_solid(V: np.ndarray, F: np.ndarray, u: np.ndarray, offset: float) -> Solid:
-    """Solid swept by the surface patch (V, F) along u to a plane orthogonal to u.
+def sweep_solid(V: np.ndarray, F: np.ndarray, u: np.ndarray, offset: float,
+                back: PieceBack = "plane") -> Solid:
+    """Solid swept by the surface patch (V, F) along u to its back.
 
     Parameters
     ----------
@@ -74,7 +83,12 @@ def sweep_solid(V: np.ndarray, F: np.ndarray, u: np.ndarray, offset: float) -> S
     u : (3,) float64
         Unit sweep direction.
     offset : float
-        Distance of the plane beyond the patch's extreme point along u.
+        plane: distance of the back plane beyond the patch's extreme point
+        along u; shell: the sweep's length.
+    back : {"plane", "shell"}
+        plane: up to a plane orthogonal to u (a block); shell: the patch
+        translated by ``offset * u`` (a shell of constant thickness along u,
+        which stays next to its own patch).
 
     Returns
     -------
@@ -86,9 +100,11 @@ def sweep_solid(V: np.ndarray, F: np.ndarray, u: np.ndarray, offset: float) -> S
     remap[used] = np.arange(len(used))
     P = V[used]
     Fl = remap[F]
-    h = P @ u
-    top = h.max() + offset
-    Q = P + (top - h)[:, None] * u  # projection onto the back plane
+    if back == "plane":
+        h = P @ u
+        Q = P + (h.max() + offset - h)[:, None] * u  # projection onto the back plane
+    else:
+        Q = P + offset * u
     n = len(P)
     # boundary half-edges of the patch
     he = np.concatenate([Fl[:, [0, 1]], Fl[:, [1, 2]], Fl[:, [2, 0]]])
@@ -182,11 +198,12 @@ def contact_walls(
     tol : float
         Slack of the separation test ``d_a . m <= tol`` (a unit-vector dot).
     where_blocking : {"line", "wall"}
-        At seam edges where no wall lets both pieces slide off (Eq. 4 fails
-        for every wall direction): "line" (default) shrinks the wall there to
-        a sliver (1e-4 of ``width``), so the pieces meet along the seam line
-        only and still come apart (expect flash there); "wall" keeps the full
-        wall, sealing the cavity but interlocking the pieces.
+        At seam edges whose wall, as built, would keep a piece from sliding
+        off (Eq. 4 fails for every wall direction there, or the wall
+        directions of the edge's two ends twist it): "line" (default) builds
+        no wall at that edge's ends (width 0), so the pieces meet along the
+        seam line only and still come apart (expect flash there); "wall"
+        keeps the full wall, sealing the cavity but interlocking the pieces.
 
     Returns
     -------
@@ -231,30 +248,32 @@ def contact_walls(
     wv[sv] = np.where(nrm[:, None] > 1e-9, acc[sv] / np.maximum(nrm, 1e-300)[:, None], vn[sv])
     p, q = he[seam, 0], he[seam, 1]
     seg_of = segment_of_face[hf[seam]]
-    # separation: m = unit(w x edge) oriented from this piece into the neighbour
-    w = 0.5 * (wv[p] + wv[q])
-    e = V[q] - V[p]
-    mm = np.cross(e, w)  # for outward winding this points out of the face's side
-    mm /= np.maximum(np.linalg.norm(mm, axis=1, keepdims=True), 1e-300)
-    inward = V[F[hf[seam]]].mean(1) - V[p]  # toward the face's own side
-    mm *= np.where(np.einsum("ij,ij->i", mm, inward) > 0, -1.0, 1.0)[:, None]
-    blocking = np.einsum("ij,ij->i", directions[seg_of], mm) > tol
     nb_of = segment_of_face[hf[twin[seam]]]
-    hard_block = blocking & (where_blocking == "wall")
-    pairs = np.unique(np.stack([seg_of[hard_block], nb_of[hard_block]], 1), axis=0).reshape(-1, 2)
     # width per seam vertex: at most ``width``, and small enough that the rim of
     # every wall keeps its edge's orientation (rim points of an edge whose ends
     # have different wall directions approach each other by width * |w_p - w_q|)
-    wd = np.full(n, float(width))
+    wd0 = np.full(n, float(width))
     el = np.linalg.norm(V[he[one, 1]] - V[he[one, 0]], axis=1)
     lim = 0.5 * el / np.maximum(np.linalg.norm(wv[he[one, 0]] - wv[he[one, 1]], axis=1), 1e-12)
-    np.minimum.at(wd, he[one, 0], lim)
-    np.minimum.at(wd, he[one, 1], lim)
-    line = blocking & (where_blocking == "line")
-    wd[he[seam][line].ravel()] = 1e-4 * width
+    np.minimum.at(wd0, he[one, 0], lim)
+    np.minimum.at(wd0, he[one, 1], lim)
     rim = np.full(n, -1, dtype=np.int64)
     rim[sv] = n + np.arange(len(sv))
-    Vall = np.concatenate([V, V[sv] + wd[sv, None] * wv[sv]])
+    # The walls as built (both triangles of every quad, with the widths of both
+    # ends) must let each piece slide off: where one leads its piece's motion,
+    # that edge's ends get no wall ("line") and the test runs again.
+    blocking = np.zeros(len(p), dtype=bool)
+    line = np.zeros(len(p), dtype=bool)
+    for _ in range(MAX_WALL_ROUNDS):
+        wd = wd0.copy()
+        wd[np.r_[p[line], q[line]]] = 0.0
+        Vall = np.concatenate([V, V[sv] + wd[sv, None] * wv[sv]])
+        blocking = _wall_leads(Vall, p, q, rim, directions[seg_of], tol)
+        if where_blocking == "wall" or not (blocking & ~line).any():
+            break
+        line |= blocking
+    hard_block = blocking & (where_blocking == "wall")
+    pairs = np.unique(np.stack([seg_of[hard_block], nb_of[hard_block]], 1), axis=0).reshape(-1, 2)
     # Wall quads: two triangles continuing the face's winding across (p, q),
     # split along the diagonal from the smaller vertex id to the other's rim
     # point, so that the pieces on both sides triangulate a (non-planar) quad
@@ -286,6 +305,7 @@ def contact_walls(
         rim_local = np.full(len(fans), -1, dtype=np.int64)
         rim_local[rim_fans] = len(fans) + np.arange(len(rim_fans))
         Vs = np.concatenate([V[fan_vertex], Vall[rim[fan_vertex[rim_fans]]]])
+        # same split as _wall_triangles, on this piece's (fan) vertices
         lo_ = he[mine, 0] < he[mine, 1]
         a1 = np.where(lo_[:, None], np.stack([fq, fp, rim_local[fq]], 1), np.stack([fq, fp, rim_local[fp]], 1))
         a2 = np.where(
@@ -307,6 +327,32 @@ def contact_walls(
         seam_edges=int(seam.sum() // 2),
         widths=wd[sv],
     )
+
+
+def _wall_triangles(p: np.ndarray, q: np.ndarray, rim: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 3) int64 twice: the two triangles of each half-edge's wall quad, in the
+    patch's winding, split along the diagonal from the smaller vertex id to the
+    other's rim point (both pieces then triangulate the quad the same way)."""
+    lo = (p < q)[:, None]
+    a1 = np.where(lo, np.stack([q, p, rim[q]], 1), np.stack([q, p, rim[p]], 1))
+    a2 = np.where(lo, np.stack([rim[q], p, rim[p]], 1), np.stack([q, rim[p], rim[q]], 1))
+    return a1, a2
+
+
+def _wall_leads(Vall: np.ndarray, p: np.ndarray, q: np.ndarray, rim: np.ndarray, d: np.ndarray,
+                tol: float) -> np.ndarray:
+    """(k,) bool: a triangle of half-edge (p, q)'s wall leads its piece pulled
+    along d (outward normal m of the piece with ``d . m > tol``, counted only
+    for triangles of positive area: a wall of no width is the seam line)."""
+    out = np.zeros(len(p), dtype=bool)
+    for T in _wall_triangles(p, q, rim):
+        a, b, c = Vall[T[:, 0]], Vall[T[:, 1]], Vall[T[:, 2]]
+        m = -np.cross(b - a, c - a)  # the piece lies on the cast's outer side: its normal is the patch's reversed
+        area2 = np.linalg.norm(m, axis=1)
+        ref = np.maximum(np.einsum("ij,ij->i", b - a, b - a), np.einsum("ij,ij->i", c - a, c - a))
+        real = area2 > 1e-12 * ref
+        out |= real & (np.einsum("ij,ij->i", d, m) > tol * np.maximum(area2, 1e-300))
+    return out
 
 
 def _find(keys: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -392,8 +438,12 @@ def cavity_check(pieces: list, cast_volume: float, bodies: int = 1) -> dict:
     """
     import manifold3d as m3d
 
-    U = m3d.Manifold.batch_boolean(pieces, m3d.OpType.Add)
-    voids = sorted((-c.volume() for c in U.decompose() if c.volume() < 0), reverse=True)
+    U = m3d.Manifold.batch_boolean(pieces, m3d.OpType.Add).to_mesh()
+    # shells by edge connectivity, not Manifold.decompose (whose split of voids
+    # from their outer shells changed in manifold3d 4)
+    V = np.asarray(U.vert_properties, dtype=np.float64)[:, :3]
+    F = np.asarray(U.tri_verts, dtype=np.int64)
+    voids = sorted((-v for v in shell_volumes(V, F) if v < 0), reverse=True)
     cav = float(sum(voids[:bodies]))
     return {
         "cavity_volume": cav,
@@ -402,6 +452,17 @@ def cavity_check(pieces: list, cast_volume: float, bodies: int = 1) -> dict:
         "trapped_gaps": max(0, len(voids) - bodies),
         "trapped_gap_volume": float(sum(voids[bodies:])),
     }
+
+
+def shell_volumes(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(k,) float64: signed volume of each edge-connected shell of a closed surface
+    (negative for the boundary of a void)."""
+    if len(F) == 0:
+        return np.zeros(0)
+    g = face_graph(F)
+    k, comp = connected_components(len(F), g.dual_i, g.dual_j)
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return np.bincount(comp, weights=np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0, minlength=k)
 
 
 def to_manifold(s: Solid):

@@ -96,7 +96,7 @@ def test_sphere_contact_walls_seal_the_cavity():
     """Two half-shells with shared contact walls: watertight, touching along the
     walls (one connected mold, no overlap), enclosing exactly the sphere; the
     bare sweeps only touch along the seam line, so their cavity leaks."""
-    from mold.pieces import cavity_check, signed_volume
+    from mold.pieces import cavity_check, shell_volumes, signed_volume
 
     V, F, top, bot = _sphere_halves()
     n = np.asarray(trimesh.Trimesh(V, F, process=False).face_normals)
@@ -122,8 +122,10 @@ def test_sphere_contact_walls_seal_the_cavity():
     wb = {canon(cw.patch_global[1][t][::-1]) for t in cw.patch_faces[1][kb:]}
     assert wa == wb and len(wa) == 2 * cw.seam_edges
     # the two pieces form one connected solid with one void, the sphere
-    shells = (ma + mb).decompose()
-    assert len([s for s in shells if s.volume() > 0]) == 1 and len([s for s in shells if s.volume() < 0]) == 1
+    U = (ma + mb).to_mesh()
+    vols = shell_volumes(np.asarray(U.vert_properties, dtype=np.float64)[:, :3],
+                         np.asarray(U.tri_verts, dtype=np.int64))
+    assert (vols > 0).sum() == 1 and (vols < 0).sum() == 1
     rem = removal_analysis([a, b], D, Solid(V, F), eps=1e-4)
     assert all(r["removable"] for r in rem)
     # without walls the same cut leaves no enclosed cavity
@@ -228,10 +230,17 @@ def test_blocking_walls_make_pieces_blocked():
     sol = [sweep_solid(cw.patch_V[s], cw.patch_faces[s], toward[s], 0.5) for s in range(2)]
     rem = removal_analysis(sol, toward, None, eps=1e-4, known_blockers=cw.blocking_pairs)
     assert [r["blocked_by"] for r in rem] == [[1], [0]] and not any(r["removable"] for r in rem)
-    # by default the wall shrinks to a sliver there: line contact, the pieces come apart
+    # by default there is no wall there: line contact; the exact test finds no wall in the way
     cl = contact_walls(V, F, seg, toward, 0.3)
     assert cl.line_edges.tolist() == [1, 1] and cl.blocking_edges.tolist() == [0, 0] and len(cl.blocking_pairs) == 0
-    np.testing.assert_allclose(np.linalg.norm(cl.V[len(V) :] - V[[2, 7]], axis=1), 0.3e-4, rtol=1e-6)
+    np.testing.assert_array_equal(cl.V[len(V) :], V[[2, 7]])
+    from mold.removal import blocked_by
+
+    sl = [sweep_solid(cl.patch_V[s], cl.patch_faces[s], toward[s], 0.5) for s in range(2)]
+    walls = [sweep_solid(cw.patch_V[s], cw.patch_faces[s], toward[s], 0.5) for s in range(2)]
+    assert blocked_by(walls[0].V, walls[0].F, walls[1].V, walls[1].F, toward[0], 2.0).blocked
+    assert not any(blocked_by(sl[a].V, sl[a].F, sl[b].V, sl[b].F, toward[a], 2.0).blocked
+                   for a, b in ((0, 1), (1, 0)))
 
 
 def test_mill_mode_reports_no_removal(tmp_path):
