@@ -1018,6 +1018,26 @@ components:
           title: Contact Width
           description: Width of the contact walls between neighbouring mold pieces, along the surface normal at the seam,
             input units (default a fifth of the wall thickness; narrower where a seam bends).
+        piece_back:
+          type: string
+          enum:
+          - plane
+          - shell
+          title: Piece Back
+          description: 'Mold mode: each piece is its cavity surface and contact walls swept along its direction to a flat
+            back wall_thickness beyond its highest point (plane: a block that lies flat on a machine bed), or swept by wall_thickness
+            only (shell: less material, for printing).'
+          default: plane
+        accessibility:
+          type: string
+          enum:
+          - 'off'
+          - exclude
+          title: Accessibility
+          description: 'Mold mode, experimental: exclude takes every face out of a direction''s face sets when its ray along
+            that direction hits the surface farther than the deviation tolerance (global accessibility, Sec. 3.4) before the
+            labeling; off (default) leaves them to the verdict''s removal check.'
+          default: 'off'
         seam_cost:
           type: string
           enum:

@@ -69,6 +69,11 @@ def _add_common(p: argparse.ArgumentParser, cmd: str) -> None:
                        help="mold wall beyond the cast, input units")
         p.add_argument("--contact-width", type=float, dest="contact_width",
                        help="width of the contact walls between mold pieces, input units (default a fifth of the wall)")
+        p.add_argument("--piece-back", choices=["plane", "shell"], dest="piece_back",
+                       help="mold pieces swept to a flat back (plane, default) or by the wall only (shell)")
+        p.add_argument("--accessibility", choices=["off", "exclude"],
+                       help="experimental: exclude faces whose ray along a direction hits the surface from that "
+                       "direction's face sets (default off)")
         p.add_argument("--strict", action="store_true", help="exit 3 when the result is not manufacturable")
 
 
@@ -104,6 +109,8 @@ def _params(ns: argparse.Namespace) -> JobParams:
         "build_volume",
         "seam_cost",
         "hidden_power",
+        "piece_back",
+        "accessibility",
     ):
         v = getattr(ns, k, None)
         if v is not None:

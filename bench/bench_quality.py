@@ -44,6 +44,8 @@ def generated() -> dict[str, trimesh.Trimesh]:
             c.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], axis))
             c.apply_translation(sign * axis * 35.0)
             limbs.append(c)
+    # one solid, as a user would send it: the rods run into the sphere
+    limbs = [trimesh.boolean.union(limbs, engine="manifold")]
     bodies = [trimesh.creation.icosphere(3, radius=10.0).apply_translation([x, 0, 0]) for x in (0.0, 30.0)]
     bodies.append(trimesh.creation.box(extents=[15.0, 15.0, 15.0]).apply_translation([0, 30, 0]))
     return {

@@ -164,19 +164,19 @@ def main() -> None:
                     before_hwm, before_rss = proc_status_kb(pid, "VmHWM"), proc_status_kb(pid, "VmRSS")
                     t = time.perf_counter()
                     with open(path, "rb") as fh:
-                        r = c.post("/v1/meshes", content=fh, headers={"Content-Type": "model/stl"})
+                        resp = c.post("/v1/meshes", content=fh, headers={"Content-Type": "model/stl"})
                     wall = time.perf_counter() - t
                     uploads.append(
                         {
                             "mb": mb,
                             "triangles": n,
-                            "status": r.status_code,
+                            "status": resp.status_code,
                             "seconds": wall,
                             "server_hwm_mb_before": before_hwm / 1024,
                             "server_hwm_mb_after": proc_status_kb(pid, "VmHWM") / 1024,
                             "server_rss_mb_before": before_rss / 1024,
                             "server_rss_mb_after": proc_status_kb(pid, "VmRSS") / 1024,
-                            "detail": r.json().get("detail") if r.status_code >= 400 else None,
+                            "detail": resp.json().get("detail") if resp.status_code >= 400 else None,
                         }
                     )
                     os.unlink(path)

@@ -60,16 +60,16 @@ class AssemblyOptions:
     contact_width : float or None
         mold: the contact walls' width, input units (default None: a fifth
         of ``wall``, halved while pieces overlap or get blocked).
-    back : {"shell", "plane"}
-        mold: the piece is its patch swept ``wall`` along +d (shell,
-        default), or swept to a plane ``wall`` beyond its highest point
-        (a block, Sec. 8.1). Milled parts always get a flat base.
+    back : {"plane", "shell"}
+        mold: the piece is its patch swept to a plane ``wall`` beyond its
+        highest point (plane, default: a block, Sec. 8.1), or swept ``wall``
+        along +d (shell). Milled parts always get a flat base.
     """
 
     kind: PieceKind
     wall: float
     contact_width: float | None = None
-    back: PieceBack = "shell"
+    back: PieceBack = "plane"
 
 
 @dataclass

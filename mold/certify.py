@@ -7,9 +7,11 @@ and directions, and the piece solids.
 - C1: d . n >= 0 on every face of every segment of the deformed surface.
 - C2: no two faces of a segment overlap in projection along d (the exact 2D
   test of the occlusion marks, :func:`segment.occlusion.overlapped_faces`).
-- Shell (mold): Eq. 4 at every seam edge of the deformed surface,
-  d_b . t_i >= 0 and d_a . t_j >= 0 for the outward tangents t of the two
-  faces at their shared edge.
+- Shell (mold): at every seam edge of the deformed surface some contact
+  wall lets both pieces slide off (the paper's Eq. 4, d_b . t_i >= 0 and
+  d_a . t_j >= 0, for a wall along the normal; any wall between the two
+  directions for ours, :func:`check_shell`). The exact piece checks below
+  are the ground truth; this one names the seam edges at fault.
 - Deviation: the two-sided Hausdorff distance between input and cast,
   from dense samples plus vertices of each surface to the other by exact
   point-triangle distances (an upper bound within the sample spacing of
@@ -34,7 +36,8 @@ import numpy as np
 from deform.deviation import distances_to_surface, surface_samples
 from mold.pieces import CAVITY_TOLERANCE, Solid, body_count, cavity_check, signed_volume, solid_checks, to_manifold
 from mold.removal import removal_table
-from segment.geometry import face_graph, face_normals_areas
+from segment.energy import wall_shell_fails
+from segment.geometry import along_winding, face_graph, face_normals_areas
 from segment.occlusion import overlapped_faces
 
 #: Locations listed per check at most (every violation is counted).
@@ -209,21 +212,34 @@ def check_build_volume(sizes: np.ndarray, box: tuple[float, float, float], tol: 
 
 def check_shell(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
                 tol: CheckTolerances = CHECK_TOL) -> tuple[list[Reason], dict]:
-    """Eq. 4 at every seam edge of the deformed surface (mold pieces pulled apart)."""
+    """The shell constraint at every seam edge of the deformed surface.
+
+    A seam edge passes when the two pieces' sweeps along their directions,
+    seen in the plane across the edge, lie on their own sides of a common
+    contact wall (:func:`segment.energy.wall_shell_fails`): then neither
+    enters nor blocks the other there. The paper's Eq. 4 is the case of a
+    wall along the surface normal; edges where only a tilted wall works are
+    counted as ``eq4_normal_wall_edges`` (information, not a violation).
+    """
     i, j, ti, tj, mid = seam_tangents(V, F)
     a, b = segment_of_face[i], segment_of_face[j]
     seam = a != b
     i, j, ti, tj, mid, a, b = i[seam], j[seam], ti[seam], tj[seam], mid[seam], a[seam], b[seam]
     D = directions
-    bad = (np.einsum("ij,ij->i", D[b], ti) < -tol.front_dot) | (np.einsum("ij,ij->i", D[a], tj) < -tol.front_dot)
-    measured = {"seam_edges": int(seam.sum()), "violating_edges": int(bad.sum())}
+    g = face_graph(F)
+    E = g.edges[g.dual_edge][seam]
+    ev = np.where(along_winding(F, i, E)[:, None], 1.0, -1.0) * (V[E[:, 1]] - V[E[:, 0]])
+    bad = wall_shell_fails(D[a], D[b], ti, tj, ev, tol.front_dot)
+    eq4 = (np.einsum("ij,ij->i", D[b], ti) < -tol.front_dot) | (np.einsum("ij,ij->i", D[a], tj) < -tol.front_dot)
+    measured = {"seam_edges": int(seam.sum()), "violating_edges": int(bad.sum()),
+                "eq4_normal_wall_edges": int(eq4.sum()), "test": "contact wall"}
     if not bad.any():
         return [], measured
     pairs = sorted({(int(x), int(y)) for x, y in zip(np.minimum(a, b)[bad], np.maximum(a, b)[bad], strict=True)})
     edges = [{"faces": [int(x), int(y)], "segments": [int(sa), int(sb)], "midpoint": [float(c) for c in p]}
              for x, y, sa, sb, p in zip(i[bad], j[bad], a[bad], b[bad], mid[bad], strict=True)][:MAX_SEAM_EDGES]
-    return [Reason("shell", f"{int(bad.sum())} of {int(seam.sum())} seam edges violate Eq. 4: the pieces on "
-                   "their sides cannot slide apart there",
+    return [Reason("shell", f"{int(bad.sum())} of {int(seam.sum())} seam edges violate the shell constraint: "
+                   "no contact wall lets the pieces on their sides slide apart there",
                    {"segment_pairs": [list(p) for p in pairs], "edges": edges})], measured
 
 

@@ -228,24 +228,19 @@ def contact_walls(
     twin_same = _find(sg + key, sg + rev)
     seam = (twin >= 0) & (twin_same < 0) & (segment_of_face[hf] != segment_of_face[hf[np.maximum(twin, 0)]])
     sv = np.unique(he[seam])
-    # wall direction per seam vertex: the mean of its seam edges' best directions
+    # wall direction per seam vertex: the best for all its seam edges at once,
+    # among their own best directions, their mean and the pieces' directions
     one = np.flatnonzero(seam & (he[:, 0] < he[:, 1]))
-    we = _edge_wall_directions(
-        V,
-        F,
-        N,
-        hf[one],
-        hf[twin[one]],
-        he[one],
-        directions[segment_of_face[hf[one]]],
-        directions[segment_of_face[hf[twin[one]]]],
-    )
-    wv = vn.copy()
+    fa, fb = hf[one], hf[twin[one]]
+    da, db = directions[segment_of_face[fa]], directions[segment_of_face[fb]]
+    we = _edge_wall_directions(V, F, N, fa, fb, he[one], da, db)
     acc = np.zeros((n, 3))
     np.add.at(acc, he[one, 0], we)
     np.add.at(acc, he[one, 1], we)
     nrm = np.linalg.norm(acc[sv], axis=1)
-    wv[sv] = np.where(nrm[:, None] > 1e-9, acc[sv] / np.maximum(nrm, 1e-300)[:, None], vn[sv])
+    mean = np.where(nrm[:, None] > 1e-9, acc[sv] / np.maximum(nrm, 1e-300)[:, None], vn[sv])
+    wv = vn.copy()
+    wv[sv] = _vertex_wall_directions(V, F, N, fa, fb, he[one], da, db, we, sv, mean)
     p, q = he[seam, 0], he[seam, 1]
     seg_of = segment_of_face[hf[seam]]
     nb_of = segment_of_face[hf[twin[seam]]]
@@ -362,11 +357,57 @@ def _find(keys: np.ndarray, queries: np.ndarray) -> np.ndarray:
     return np.where(keys[order][pos] == queries, order[pos], -1)
 
 
+def _wall_margin(W, e, ta, da, db, na, nb) -> np.ndarray:
+    """(k,) float64: how well the wall along W (k, 3) at edge e (unit) lets both
+    pieces slide off (Eq. 4 for the wall's normal m from a into b, -d_a . m
+    and d_b . m) and stays outside both faces (W . n); the smallest of the four."""
+    M = np.cross(e, W)
+    M /= np.maximum(np.linalg.norm(M, axis=1, keepdims=True), 1e-300)
+    M *= np.where(np.einsum("ij,ij->i", M, ta) < 0, -1.0, 1.0)[:, None]
+    return np.minimum(np.minimum(-np.einsum("ij,ij->i", M, da), np.einsum("ij,ij->i", M, db)),
+                      np.minimum(np.einsum("ij,ij->i", W, na), np.einsum("ij,ij->i", W, nb)))
+
+
+def _vertex_wall_directions(V, F, N, fa, fb, E, da, db, we, sv, mean) -> np.ndarray:
+    """(len(sv), 3) float64: one wall direction per seam vertex ``sv``, the
+    candidate with the largest smallest :func:`_wall_margin` over the vertex's
+    seam edges. Candidates: each incident edge's best direction ``we``, the
+    two pieces' directions (unprojected: a wall along a shared direction has
+    no twist between its ends) and the per-vertex ``mean`` of ``we``."""
+    k = len(E)
+    if k == 0:
+        return np.asarray(mean, dtype=np.float64).reshape(-1, 3)
+    e = V[E[:, 1]] - V[E[:, 0]]
+    e /= np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-300)
+    ta = V[E[:, 0]] - V[F[fa]].mean(1)
+    ta -= np.einsum("ij,ij->i", ta, e)[:, None] * e
+    slot = np.searchsorted(sv, E)  # (k, 2): each edge end's row in sv
+    inc_v, inc_k = slot.T.ravel(), np.r_[np.arange(k), np.arange(k)]
+    cand_v = np.r_[np.arange(len(sv)), np.tile(inc_v, 3)]
+    cand_w = np.concatenate([mean, np.tile(we, (2, 1)), np.tile(da, (2, 1)), np.tile(db, (2, 1))])
+    # every candidate against every seam edge of its vertex
+    order = np.argsort(inc_v, kind="stable")
+    start = np.searchsorted(inc_v[order], np.arange(len(sv) + 1))
+    deg = np.diff(start)
+    ci = np.repeat(np.arange(len(cand_v)), deg[cand_v])
+    offs = np.arange(len(ci)) - np.repeat(np.cumsum(deg[cand_v]) - deg[cand_v], deg[cand_v])
+    ek = inc_k[order[start[cand_v[ci]] + offs]]
+    marg = _wall_margin(cand_w[ci], e[ek], ta[ek], da[ek], db[ek], N[fa[ek]], N[fb[ek]])
+    worst = np.full(len(cand_v), np.inf)
+    np.minimum.at(worst, ci, marg)
+    best = np.full(len(sv), -1, dtype=np.int64)
+    key = np.lexsort((-worst, cand_v))  # per vertex, the largest worst margin first
+    first = np.r_[True, cand_v[key][1:] != cand_v[key][:-1]]
+    best[cand_v[key][first]] = key[first]
+    return cand_w[best]
+
+
 def _edge_wall_directions(V, F, N, fa, fb, E, da, db, samples: int = 61) -> np.ndarray:
     """Best wall direction w per seam edge between faces ``fa`` (piece a) and ``fb`` (piece b).
 
     In the plane orthogonal to the edge, w sweeps +-80 degrees around the
-    mean normal. The wall lets both pieces slide off when its normal m
+    mean normal, and is tried along both directions and their mean. The
+    wall lets both pieces slide off when its normal m
     (from a into b) has ``d_a . m <= 0 <= d_b . m`` (Eq. 4). The chosen w
     maximises the smaller of two margins: the Eq. 4 margin
     ``min(-d_a . m, d_b . m)`` and the margin off both faces' tangent
@@ -403,6 +444,13 @@ def _edge_wall_directions(V, F, N, fa, fb, E, da, db, samples: int = 61) -> np.n
     ta -= np.einsum("ij,ij->i", ta, e)[:, None] * e
     th = np.deg2rad(np.linspace(-80.0, 80.0, samples))
     W = np.cos(th)[None, :, None] * u1[:, None] + np.sin(th)[None, :, None] * u2[:, None]  # (k, s, 3)
+    # and the directions themselves across the edge: a wall along d_a (or d_b,
+    # or between) is the one that works when the two directions nearly agree
+    extra = np.stack([da, db, da + db], 1)
+    extra -= np.einsum("ksj,kj->ks", extra, e)[..., None] * e[:, None]
+    nrm = np.linalg.norm(extra, axis=2, keepdims=True)
+    extra = np.where(nrm > 1e-9, extra / np.maximum(nrm, 1e-300), u1[:, None])
+    W = np.concatenate([W, extra], axis=1)
     M = np.cross(e[:, None], W)
     M *= np.where(np.einsum("ksj,kj->ks", M, ta) < 0, -1.0, 1.0)[..., None]
     g = np.minimum(-np.einsum("ksj,kj->ks", M, da), np.einsum("ksj,kj->ks", M, db))

@@ -31,9 +31,11 @@ class Fabrication:
     segment_kind : {"height_field", "overhang"}
         Face sets and energy: height fields (C1 + C2) or overhang-limited
         segments (Sec. 8.5, C2 does not apply).
-    shell : {"eq4", "none"}
-        The shell constraint between segments: Eq. 4 for mold pieces that
-        are pulled apart, none for glued milled parts and printed parts.
+    shell : {"wall", "eq4", "none"}
+        The shell constraint between segments: "wall" for mold pieces that
+        are pulled apart (some contact wall lets both slide off; Eq. 4 is its
+        case of walls along the normal), none for glued milled parts and
+        printed parts.
     deform : bool
         Segments are deformed into height fields (Sec. 6); print mode
         prints the input as it is.
@@ -73,7 +75,7 @@ class Fabrication:
 
 
 _MODES: dict[str, Fabrication] = {
-    "mold": Fabrication("mold", "height_field", "eq4", True, "mold", -1, True),
+    "mold": Fabrication("mold", "height_field", "wall", True, "mold", -1, True),
     "mill": Fabrication("mill", "height_field", "none", True, "mill", 1, False),
     "print": Fabrication("print", "overhang", "none", False, "print", 1, False),
 }

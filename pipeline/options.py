@@ -7,8 +7,10 @@ service and the benchmarks run the same stages with the same settings.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from deform.arap import ArapOptions
+from mold.pieces import PieceBack
 from pipeline.fabrication import Fabrication, fabrication
 from pipeline.params import JobParams
 from segment.directions import DirectionOptions
@@ -29,6 +31,11 @@ class StageOptions:
     energy : EnergyOptions
     expansion : ExpansionOptions
     arap : ArapOptions
+    accessibility : {"off", "exclude"}
+        Mold mode: whether face-set memberships blocked along their direction
+        are taken out before the labeling (:mod:`segment.visibility`).
+    piece_back : {"plane", "shell"}
+        Mold pieces' back (:class:`mold.assembly.AssemblyOptions`).
     """
 
     fabrication: Fabrication
@@ -36,6 +43,8 @@ class StageOptions:
     energy: EnergyOptions
     expansion: ExpansionOptions
     arap: ArapOptions
+    accessibility: Literal["off", "exclude"] = "off"
+    piece_back: PieceBack = "plane"
 
 
 def stage_options(params: JobParams, workers: int = 2) -> StageOptions:
@@ -55,4 +64,6 @@ def stage_options(params: JobParams, workers: int = 2) -> StageOptions:
         expansion=ExpansionOptions(restarts=params.restarts, max_sweeps=params.max_sweeps, workers=workers,
                                    seed=params.seed),
         arap=ArapOptions(max_iter=params.arap_iterations, tol=params.arap_tol),
+        accessibility=params.accessibility if fab.removal else "off",
+        piece_back=params.piece_back,
     )

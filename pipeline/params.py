@@ -113,6 +113,18 @@ class JobParams(BaseModel):
         description="Width of the contact walls between neighbouring mold pieces, along the surface "
         "normal at the seam, input units (default a fifth of the wall thickness; narrower where a seam bends).",
     )
+    piece_back: Literal["plane", "shell"] = Field(
+        "plane",
+        description="Mold mode: each piece is its cavity surface and contact walls swept along its direction to "
+        "a flat back wall_thickness beyond its highest point (plane: a block that lies flat on a machine bed), or "
+        "swept by wall_thickness only (shell: less material, for printing).",
+    )
+    accessibility: Literal["off", "exclude"] = Field(
+        "off",
+        description="Mold mode, experimental: exclude takes every face out of a direction's face sets when its "
+        "ray along that direction hits the surface farther than the deviation tolerance (global accessibility, "
+        "Sec. 3.4) before the labeling; off (default) leaves them to the verdict's removal check.",
+    )
     seam_cost: Literal["length", "hidden"] = Field(
         "length",
         description="Seam cost per edge: its length (Eq. 6), or length times accessibility ** hidden_power "

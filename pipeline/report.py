@@ -17,6 +17,7 @@ from pipeline.meshio import CleanMesh
 from pipeline.stages import DeformationStage, PrintStage, SegmentationStage
 from segment.facesets import FaceSets
 from segment.geometry import face_normals_areas
+from segment.visibility import Accessibility
 
 #: Violations listed by location in the report at most (all are counted).
 MAX_LISTED = 1000
@@ -35,10 +36,17 @@ def verdict_json(verdict: Verdict | None, until: str) -> dict:
     return verdict.to_dict()
 
 
-def facesets_summary(fs: FaceSets, n_faces: int) -> dict:
-    """Sizes and counts of the face sets (``report.json["facesets"]``)."""
+def facesets_summary(fs: FaceSets, n_faces: int, acc: Accessibility | None = None) -> dict:
+    """Sizes and counts of the face sets (``report.json["facesets"]``); with
+    ``acc``, the memberships taken out for global accessibility."""
     sizes = np.diff(fs.members_indptr)
+    access = None if acc is None else {
+        "blocked_memberships": int(acc.blocked.sum()),
+        "dropped_memberships": int(acc.dropped.sum()),
+        "faces_blocked_everywhere": acc.kept_faces,
+    }
     return {
+        "accessibility": access,
         "directions_sampled": int(len(fs.sampled)),
         "face_sets": fs.n_labels,
         "faces": n_faces,
@@ -156,6 +164,7 @@ def deformation_report(dfm: DeformationStage) -> dict:
         "hausdorff_fraction": dfm.deviation.fraction,
         "failing_segments": d.failing_segments,
         "all_height_fields": not d.failing_segments,
+        "tilted_directions": [] if dfm.tilts is None else dfm.tilts.tilted,
     }
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -137,7 +137,7 @@ def run_pipeline(
         "scale": {"factor": factor, "longest_side": float(np.ptp(mesh.V, axis=0).max())},
         "params": params.model_dump(),
         "input": mesh.summary(),
-        "facesets": report.facesets_summary(fs, len(mesh.F)),
+        "facesets": report.facesets_summary(fs, len(mesh.F), fss.accessibility),
         "constraints": {
             "no_seam_faces": int(inputs.no_seam.sum()) if inputs.no_seam is not None else 0,
             "no_deform_faces": int(inputs.no_deform.sum()) if inputs.no_deform is not None else 0,
@@ -225,6 +225,8 @@ def _segment_and_deform(
         timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
     result.report["repair"] = {"rounds": sum(1 for r in history if r["dropped"]), "history": history,
                                "tolerance": inputs.max_deviation}
+    if dfm.tilts is not None and dfm.tilts.tilted:  # the pieces are pulled along the tilted directions
+        segs = replace(segs, segmentation=replace(segs.segmentation, segment_directions=dfm.tilts.directions))
     return segs, dfm
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from deform.deformation import Deformation, deform_segments
+from deform.tilt import Tilts, tilt_directions
 from mold.assembly import Assembly, AssemblyOptions, PieceKind, build_assembly
 from mold.certify import Deviation, Reason, Verdict, certify, deviation
 from mold.pieces import machine_transform
@@ -32,6 +33,7 @@ from segment.directions import fibonacci_sphere
 from segment.facesets import FaceSets, compute_face_sets
 from segment.geometry import FaceGraph, face_graph
 from segment.segments import Segmentation, segment_mesh
+from segment.visibility import Accessibility, drop_blocked
 
 Progress = Callable[[str, float, str], None]
 
@@ -51,11 +53,16 @@ class FaceSetStage:
     ----------
     facesets : FaceSets
     timings_s : dict
-        ``facesets`` (trimming included) and ``build_volume`` seconds.
+        ``facesets`` (trimming included), ``build_volume`` and
+        ``accessibility`` seconds.
+    accessibility : Accessibility or None
+        Memberships taken out because their ray along the label's direction
+        hits the surface (mold pieces are pulled off; None otherwise).
     """
 
     facesets: FaceSets
     timings_s: dict = field(default_factory=dict)
+    accessibility: Accessibility | None = None
 
 
 @dataclass
@@ -96,6 +103,9 @@ class DeformationStage:
         Two-sided Hausdorff distance between input and cast
         (:func:`mold.certify.deviation`; the verdict reuses it).
     timings_s : dict
+    tilts : Tilts or None
+        Segment directions tilted so that every face faces its direction
+        (:func:`deform.tilt.tilt_directions`); the pieces use them.
     """
 
     deformation: Deformation
@@ -103,6 +113,7 @@ class DeformationStage:
     F: np.ndarray
     deviation: Deviation
     timings_s: dict = field(default_factory=dict)
+    tilts: Tilts | None = None
 
 
 @dataclass
@@ -156,13 +167,19 @@ def run_facesets(mesh: CleanMesh, opts: StageOptions, inputs: Inputs, seed: int,
         t2 = time.perf_counter()
         fs = trim_face_sets(V, F, fs, inputs.box)
         timings["build_volume"] = time.perf_counter() - t2
+    acc = None
+    if opts.accessibility == "exclude":  # a piece pulled along d must not run into the cast
+        t2 = time.perf_counter()
+        progress("facesets", 1.0, "global accessibility")
+        fs, acc = drop_blocked(V, F, fs, fso.max_depth if np.isfinite(fso.max_depth) else 0.0)
+        timings["accessibility"] = time.perf_counter() - t2
     timings["facesets"] = time.perf_counter() - t
     if inputs.no_deform is not None:
         fs = restrict_facesets(fs, inputs.no_deform)
     if inputs.no_seam is not None or inputs.no_deform is not None:
         check_feasible(fs, face_graph(F), len(F), inputs.no_seam, inputs.no_deform,
                        {"no_seam": inputs.seam_regions, "no_deform": inputs.deform_regions})
-    return FaceSetStage(fs, timings)
+    return FaceSetStage(fs, timings, acc)
 
 
 def run_segmentation(mesh: CleanMesh, fs: FaceSets, opts: StageOptions, inputs: Inputs, *, seed: int,
@@ -202,7 +219,8 @@ def run_deformation(mesh: CleanMesh, seg: Segmentation, opts: StageOptions, inpu
                           max_fill_distance=inputs.max_deviation / mesh.scale)
     Vc, Fc = compact(mesh.to_input(dfm.V), dfm.F)
     dev = deviation(mesh.V, mesh.F, Vc, Fc)
-    return DeformationStage(dfm, Vc, Fc, dev, {"deform": time.perf_counter() - t})
+    tilts = tilt_directions(Vc, Fc, dfm.segment_of_face, seg.segment_directions)
+    return DeformationStage(dfm, Vc, Fc, dev, {"deform": time.perf_counter() - t}, tilts)
 
 
 def run_pieces(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage, opts: StageOptions,
@@ -212,7 +230,8 @@ def run_pieces(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage, opts: 
     fab = opts.fabrication
     diag = float(np.linalg.norm(dfm.V.max(0) - dfm.V.min(0)))
     kind: PieceKind = "mold" if fab.pieces == "mold" else "mill"
-    aopts = AssemblyOptions(kind=kind, wall=fab.extent(wall_thickness, diag), contact_width=contact_width)
+    aopts = AssemblyOptions(kind=kind, wall=fab.extent(wall_thickness, diag), contact_width=contact_width,
+                            back=opts.piece_back)
     return build_assembly(dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions, aopts,
                           cast_closed=bool(mesh.watertight), progress=progress)
 

@@ -52,17 +52,18 @@ from segment.facesets import FaceSets
 from segment.geometry import (
     TOL,
     FaceGraph,
+    along_winding,
     edge_lengths,
     face_normals_areas,
     incidence_csr,
 )
 
-ShellConstraint = Literal["eq4", "c3", "none"]
+ShellConstraint = Literal["wall", "eq4", "c3", "none"]
 #: Height fields (C1, C2; Sec. 3) or overhang-limited segments (Sec. 8.5, print).
 SegmentKind = Literal["height_field", "overhang"]
 _EMPTY_BOOL = np.zeros(0, dtype=np.bool_)
 _EMPTY_F64 = np.zeros(0, dtype=np.float64)
-_SHELL_CODE = {"none": 0, "eq4": 1, "c3": 2}
+_SHELL_CODE = {"none": 0, "eq4": 1, "c3": 2, "wall": 3}
 
 
 @nb.njit(cache=True)
@@ -149,14 +150,53 @@ def _dot3(u, v):
 
 
 @nb.njit(cache=True, inline="always")
-def _shell_fails_dots(shell, eps, dla, dlb, tie, tje):
-    """The shell constraint (Eq. 4; or the (C3) pairing) from 3-tuples: the
-    directions of labels la (face i) and lb (face j) and the outward
-    tangents ``tie`` of face i and ``tje`` of face j; shell 0 (mill) never
-    fails. Mold (1): d_b . t_i >= 0 and d_a . t_j >= 0; c3 (2): the own
-    tangents."""
+def _side_angle(d, t, n):
+    """Angle of d, in the plane orthogonal to the edge, from the face's surface
+    ray -t toward its normal n; 0 when d runs along the edge, in [0, pi]."""
+    x, y = -_dot3(d, t), _dot3(d, n)
+    if x * x + y * y < 1e-18:
+        return 0.0
+    a = np.arctan2(y, x)
+    if a < 0.0:  # below the face's plane (C1 excludes it; rounding): worst side
+        return 0.0 if a > -0.5 * np.pi else np.pi
+    return a
+
+
+@nb.njit(cache=True, inline="always")
+def _wall_fails(eps, dla, dlb, tie, tje, ev):
+    """The contact-wall form of the shell constraint on one seam edge.
+
+    ``ev`` is the edge vector along face i's winding. In the plane orthogonal
+    to the edge, the outer side spans the angle theta from face i's surface
+    ray -t_i to face j's -t_j. Piece a pulled along d_a sweeps the wedge from
+    -t_i to d_a (angle psi_a), piece b the wedge from d_b to -t_j (psi_b);
+    they neither overlap nor block each other iff psi_a + psi_b <= theta, and
+    then a wall between d_a and d_b lets both slide off (Eq. 4 is the case of
+    a wall along the normal of a flat seam)."""
+    ln = np.sqrt(_dot3(ev, ev))
+    if ln == 0.0:
+        return False
+    w = (ev[0] / ln, ev[1] / ln, ev[2] / ln)
+    ni = (tie[1] * w[2] - tie[2] * w[1], tie[2] * w[0] - tie[0] * w[2], tie[0] * w[1] - tie[1] * w[0])
+    nj = (w[1] * tje[2] - w[2] * tje[1], w[2] * tje[0] - w[0] * tje[2], w[0] * tje[1] - w[1] * tje[0])
+    th = np.arctan2(-_dot3(tje, ni), _dot3(tje, tie))
+    if th <= 0.0:
+        th += 2.0 * np.pi
+    return _side_angle(dla, tie, ni) + _side_angle(dlb, tje, nj) > th + eps
+
+
+@nb.njit(cache=True, inline="always")
+def _shell_fails_dots(shell, eps, dla, dlb, tie, tje, ev):
+    """The shell constraint from 3-tuples: the directions of labels la (face i)
+    and lb (face j), the outward tangents ``tie`` of face i and ``tje`` of
+    face j, and the edge vector ``ev`` along face i's winding. Codes: 0 (mill)
+    never fails; 1 Eq. 4, d_b . t_i >= 0 and d_a . t_j >= 0; 2 the (C3)
+    pairing with the own tangents; 3 the contact-wall form
+    (:func:`_wall_fails`)."""
     if shell == 0:
         return False
+    if shell == 3:
+        return _wall_fails(eps, dla, dlb, tie, tje, ev)
     if shell == 1:
         x, y = _dot3(dlb, tie), _dot3(dla, tje)
     else:
@@ -165,7 +205,7 @@ def _shell_fails_dots(shell, eps, dla, dlb, tie, tje):
 
 
 @nb.njit(cache=True, inline="always")
-def _shell_fails(ed, la, lb, ti, tj, D, shell, eps):
+def _shell_fails(ed, la, lb, ti, tj, ev, D, shell, eps):
     """:func:`_shell_fails_dots` on dual edge ``ed`` with labels la (face ei)
     and lb (face ej)."""
     if shell == 0:
@@ -177,11 +217,41 @@ def _shell_fails(ed, la, lb, ti, tj, D, shell, eps):
         (D[lb, 0], D[lb, 1], D[lb, 2]),
         (ti[ed, 0], ti[ed, 1], ti[ed, 2]),
         (tj[ed, 0], tj[ed, 1], tj[ed, 2]),
+        (ev[ed, 0], ev[ed, 1], ev[ed, 2]),
     )
 
 
+@nb.njit(cache=True)
+def _wall_fails_many(DA, DB, TI, TJ, EV, eps, out):
+    for k in range(DA.shape[0]):
+        out[k] = _wall_fails(eps, (DA[k, 0], DA[k, 1], DA[k, 2]), (DB[k, 0], DB[k, 1], DB[k, 2]),
+                             (TI[k, 0], TI[k, 1], TI[k, 2]), (TJ[k, 0], TJ[k, 1], TJ[k, 2]),
+                             (EV[k, 0], EV[k, 1], EV[k, 2]))
+
+
+def wall_shell_fails(DA: np.ndarray, DB: np.ndarray, TI: np.ndarray, TJ: np.ndarray, EV: np.ndarray,
+                     eps: float) -> np.ndarray:
+    """(k,) bool: the contact-wall shell constraint fails at each seam edge.
+
+    Parameters
+    ----------
+    DA, DB : (k, 3) float64
+        Unit directions of the pieces on face i's and face j's side.
+    TI, TJ : (k, 3) float64
+        Outward unit tangents of faces i and j at the edge (Eq. 2).
+    EV : (k, 3) float64
+        The edge vector along face i's winding.
+    eps : float
+        Angle slack, radians.
+    """
+    out = np.zeros(len(DA), dtype=np.bool_)
+    args = [np.ascontiguousarray(x, dtype=np.float64) for x in (DA, DB, TI, TJ, EV)]
+    _wall_fails_many(*args, float(eps), out)
+    return out
+
+
 @nb.njit(cache=True, inline="always")
-def _hard_term(ed, la, lb, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps):
+def _hard_term(ed, la, lb, ei, ej, ti, tj, ev, D, indptr, labs, marked, shell, eps):
     """C2/C3 (a marked face on the seam) or the shell constraint (Eq. 4) on
     dual edge ``ed`` between different labels la (face ei) and lb (face ej)."""
     i, j = ei[ed], ej[ed]
@@ -190,13 +260,14 @@ def _hard_term(ed, la, lb, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps):
             pos = _find(indptr, labs, f, lab)
             if pos >= 0 and marked[pos]:
                 return True
-    return _shell_fails(ed, la, lb, ti, tj, D, shell, eps)
+    return _shell_fails(ed, la, lb, ti, tj, ev, D, shell, eps)
 
 
 @nb.njit(cache=True)
-def _pairwise_hard(e, a, b, ei, ej, ti, tj, D, indptr, labs, marked, shell, eps, out):
+def _pairwise_hard(e, a, b, ei, ej, ti, tj, ev, D, indptr, labs, marked, shell, eps, out):
     for k in range(len(e)):
-        out[k] = a[k] != b[k] and _hard_term(e[k], a[k], b[k], ei, ej, ti, tj, D, indptr, labs, marked, shell, eps)
+        out[k] = a[k] != b[k] and _hard_term(e[k], a[k], b[k], ei, ej, ti, tj, ev, D, indptr, labs, marked, shell,
+                                             eps)
 
 
 @dataclass(frozen=True)
@@ -213,16 +284,18 @@ class EnergyOptions:
         hard pairwise terms at all and seam cost Eq. 18, (d_a . e)^2 +
         (d_b . e)^2, favouring planar bases orthogonal to the directions;
         ``shell`` is ignored.
-    shell : {"eq4", "c3", "none"}
-        The shell constraint between neighbouring segments: "eq4" (default)
-        enforces Eq. 4 (mold pieces pulled along +d); "none" drops it
-        (milled parts need C1/C2 only); "c3" uses the own-tangent pairing
-        d_a . t_i >= 0 (for comparison only: it interlocks molds).
+    shell : {"wall", "eq4", "c3", "none"}
+        The shell constraint between neighbouring segments: "wall" (default)
+        admits a seam where some contact wall lets both mold pieces slide
+        off (:func:`_wall_fails`); "eq4" the paper's Eq. 4 (walls along the
+        surface normal); "none" drops it (milled parts need C1/C2 only);
+        "c3" uses the own-tangent pairing d_a . t_i >= 0 (for comparison
+        only: it interlocks molds).
     """
 
     label_cost: float = 1000.0
     kind: SegmentKind = "height_field"
-    shell: ShellConstraint = "eq4"
+    shell: ShellConstraint = "wall"
 
     @property
     def shell_code(self) -> int:
@@ -322,10 +395,11 @@ class SegmentationProblem:
         self.ei, self.ej = g.dual_i, g.dual_j
         E = g.edges[g.dual_edge]
         self.length = edge_lengths(V, E)
-        self.edge_vec = V[E[:, 1]] - V[E[:, 0]]
+        # along face ei's winding (the contact-wall shell constraint needs the side)
+        self.edge_vec = np.where(along_winding(F, self.ei, E)[:, None], 1.0, -1.0) * (V[E[:, 1]] - V[E[:, 0]])
         N, self.face_area = face_normals_areas(V, F)
-        self.ti = _outward_tangent(V, F, N, self.ei, E)
-        self.tj = _outward_tangent(V, F, N, self.ej, E)
+        self.ti = outward_tangent(V, F, N, self.ei, E)
+        self.tj = outward_tangent(V, F, N, self.ej, E)
         # per-face label lists (CSR by face, labels increasing) for membership /
         # mark lookups: a counting-sort transpose of the face sets, O(nnz)
         self.face_indptr, self.face_labels, self.face_label_marked = transpose_sets(
@@ -427,6 +501,7 @@ class SegmentationProblem:
                 self.ej,
                 self.ti,
                 self.tj,
+                self.edge_vec,
                 self.D,
                 self.face_indptr,
                 self.face_labels,
@@ -493,7 +568,7 @@ class SegmentationProblem:
         )
 
 
-def _outward_tangent(V, F, N, faces, E):
+def outward_tangent(V, F, N, faces, E):
     """Unit tangent of each face at edge E, in its plane, pointing away from its third vertex."""
     a, b = V[E[:, 0]], V[E[:, 1]]
     t = np.cross(N[faces], b - a)

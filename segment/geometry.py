@@ -235,6 +235,21 @@ def edge_lengths(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.linalg.norm(V[edges[:, 1]] - V[edges[:, 0]], axis=1)
 
 
+def along_winding(F: np.ndarray, faces: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """(k,) bool: edge ``E[k]`` runs from E[k, 0] to E[k, 1] in face ``faces[k]``'s winding.
+
+    Parameters
+    ----------
+    F : (m, 3) int64
+    faces : (k,) int64
+    E : (k, 2) int64
+        An edge of each face.
+    """
+    Ff = F[faces]
+    nxt = np.roll(Ff, -1, axis=1)
+    return ((Ff == E[:, :1]) & (nxt == E[:, 1:])).any(axis=1)
+
+
 def projection_frame(d: np.ndarray) -> np.ndarray:
     """Orthonormal frame ``(u, v)`` of the plane orthogonal to ``d``.
 

@@ -73,7 +73,7 @@ def _term(la, lb, marks, touches, w, shell, eps, print_mode, dla, dlb, tie, tje,
     if print_mode:
         pa, pb = _dot3(ev, dla), _dot3(ev, dlb)
         return 0, (pa * pa + pb * pb) * wgt
-    if marks or _shell_fails_dots(shell, eps, dla, dlb, tie, tje):
+    if marks or _shell_fails_dots(shell, eps, dla, dlb, tie, tje, ev):
         return w, 0.0
     return 0, cost
 
@@ -150,7 +150,7 @@ def move_terms(e, node, labels, alpha, amark, code, ei, ej, fei, fej, ti, tj, D,
         ai, aj = amark[fi] == 2, amark[fj] == 2
         tie = (ti[ed, 0], ti[ed, 1], ti[ed, 2]) if shell != 0 else z3
         tje = (tj[ed, 0], tj[ed, 1], tj[ed, 2]) if shell != 0 else z3
-        ev = (edge_vec[ed, 0], edge_vec[ed, 1], edge_vec[ed, 2]) if print_mode else z3
+        ev = (edge_vec[ed, 0], edge_vec[ed, 1], edge_vec[ed, 2]) if print_mode or shell == 3 else z3
         wgt = edge_weight[ed] if use_w else 1.0
         cost = length[ed] * wgt
         da = (D[a, 0], D[a, 1], D[a, 2])

@@ -128,3 +128,22 @@ def test_two_bodies_leave_two_cavities_and_pass():
     assert v.manufacturable, [r.detail for r in v.reasons]
     assert v.measured["pieces"]["cavity"]["relative_difference"] < 1e-4
     assert asm.cavity is not None and asm.cavity["relative_difference"] < 1e-4
+
+
+def test_cap_and_ring_pulled_the_same_way_make_a_mold():
+    """A sphere cut at 45 degrees latitude and at the equator: cap and ring both
+    pulled up, the bottom down. Eq. 4 (walls along the normal) fails on the
+    upper seam, yet a wall along +z lets cap and ring slide apart: the shell
+    check passes and the exact piece checks agree."""
+    V, F = _sphere(subdivisions=3)
+    c = V[F].mean(1)
+    z = c[:, 2] / np.linalg.norm(c, axis=1)
+    seg = np.where(z > np.sqrt(0.5), 0, np.where(z > 0, 1, 2)).astype(np.int64)
+    D = np.array([[0.0, 0, 1], [0, 0, 1], [0, 0, -1]])
+    asm = build_assembly(V, F, seg, D, AssemblyOptions("mold", wall=0.3), cast_closed=True)
+    v = certify(V, F, V, F, seg, D, asm.solids, "mold", 0.01 * 2 * np.sqrt(3), cast_closed=True)
+    shell = v.measured["shell"]
+    assert shell["violating_edges"] == 0 and shell["eq4_normal_wall_edges"] > 0
+    assert v.manufacturable, [r.detail for r in v.reasons]
+    # the cap and the ring come apart along +z with a wall between them
+    assert asm.walls is not None and asm.walls.line_edges[:2].sum() == 0

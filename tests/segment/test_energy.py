@@ -92,3 +92,73 @@ def test_energy_parts_hand_computed():
     en = p.energy(labels)
     assert en.seam == pytest.approx(1.0)  # one seam edge of length 1 at x = 0
     assert en.label_cost == 14.0 and en.hard_violations == 0 and en.total == pytest.approx(15.0)
+
+
+def _flat_edge():
+    """Seam along +y on the plane z = 0: face i at x < 0, face j at x > 0, normals +z.
+    Returns (t_i, t_j, edge vector along face i's winding)."""
+    return np.array([[1.0, 0, 0]]), np.array([[-1.0, 0, 0]]), np.array([[0, 1.0, 0]])
+
+
+def _unit(*v):
+    v = np.asarray(v, dtype=np.float64)
+    return (v / np.linalg.norm(v))[None]
+
+
+def test_wall_shell_constraint_on_a_flat_seam():
+    """Pulled apart: passes; pulled toward each other: fails; both tilted the same
+    way (a wall along that direction): passes, though Eq. 4 fails there."""
+    from segment.energy import wall_shell_fails
+
+    ti, tj, ev = _flat_edge()
+    left, right = _unit(-0.5, 0, 1), _unit(0.5, 0, 1)
+    assert not wall_shell_fails(left, right, ti, tj, ev, 1e-9)[0]
+    assert wall_shell_fails(right, left, ti, tj, ev, 1e-9)[0]
+    assert not wall_shell_fails(right, right, ti, tj, ev, 1e-9)[0]
+    assert float(right[0] @ tj[0]) < 0  # Eq. 4's d_a . t_j >= 0 fails for the same pair
+    # a direction along the edge constrains nothing
+    assert not wall_shell_fails(_unit(0, 1, 0), left, ti, tj, ev, 1e-9)[0]
+
+
+def test_wall_shell_constraint_on_a_sphere():
+    """Equator, +z above and -z below: passes; swapped: fails. A cap and the ring
+    under it at 45 degrees latitude, both pulled up: passes (Eq. 4 fails)."""
+    from segment.energy import wall_shell_fails
+
+    # at (1, 0, 0): face i above (outward tangent -z), face j below (+z); normals +x;
+    # n_i = t_i x w with w the edge along face i's winding
+    ti, tj = np.array([[0, 0, -1.0]]), np.array([[0, 0, 1.0]])
+    ev = np.array([[0, 1.0, 0]])
+    assert np.allclose(np.cross(ti, ev / np.linalg.norm(ev)), [[1.0, 0, 0]])
+    up, down = _unit(0, 0, 1), _unit(0, 0, -1)
+    assert not wall_shell_fails(up, down, ti, tj, ev, 1e-9)[0]
+    assert wall_shell_fails(down, up, ti, tj, ev, 1e-9)[0]
+    c = np.sqrt(0.5)
+    ti, tj = np.array([[c, 0, -c]]), np.array([[-c, 0, c]])
+    assert np.allclose(np.cross(ti, ev), [[c, 0, c]])
+    assert not wall_shell_fails(up, up, ti, tj, ev, 1e-9)[0]
+    assert float(up[0] @ ti[0]) < 0  # Eq. 4's d_b . t_i >= 0 fails
+
+
+def test_wall_shell_constraint_is_symmetric():
+    """Swapping the two faces (and so the edge's winding) never changes the answer."""
+    from segment.energy import wall_shell_fails
+
+    rng = np.random.default_rng(3)
+    k = 2000
+    n1, n2 = rng.normal(size=(k, 3)), rng.normal(size=(k, 3))
+    e = rng.normal(size=(k, 3))
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+
+    def tangent(n):  # in the plane orthogonal to e
+        t = np.cross(n, e)
+        return t / np.linalg.norm(t, axis=1, keepdims=True)
+
+    ti, tj = tangent(n1), -tangent(n2)  # any two half-planes at the edge
+    da, db = rng.normal(size=(k, 3)), rng.normal(size=(k, 3))
+    da /= np.linalg.norm(da, axis=1, keepdims=True)
+    db /= np.linalg.norm(db, axis=1, keepdims=True)
+    a = wall_shell_fails(da, db, ti, tj, e, 1e-9)
+    b = wall_shell_fails(db, da, tj, ti, -e, 1e-9)
+    assert 0 < a.sum() < k
+    np.testing.assert_array_equal(a, b)

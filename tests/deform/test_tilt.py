@@ -1,0 +1,37 @@
+"""Direction tilts after deformation (deform.tilt)."""
+
+import numpy as np
+import trimesh
+
+from deform.tilt import tilt_directions
+
+
+def _sphere_cut(axis):
+    """An icosphere split into the hemisphere around ``axis`` (segment 0) and the rest."""
+    m = trimesh.creation.icosphere(3)
+    V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    a = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    seg = (m.face_normals @ a <= 0).astype(np.int64)
+    return V, F, seg, a, np.asarray(m.face_normals)
+
+
+def test_a_hemisphere_leaning_five_degrees_is_tilted_upright():
+    """Pulled along +z, a hemisphere around an axis 5.7 degrees off has faces past
+    vertical; the tilt finds a direction every face faces, within 10 degrees."""
+    V, F, seg, a, N = _sphere_cut([0.1, 0.0, 1.0])
+    D = np.array([[0.0, 0, 1], -a])
+    assert (N[seg == 0] @ D[0]).min() < 0
+    t = tilt_directions(V, F, seg, D)
+    assert [x["segment"] for x in t.tilted] == [0]
+    assert (N[seg == 0] @ t.directions[0]).min() > 0
+    assert np.degrees(np.arccos(t.directions[0] @ D[0])) <= 10.0 + 1e-9
+    np.testing.assert_allclose(np.linalg.norm(t.directions, axis=1), 1.0)
+    np.testing.assert_array_equal(t.directions[1], D[1])  # already a height field: untouched
+
+
+def test_no_tilt_where_none_within_the_limit_works():
+    """A hemisphere 30 degrees off cannot be fixed by 10 degrees: nothing changes."""
+    V, F, seg, a, N = _sphere_cut([0.577, 0.0, 1.0])
+    D = np.array([[0.0, 0, 1], -a])
+    t = tilt_directions(V, F, seg, D)
+    assert t.tilted == [] and np.array_equal(t.directions, D)
