@@ -17,12 +17,15 @@ removal order (:func:`mold.removal.removal_table`, exact).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
+from mold.carve import carve_overlaps
 from mold.pieces import (
+    CAVITY_TOLERANCE,
+    OVERLAP_TOLERANCE,
     ContactWalls,
     PieceBack,
     Solid,
@@ -39,9 +42,6 @@ from mold.removal import removal_table
 PieceKind = Literal["mold", "mill"]
 Progress = Callable[[str, float, str], None]
 
-#: Overlap volume, relative to the cast's bbox diagonal cubed, below which two
-#: solids count as touching, not overlapping (manifold3d works in float32).
-OVERLAP_TOLERANCE = 1e-9
 #: Default contact width as a fraction of the wall, then halved this many times.
 CONTACT_FRACTION, CONTACT_HALVINGS = 0.2, 4
 
@@ -103,6 +103,8 @@ class Assembly:
         :func:`mold.pieces.cavity_check` (mold with a closed cast).
     overlap_tolerance : float
         Overlap volume counted as touching.
+    carved : list of dict
+        Overlaps resolved by carving one piece (:func:`mold.carve.carve_overlaps`).
     """
 
     options: AssemblyOptions
@@ -117,6 +119,7 @@ class Assembly:
     cast_overlap: list[float]
     cavity: dict | None
     overlap_tolerance: float
+    carved: list = field(default_factory=list)
 
 
 def _removal(solids, D, cast: Solid, diag: float, overlapping: list, cast_closed: bool) -> list[dict]:
@@ -138,6 +141,12 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
                   for s in range(S)]
     else:
         solids = [sweep_solid(V, F[segment_of_face == s], -D[s], options.wall) for s in range(S)]
+    return {"width": width, "walls": walls, **_checked(solids, D, options, diag, cast, cast_closed)}
+
+
+def _checked(solids: list[Solid], D, options: AssemblyOptions, diag: float, cast: Solid, cast_closed: bool) -> dict:
+    """Overlaps and removal of a set of solids."""
+    S = len(solids)
     man = [to_manifold(p) for p in solids]
     overlaps = []
     for i in range(S):
@@ -150,7 +159,7 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
     else:
         rem = [{"piece": i, "removable": None, "order": None, "blocked_by_cast": None, "blocked_by": []}
                for i in range(S)]
-    return {"width": width, "walls": walls, "solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
+    return {"solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
 
 
 def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
@@ -201,6 +210,22 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
     else:
         best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast, cast_closed)
     assert best is not None
+    carved: list[dict] = []
+    if options.kind == "mold" and best["overlaps"]:
+        accept: Callable[[list[Solid]], bool] | None = None
+        if cast_closed:
+            vol, bodies = signed_volume(V, F), body_count(F)
+
+            def encloses(trial: list[Solid]) -> bool:
+                rel = cavity_check([to_manifold(p) for p in trial], vol, bodies)["relative_difference"]
+                return rel is not None and rel <= CAVITY_TOLERANCE
+
+            # a mold that already leaks cannot get worse by carving
+            accept = encloses if encloses(best["solids"]) else None
+        c = carve_overlaps(best["solids"], directions, best["overlaps"], diag, accept)
+        if c.carved:
+            carved = c.carved
+            best = {**best, **_checked(c.solids, directions, options, diag, cast, cast_closed)}
     man = best["man"]
     cast_m = to_manifold(cast) if cast_closed else None
     return Assembly(
@@ -218,4 +243,5 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         cavity=cavity_check(man, signed_volume(V, F), bodies=body_count(F))
         if (cast_closed and options.kind == "mold") else None,
         overlap_tolerance=OVERLAP_TOLERANCE * diag**3,
+        carved=carved,
     )

@@ -38,6 +38,10 @@ import numpy as np
 
 from segment.geometry import connected_components, face_graph, face_normals_areas
 
+#: Overlap volume, relative to the cast's bbox diagonal cubed, below which two
+#: solids count as touching, not overlapping (manifold3d works in float32).
+OVERLAP_TOLERANCE = 1e-9
+
 #: Largest relative difference between the assembled mold's cavity and the cast
 #: volume counted as a match (manifold3d works in float32).
 CAVITY_TOLERANCE = 1e-4

@@ -196,6 +196,7 @@ def mold_report(asm: Assembly, unit: str, artifacts: list[dict]) -> dict:
         # None in mill mode (parts are glued, not removed)
         "all_removable": all(r["removable"] for r in rem) if mold else None,
         "overlap_tolerance_volume": asm.overlap_tolerance,
+        "carved": asm.carved,
         "contact_walls": None if walls is None else {
             "width": asm.width, "tried": asm.tried, "seam_edges": walls.seam_edges,
             "width_min": float(walls.widths.min()) if len(walls.widths) else None,
