@@ -312,8 +312,15 @@ def contact_walls(
             np.stack([rim_local[fq], fp, rim_local[fp]], 1),
             np.stack([fq, rim_local[fp], rim_local[fq]], 1),
         )
+        # no wall (width 0): the rim point is the cast vertex itself, and the
+        # wall's triangles, now degenerate, go, so the piece stays watertight
+        flat = rim_fans[wd[fan_vertex[rim_fans]] == 0.0]
+        rim_self = np.arange(len(Vs))
+        rim_self[rim_local[flat]] = flat
+        walls = rim_self[np.concatenate([a1, a2])]
+        walls = walls[(walls[:, 0] != walls[:, 1]) & (walls[:, 1] != walls[:, 2]) & (walls[:, 0] != walls[:, 2])]
         patch_V.append(Vs)
-        patch.append(np.concatenate([local.reshape(-1, 3), a1, a2]))
+        patch.append(np.concatenate([local.reshape(-1, 3), walls]))
         patch_global.append(np.r_[fan_vertex, rim[fan_vertex[rim_fans]]])
     return ContactWalls(
         V=Vall,

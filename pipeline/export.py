@@ -54,6 +54,16 @@ def write_deformation(out_dir: str, dfm: DeformationStage, labels: dict) -> None
     write_json(os.path.join(out_dir, "deformed_labels.json"), labels)
 
 
+def _as_file_mesh(V: np.ndarray, F: np.ndarray) -> trimesh.Trimesh:
+    """A solid as files store it: coincident vertices merged and the triangles
+    that merging collapses (walls of width 0 at line contacts) dropped, so
+    that a slicer reading positions only sees a closed surface."""
+    U, inv = np.unique(np.asarray(V, dtype=np.float32), axis=0, return_inverse=True)
+    G = inv.reshape(-1)[F]
+    keep = (G[:, 0] != G[:, 1]) & (G[:, 1] != G[:, 2]) & (G[:, 0] != G[:, 2])
+    return trimesh.Trimesh(U.astype(np.float64), G[keep], process=False)
+
+
 def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_directions: np.ndarray,
                  fab: Fabrication, unit: str, frames: np.ndarray | None) -> list[dict]:
     """Every piece as STL (world and machine frame), ``assembly.3mf``,
@@ -78,7 +88,7 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
     colors = segment_colors(len(asm.solids))
     scene, preview, manifest = trimesh.Scene(), trimesh.Scene(), []
     for s, p in enumerate(asm.solids):
-        tm = trimesh.Trimesh(p.V, p.F, process=False)
+        tm = _as_file_mesh(p.V, p.F)
         name = f"piece_{s:02d}.stl"
         tm.export(os.path.join(pieces_dir, name))
         tool = fab.tool_side * D[s]
