@@ -18,7 +18,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from segment.energy import outward_tangent, wall_shell_fails
-from segment.geometry import along_winding, face_graph, face_normals_areas, projection_frame
+from segment.geometry import face_graph, face_normals_areas, projection_frame, winding_edge_vectors
 from segment.occlusion import overlapped_faces
 
 #: Tilt limits tried in turn, as fractions of ``max_angle_deg``.
@@ -57,7 +57,8 @@ def _best_tilt(N: np.ndarray, d: np.ndarray, max_angle: float) -> np.ndarray | N
     return w / np.linalg.norm(w)
 
 
-def _shell_failures(V, F, seg, D, s, g, E, ti, tj, ev) -> int:
+def _shell_failures(seg, D, s, g, ti, tj, ev) -> int:
+    """Seam edges of segment s where the shell constraint fails."""
     mine = (seg[g.dual_i] == s) ^ (seg[g.dual_j] == s)
     i, j = g.dual_i[mine], g.dual_j[mine]
     return int(wall_shell_fails(D[seg[i]], D[seg[j]], ti[mine], tj[mine], ev[mine], 1e-9).sum())
@@ -86,7 +87,7 @@ def tilt_directions(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, d
     D = np.array(directions, dtype=np.float64, copy=True)
     g = face_graph(F)
     E = g.edges[g.dual_edge]
-    ev = np.where(along_winding(F, g.dual_i, E)[:, None], 1.0, -1.0) * (V[E[:, 1]] - V[E[:, 0]])
+    ev = winding_edge_vectors(V, F, g.dual_i, E)
     ti, tj = outward_tangent(V, F, N, g.dual_i, E), outward_tangent(V, F, N, g.dual_j, E)
     tilted = []
     for s in range(len(D)):
@@ -97,7 +98,7 @@ def tilt_directions(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, d
             continue
         Fs = F[faces]
         over = overlapped_faces(V, Fs, D[s]).sum()
-        shell = _shell_failures(V, F, segment_of_face, D, s, g, E, ti, tj, ev)
+        shell = _shell_failures(segment_of_face, D, s, g, ti, tj, ev)
         w = None
         for frac in TILT_STEPS:  # the smallest tilt that works: larger ones turn the seams more
             c = _best_tilt(Ns, D[s], np.deg2rad(frac * max_angle_deg))
@@ -105,7 +106,7 @@ def tilt_directions(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, d
                 continue
             trial = D.copy()
             trial[s] = c
-            if _shell_failures(V, F, segment_of_face, trial, s, g, E, ti, tj, ev) <= shell:
+            if _shell_failures(segment_of_face, trial, s, g, ti, tj, ev) <= shell:
                 w = c
                 break
         if w is None:

@@ -37,7 +37,7 @@ from deform.deviation import distances_to_surface, surface_samples
 from mold.pieces import CAVITY_TOLERANCE, Solid, body_count, cavity_check, signed_volume, solid_checks, to_manifold
 from mold.removal import removal_table
 from segment.energy import wall_shell_fails
-from segment.geometry import along_winding, face_graph, face_normals_areas
+from segment.geometry import face_graph, face_normals_areas, winding_edge_vectors
 from segment.occlusion import overlapped_faces
 
 #: Locations listed per check at most (every violation is counted).
@@ -168,6 +168,8 @@ def seam_tangents(V: np.ndarray, F: np.ndarray) -> tuple:
         out of the face.
     mid : (k, 3) float64
         Edge midpoints.
+    E : (k, 2) int64
+        Edge vertices.
     """
     g = face_graph(F)
     E = g.edges[g.dual_edge]
@@ -181,7 +183,7 @@ def seam_tangents(V: np.ndarray, F: np.ndarray) -> tuple:
         t -= np.einsum("ij,ij->i", t, e)[:, None] * e
         return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300)
 
-    return g.dual_i, g.dual_j, tangent(g.dual_i), tangent(g.dual_j), 0.5 * (p + q)
+    return g.dual_i, g.dual_j, tangent(g.dual_i), tangent(g.dual_j), 0.5 * (p + q), E
 
 
 def check_build_volume(sizes: np.ndarray, box: tuple[float, float, float], tol: float) -> tuple[list[Reason], dict]:
@@ -221,14 +223,12 @@ def check_shell(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, direc
     wall along the surface normal; edges where only a tilted wall works are
     counted as ``eq4_normal_wall_edges`` (information, not a violation).
     """
-    i, j, ti, tj, mid = seam_tangents(V, F)
+    i, j, ti, tj, mid, E = seam_tangents(V, F)
     a, b = segment_of_face[i], segment_of_face[j]
     seam = a != b
-    i, j, ti, tj, mid, a, b = i[seam], j[seam], ti[seam], tj[seam], mid[seam], a[seam], b[seam]
+    i, j, ti, tj, mid, a, b, E = i[seam], j[seam], ti[seam], tj[seam], mid[seam], a[seam], b[seam], E[seam]
     D = directions
-    g = face_graph(F)
-    E = g.edges[g.dual_edge][seam]
-    ev = np.where(along_winding(F, i, E)[:, None], 1.0, -1.0) * (V[E[:, 1]] - V[E[:, 0]])
+    ev = winding_edge_vectors(V, F, i, E)
     bad = wall_shell_fails(D[a], D[b], ti, tj, ev, tol.front_dot)
     eq4 = (np.einsum("ij,ij->i", D[b], ti) < -tol.front_dot) | (np.einsum("ij,ij->i", D[a], tj) < -tol.front_dot)
     measured = {"seam_edges": int(seam.sum()), "violating_edges": int(bad.sum()),

@@ -52,10 +52,10 @@ from segment.facesets import FaceSets
 from segment.geometry import (
     TOL,
     FaceGraph,
-    along_winding,
     edge_lengths,
     face_normals_areas,
     incidence_csr,
+    winding_edge_vectors,
 )
 
 ShellConstraint = Literal["wall", "eq4", "c3", "none"]
@@ -396,7 +396,7 @@ class SegmentationProblem:
         E = g.edges[g.dual_edge]
         self.length = edge_lengths(V, E)
         # along face ei's winding (the contact-wall shell constraint needs the side)
-        self.edge_vec = np.where(along_winding(F, self.ei, E)[:, None], 1.0, -1.0) * (V[E[:, 1]] - V[E[:, 0]])
+        self.edge_vec = winding_edge_vectors(V, F, self.ei, E)
         N, self.face_area = face_normals_areas(V, F)
         self.ti = outward_tangent(V, F, N, self.ei, E)
         self.tj = outward_tangent(V, F, N, self.ej, E)

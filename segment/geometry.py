@@ -250,6 +250,11 @@ def along_winding(F: np.ndarray, faces: np.ndarray, E: np.ndarray) -> np.ndarray
     return ((Ff == E[:, :1]) & (nxt == E[:, 1:])).any(axis=1)
 
 
+def winding_edge_vectors(V: np.ndarray, F: np.ndarray, faces: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """(k, 3) float64: edge ``E[k]`` as a vector along face ``faces[k]``'s winding."""
+    return np.where(along_winding(F, faces, E)[:, None], 1.0, -1.0) * (V[E[:, 1]] - V[E[:, 0]])
+
+
 def projection_frame(d: np.ndarray) -> np.ndarray:
     """Orthonormal frame ``(u, v)`` of the plane orthogonal to ``d``.
 
