@@ -7,7 +7,6 @@ service and the benchmarks run the same stages with the same settings.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 from deform.arap import ArapOptions
 from mold.pieces import PieceBack
@@ -17,6 +16,7 @@ from segment.directions import DirectionOptions
 from segment.energy import EnergyOptions
 from segment.expansion import ExpansionOptions
 from segment.facesets import FaceSetOptions
+from segment.visibility import AccessMode
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class StageOptions:
     energy: EnergyOptions
     expansion: ExpansionOptions
     arap: ArapOptions
-    accessibility: Literal["off", "exclude"] = "off"
+    accessibility: AccessMode = "off"
     piece_back: PieceBack = "plane"
 
 

@@ -19,12 +19,16 @@ face set (the verdict then names the piece that cannot leave).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from segment.ambient import RayCaster
 from segment.facesets import FaceSets, drop_memberships
 from segment.geometry import face_normals_areas
+
+#: Whether blocked memberships leave the face sets (the job's ``accessibility``).
+AccessMode = Literal["off", "exclude"]
 
 #: Rays traced per batch (origins and directions: 48 bytes each).
 RAY_BATCH = 1 << 20
