@@ -156,16 +156,64 @@ def _first_block(TA, HA, TB, HB, cell, area_tol, h_tol):
     return -1, -1, 0.0, 0.0
 
 
-def _projected(V: np.ndarray, F: np.ndarray, R: np.ndarray, sign: float, dot_tol: float):
-    """Faces of (V, F) with sign * (n . d) > dot_tol, projected counter-clockwise."""
+@dataclass(frozen=True)
+class Faces:
+    """A solid's faces as the removal test reads them: V (n, 3) float64,
+    F (m, 3) int64 and unit outward normals N (m, 3) float64."""
+
+    V: np.ndarray
+    F: np.ndarray
+    N: np.ndarray
+
+
+def prepared(V: np.ndarray, F: np.ndarray) -> Faces:
+    """:class:`Faces` of (V, F), normals computed once for every direction tested."""
     N, _ = face_normals_areas(V, F)
-    keep = sign * (N @ R[2]) > dot_tol
-    Fk = F[keep]
-    P = (V @ R.T)[Fk]
-    T, H = P[:, :, :2].copy(), P[:, :, 2].copy()
+    return Faces(V, F, N)
+
+
+@dataclass(frozen=True)
+class Projected:
+    """The faces of a solid leading (or facing) one direction, projected.
+
+    Attributes
+    ----------
+    T : (p, 3, 2) float64
+        Corners in the plane across d, counter-clockwise.
+    H : (p, 3) float64
+        Their heights along d.
+    """
+
+    T: np.ndarray
+    H: np.ndarray
+
+
+def project(P: Faces, R: np.ndarray, sign: float, dot_tol: float) -> Projected:
+    """Faces of ``P`` with sign * (n . d) > dot_tol in the frame R (rows u, v, d)."""
+    Fk = P.F[sign * (P.N @ R[2]) > dot_tol]
+    Q = (P.V @ R.T)[Fk]
+    T, H = Q[:, :, :2], Q[:, :, 2]
     if sign < 0:  # facing -d: clockwise seen along d; flip to counter-clockwise
-        T, H = T[:, ::-1].copy(), H[:, ::-1].copy()
-    return np.ascontiguousarray(T), np.ascontiguousarray(H), Fk
+        T, H = T[:, ::-1], H[:, ::-1]
+    return Projected(np.ascontiguousarray(T), np.ascontiguousarray(H))
+
+
+def _near(A: Projected, B: Projected, h_tol: float) -> tuple[Projected, Projected]:
+    """The faces of A and B that can take part in a blocking pair: B's not wholly
+    behind all of A's, A's not wholly ahead of all of B's, each within the
+    other's projected box. Exact: a dropped face has no pair that blocks."""
+    for _ in range(2):
+        if len(A.H) == 0 or len(B.H) == 0:
+            break
+        lo, hi = A.T.min(axis=(0, 1)), A.T.max(axis=(0, 1))
+        kb = (B.H.max(1) >= A.H.min() - h_tol) & (B.T.max(1) >= lo).all(1) & (B.T.min(1) <= hi).all(1)
+        B = Projected(B.T[kb], B.H[kb])
+        if len(B.H) == 0:
+            break
+        lo, hi = B.T.min(axis=(0, 1)), B.T.max(axis=(0, 1))
+        ka = (A.H.min(1) <= B.H.max() + h_tol) & (A.T.max(1) >= lo).all(1) & (A.T.min(1) <= hi).all(1)
+        A = Projected(A.T[ka], A.H[ka])
+    return A, B
 
 
 def blocked_by(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, d: np.ndarray,
@@ -190,19 +238,32 @@ def blocked_by(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, d
     -------
     Blocking
     """
+    R = frame(d)
+    A = project(prepared(VA, FA), R, 1.0, dot_tol)
+    B = project(prepared(VB, FB), R, -1.0, dot_tol)
+    return blocked_projected(A, B, R, scale, area_rel, h_rel)
+
+
+def frame(d: np.ndarray) -> np.ndarray:
+    """(3, 3) rows u, v, d of the pull direction ``d`` (normalised)."""
     d = np.asarray(d, dtype=np.float64) / np.linalg.norm(d)
-    R = np.vstack([projection_frame(d), d])  # rows u, v, d
-    TA, HA, FAk = _projected(VA, FA, R, 1.0, dot_tol)
-    TB, HB, _ = _projected(VB, FB, R, -1.0, dot_tol)
-    if len(TA) == 0 or len(TB) == 0:
+    return np.vstack([projection_frame(d), d])
+
+
+def blocked_projected(A: Projected, B: Projected, R: np.ndarray, scale: float, area_rel: float = 1e-12,
+                      h_rel: float = 1e-9) -> Blocking:
+    """:func:`blocked_by` of A's leading and B's facing faces, projected in frame R."""
+    A, B = _near(A, B, h_rel * scale)
+    if len(A.H) == 0 or len(B.H) == 0:
         return Blocking(False, None)
-    span = max(float(np.ptp(TA.reshape(-1, 2), axis=0).max()), float(np.ptp(TB.reshape(-1, 2), axis=0).max()), 1e-300)
-    cell = max(span / max(1.0, np.sqrt(len(TB))), span * 1e-6)
-    i, _, x, y = _first_block(TA, HA, TB, HB, cell, area_rel * scale**2, h_rel * scale)
+    span = max(float(np.ptp(A.T.reshape(-1, 2), axis=0).max()), float(np.ptp(B.T.reshape(-1, 2), axis=0).max()),
+               1e-300)
+    cell = max(span / max(1.0, np.sqrt(len(B.T))), span * 1e-6)
+    i, _, x, y = _first_block(A.T, A.H, B.T, B.H, cell, area_rel * scale**2, h_rel * scale)
     if i < 0:
         return Blocking(False, None)
     # the point of A's face over (x, y), back in world coordinates
-    h = _height(TA[i], HA[i], x, y)
+    h = _height(A.T[i], A.H[i], x, y)
     return Blocking(True, np.array([x, y, h]) @ R)
 
 
@@ -271,15 +332,19 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
         blocked[a, b] = blocked[b, a] = True
     by_cast = np.zeros(k, dtype=bool)
     contacts: dict[int, list] = {}
-    cF = cast_F if cast_closed else np.concatenate([cast_F, cast_F[:, ::-1]])
+    dot_tol = tol.pop("dot_tol", 1e-6)
+    faces = [prepared(p.V, p.F) for p in solids]
+    cast = prepared(cast_V, cast_F if cast_closed else np.concatenate([cast_F, cast_F[:, ::-1]]))
     for a in range(k):
+        R = frame(directions[a])
+        A = project(faces[a], R, 1.0, dot_tol)
         for b in range(k):
             if a != b and not blocked[a, b]:
-                r = blocked_by(solids[a].V, solids[a].F, solids[b].V, solids[b].F, directions[a], scale, **tol)
+                r = blocked_projected(A, project(faces[b], R, -1.0, dot_tol), R, scale, **tol)
                 blocked[a, b] = r.blocked
                 if r.blocked:
                     contacts.setdefault(a, []).append({"by": f"piece {b}", "point": r.point.tolist()})
-        r = blocked_by(solids[a].V, solids[a].F, cast_V, cF, directions[a], scale, **tol)
+        r = blocked_projected(A, project(cast, R, -1.0, dot_tol), R, scale, **tol)
         by_cast[a] = r.blocked
         if r.blocked:
             contacts.setdefault(a, []).append({"by": "cast", "point": r.point.tolist()})
