@@ -49,7 +49,9 @@ def _add_common(p: argparse.ArgumentParser, cmd: str) -> None:
                    help="refuse larger meshes (default 2,000,000)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--memory-budget", dest="memory_budget", metavar="SIZE",
-                   help="address-space limit of this run and its worker processes, e.g. 4G (default: none)")
+                   help="memory of this run and its workers, e.g. 4G: a run estimated to need more is refused "
+                   "before its long stages, and a run that holds more is stopped (default: refuse what is "
+                   "estimated to need more than 80%% of this machine's memory)")
     if level >= 1:  # segmentation
         p.add_argument("--label-cost", type=float, dest="label_cost",
                        help="lambda per label, unit cube (default 1000)")
@@ -179,9 +181,13 @@ def _version() -> str:
         return "unknown"
 
 
+#: Bad input, bad parameters, or a run over its memory budget.
+EXIT_USAGE = 2
+
+
 def _fail(msg: str) -> int:
     sys.stderr.write(f"heightcut: error: {msg}\n")
-    return 2
+    return EXIT_USAGE
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -215,7 +221,6 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(f"invalid parameter {loc}: {err['msg']}")
     except _InputFileError as exc:
         return _fail(str(exc))
-    from app.memory import apply_limit, describe, lift_limit
     from app.settings import parse_size
 
     try:
@@ -225,21 +230,20 @@ def main(argv: list[str] | None = None) -> int:
     path = ns.mesh or _default_mesh()
     if not os.path.exists(path):
         return _fail(f"no such file: {path}")
-    apply_limit(budget)
+    watch = _watch(budget)
     try:
         mesh = load_mesh(path, max_triangles=ns.max_triangles)
     except MeshError as exc:
         return _fail(f"{path}: {exc}")
     except MemoryError:
-        lift_limit()
-        return _fail(f"{path}: loading needs more memory than --memory-budget {describe(budget)}")
+        return _fail(f"{path}: loading needs more memory than this machine has")
     until: Stage = {"facesets": "facesets", "segment": "segment", "run": "mold"}[ns.cmd]  # type: ignore[assignment]
     if os.path.exists(ns.out) and not os.path.isdir(ns.out):
         return _fail(f"--out {ns.out} is a file, not a directory")
     prog = ConsoleProgress(quiet=ns.quiet)
     try:
         res = run_pipeline(mesh, params, ns.out, until=until, progress=prog, previous_dir=getattr(ns, "from_dir", None),
-                           workers=ns.workers)
+                           workers=ns.workers, memory_budget=budget or _machine_budget())
     except ValueError as exc:
         prog.close()
         return _fail(str(exc).splitlines()[0])
@@ -247,10 +251,11 @@ def main(argv: list[str] | None = None) -> int:
         prog.close()
         return _fail(f"cannot write to --out {ns.out}: {exc.strerror or exc}")
     except MemoryError:
-        lift_limit()
         prog.close()
-        return _fail(f"the run needs more memory than --memory-budget {describe(budget)}: lower --directions or "
-                     "--restarts, or raise the budget")
+        return _fail("the run needs more memory than this machine has: lower --directions or --restarts, or "
+                     "decimate the mesh")
+    finally:
+        watch.stop()
     prog.close()
     r = res.report
     for w in r.get("warnings", []):
@@ -264,6 +269,27 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(ns, "strict", False) and r["verdict"]["manufacturable"] is False:
             return EXIT_NOT_MANUFACTURABLE
     return 0
+
+
+def _watch(budget: int):
+    """With ``--memory-budget``: stop the run (one line, exit 2) once it and its
+    workers hold more (:class:`app.memory.MemoryWatch`)."""
+    from app.memory import MemoryWatch, describe, kill_tree
+
+    def over(pss: int) -> None:
+        print(f"heightcut: error: the run held {describe(pss)}, more than --memory-budget {describe(budget)}, and "
+              "was stopped: lower --directions or --restarts, or raise the budget", file=sys.stderr, flush=True)
+        kill_tree(os.getpid(), include_root=False)
+        os._exit(EXIT_USAGE)
+
+    return MemoryWatch(os.getpid(), budget, over).start()
+
+
+def _machine_budget() -> int:
+    """Without ``--memory-budget``: refuse what would not fit in 80% of this machine's memory."""
+    from app.settings import machine_memory
+
+    return int(0.8 * machine_memory())
 
 
 #: ``run --strict``: the result is not manufacturable.

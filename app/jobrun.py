@@ -16,9 +16,8 @@ import sys
 import time
 import traceback
 
-from app.memory import apply_limit, describe, lift_limit
 from app.views import problem
-from app.worker import EXIT_ERROR, EXIT_INPUT, EXIT_MEMORY, EXIT_TRANSIENT
+from app.worker import EXIT_ERROR, EXIT_INPUT, EXIT_MEMORY, EXIT_TRANSIENT, memory_problem
 
 
 class DbProgress:
@@ -80,8 +79,7 @@ def main(argv: list[str] | None = None) -> int:
                 EXIT_INPUT, problem("not-found", "Mesh not found", 404, f"mesh {job['mesh_id']} no longer exists")
             )
         params = JobParams(**stored_params(json.loads(job["params"])))
-        limit = settings.job_memory_bytes
-        apply_limit(limit)
+        limit = settings.job_memory_bytes  # the supervisor watches the tree against it
         progress = DbProgress(store, ns.job, ns.lease)
         progress("load", 0.0, "loading mesh")
         try:
@@ -92,20 +90,20 @@ def main(argv: list[str] | None = None) -> int:
         try:
             prev = os.path.join(settings.jobs_dir, job["from_job"], "out") if job.get("from_job") else None
             run_pipeline(mesh, params, ns.work, until="mold", progress=progress, previous_dir=prev,
-                         workers=settings.job_workers)
+                         workers=settings.job_workers, memory_budget=settings.estimate_budget_bytes)
         except ValueError as exc:
+            from pipeline.memory import MemoryBudgetExceeded
             from segment.constraints import InfeasibleConstraints
 
+            if isinstance(exc, MemoryBudgetExceeded):  # deterministic: refused, not retried
+                return fail(EXIT_MEMORY, problem("memory-estimate", "Memory budget too small", 422,
+                                                 f"{exc} (HEIGHTCUT_MEMORY_BUDGET)"))
             if isinstance(exc, InfeasibleConstraints):
                 return fail(EXIT_INPUT, problem("infeasible-constraints", "Infeasible constraints", 422, str(exc)))
             return fail(EXIT_INPUT, problem("invalid-input", "Invalid input", 422, str(exc).splitlines()[0]))
         return 0
-    except MemoryError:
-        lift_limit()
-        return fail(EXIT_MEMORY, problem(
-            "memory-limit", "Memory limit exceeded", 422,
-            f"the job needed more memory than its limit of {describe(limit)} (HEIGHTCUT_MEMORY_BUDGET); it is not "
-            "retried, as it would fail again: lower direction_budget or restarts, or raise the budget"))
+    except MemoryError:  # the machine itself ran out
+        return fail(EXIT_MEMORY, memory_problem(limit))
     except Exception:
         ref = f"{ns.job}/{os.path.basename(ns.work)}"
         print(f"internal error, reference {ref}", file=sys.stderr)

@@ -77,10 +77,16 @@ class Settings:
         Stored uploads per API key, bytes (default 2 GB); a new upload beyond
         it is refused with 413 until meshes are deleted.
     memory_budget : str
-        Address-space limit of one job process and of each process it starts
-        (``4G``, ``500M``, plain bytes); empty: 80% of the machine's memory over
-        the job slots (``workers``). A job over it fails at once with a clear
-        error and is not retried: it would fail again.
+        Memory of one job: its process and the restart workers it starts
+        together (``4G``, ``500M``, plain bytes); empty: 80% of the machine's
+        memory over the job slots (``workers``). A job estimated to need more
+        is refused (at submission and again once its face sets exist); a job
+        that holds more is stopped (:class:`app.memory.MemoryWatch`). Neither
+        is retried: it would fail again.
+    memory_estimate_factor : float
+        Factor on the memory estimates before they are held against the
+        budget (default 1; above 1 refuses earlier, 0 refuses nothing and
+        leaves the budget to the running job's watch), in [0, 10].
     public_base_url : str
         The API's address as its clients reach it (``https://api.example.com``);
         webhook payloads then carry absolute URLs. Empty: relative ones.
@@ -133,6 +139,7 @@ class Settings:
     callback_threads: int = 4
     public_base_url: str = ""
     memory_budget: str = ""
+    memory_estimate_factor: float = 1.0
     job_timeout_s: float = 3600.0
     heartbeat_s: float = 2.0
     heartbeat_timeout_s: float = 30.0
@@ -199,6 +206,7 @@ class Settings:
             ("auth_cache_s", self.auth_cache_s >= 0, ">= 0"),
             ("parse_timeout_s", self.parse_timeout_s > 0, "> 0"),
             ("parse_memory_bytes", self.parse_memory_bytes >= 64 << 20, ">= 64 MiB"),
+            ("memory_estimate_factor", 0 <= self.memory_estimate_factor <= 10, "in [0, 10]"),
         ]
         from app.callbacks import allow_list
 
@@ -224,6 +232,13 @@ class Settings:
         if self.memory_budget:
             return parse_size(self.memory_budget, "memory_budget")
         return int(0.8 * machine_memory() / max(1, self.workers))
+
+    @property
+    def estimate_budget_bytes(self) -> int:
+        """What a job's memory estimate is held against: the budget over
+        ``memory_estimate_factor`` (0: no estimate is refused)."""
+        f = self.memory_estimate_factor
+        return 0 if f == 0 else int(self.job_memory_bytes / f)
 
     @property
     def db_url(self) -> str:

@@ -42,6 +42,7 @@ from huey.api import Huey
 from app.callbacks import CallbackRefused, allow_list, check_url, post
 from app.db import Store
 from app.delivery import ORPHAN_AFTER_S, Deliveries
+from app.memory import MemoryWatch, describe
 from app.settings import Settings
 from app.views import job_view, problem, rfc3339
 from pipeline.artifacts import sha256_file
@@ -290,6 +291,14 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     os.setpgrp()
 
 
+def memory_problem(limit: int) -> dict:
+    """The error of a job stopped at its memory limit (deterministic: not retried)."""
+    return problem(
+        "memory-limit", "Memory limit exceeded", 422,
+        f"the job needed more memory than its limit of {describe(limit)} (HEIGHTCUT_MEMORY_BUDGET) and was "
+        "stopped; it is not retried, as it would fail again: lower direction_budget or restarts, or raise the budget")
+
+
 def _kill_group(proc: subprocess.Popen) -> None:
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(proc.pid, signal.SIGKILL)
@@ -348,6 +357,24 @@ def supervise(rt: Runtime, job_id: str) -> str:
     cmd = [sys.executable, "-m", "app.jobrun", "--job", job_id, "--lease", claim.lease, "--work", work]
     with open(os.path.join(work, "_log.txt"), "wb") as logf:
         proc = subprocess.Popen(cmd, env=env, stdout=logf, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
+    limit = s.job_memory_bytes
+
+    def over_limit(pss: int) -> None:  # from the watch's thread: stop the whole tree now
+        log.warning("job %s holds %s, over its memory limit of %s: killed", job_id, describe(pss), describe(limit))
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+    watch = MemoryWatch(proc.pid, limit, over_limit).start()
+    try:
+        return _follow(rt, job_id, claim, proc, work, job_dir, out, watch)
+    finally:
+        watch.stop()
+
+
+def _follow(rt: Runtime, job_id: str, claim, proc: subprocess.Popen, work: str, job_dir: str, out: str,
+            watch: MemoryWatch) -> str:
+    """Heartbeat, cancel and time limit while the attempt runs; then record how it ended."""
+    s, store = rt.settings, rt.store
     t0 = time.monotonic()
     next_beat = t0 + s.heartbeat_s
     outcome = None
@@ -395,6 +422,12 @@ def supervise(rt: Runtime, job_id: str) -> str:
             rt.notify(job_id)
             return "timeout"
     err_path = os.path.join(work, "_error.json")
+    if watch.exceeded:
+        _kill_group(proc)  # workers of the tree may still be exiting
+        shutil.rmtree(work, ignore_errors=True)
+        _retrying(store.finish, job_id, claim.lease, "failed", error=memory_problem(watch.limit))
+        rt.notify(job_id)
+        return "memory-limit"
     if rc == 0:
         shutil.rmtree(out, ignore_errors=True)
         os.replace(work, out)  # atomic: all artifacts appear at once

@@ -2,14 +2,18 @@
 
 Runs the whole pipeline (defaults, 600 directions) on the shared bunny
 Loop-subdivided and decimated to 50k, 100k, 200k and 400k faces (one body,
-as ``bench_facesets.py`` makes them) and on a mesh of 50 separate spheres.
-Each case runs in a fresh process; a sampler thread reads the resident set
-of that process and of every process it started (the restart workers) from
-/proc every 0.2 s and charges it to the stage running then, so numpy's and
-numba's allocations count (tracemalloc would miss them). Prints JSON and
+as ``bench_facesets.py`` makes them) and on a mesh of 50 separate spheres
+(icospheres of 5,120 faces: 256,000 faces). Each case runs in a fresh
+process; a sampler thread reads the memory of that process and of every
+process it started (the restart workers) from /proc every 0.2 s and charges
+it to the stage running then, so numpy's and numba's allocations count
+(tracemalloc would miss them). The peak is the sum of the processes' PSS:
+the forked workers share the parent's pages, which a sum of RSS would count
+once per worker (reported too, as ``peak_rss_sum_mb``). Prints JSON and
 writes ``pipeline.png`` (time and peak memory against faces) into ``--out``.
 
-Usage: python bench/bench_pipeline.py [--sizes 50000,100000] [--bodies 50] [--directions 600] [--out DIR]
+Usage: python bench/bench_pipeline.py [--sizes 50000,100000] [--bodies 50] [--body-level 4] [--directions 600]
+       [--out DIR]
 """
 
 from __future__ import annotations
@@ -26,25 +30,28 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 
 
-def tree_rss(pid: int) -> int:
-    """Resident bytes of ``pid`` and all its descendants."""
-    total, todo = 0, [pid]
-    while todo:
-        p = todo.pop()
+def tree_memory(pid: int) -> tuple[int, int]:
+    """Resident bytes of ``pid``'s process tree: (sum of RSS, sum of PSS).
+
+    RSS counts a page shared by forked restart workers once per process; PSS
+    splits it among them, so its sum is the physical memory the tree holds."""
+    from app.memory import tree_pids
+
+    rss = pss = 0
+    for p in tree_pids(pid):
         try:
-            with open(f"/proc/{p}/status") as fh:
+            with open(f"/proc/{p}/smaps_rollup") as fh:
                 for line in fh:
-                    if line.startswith("VmRSS:"):
-                        total += int(line.split()[1]) * 1024
-            for t in os.listdir(f"/proc/{p}/task"):
-                with open(f"/proc/{p}/task/{t}/children") as fh:
-                    todo += [int(c) for c in fh.read().split()]
+                    if line.startswith("Rss:"):
+                        rss += int(line.split()[1]) * 1024
+                    elif line.startswith("Pss:"):
+                        pss += int(line.split()[1]) * 1024
         except (OSError, ValueError):
             continue
-    return total
+    return rss, pss
 
 
-def case(kind: str, size: int, directions: int) -> dict:
+def case(kind: str, size: int, directions: int, level: int = 4) -> dict:
     """One run in this process: per-stage seconds and peak tree RSS."""
     import numpy as np
     import trimesh
@@ -54,7 +61,7 @@ def case(kind: str, size: int, directions: int) -> dict:
     from pipeline.run import run_pipeline
 
     if kind == "bodies":
-        parts = [trimesh.creation.icosphere(3, radius=8.0).apply_translation([30.0 * (i % 10), 30.0 * (i // 10), 0])
+        parts = [trimesh.creation.icosphere(level, radius=8.0).apply_translation([30.0 * (i % 10), 30.0 * (i // 10), 0])
                  for i in range(size)]
         m = trimesh.util.concatenate(parts)
         V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
@@ -66,6 +73,7 @@ def case(kind: str, size: int, directions: int) -> dict:
     mesh = clean_mesh(V, F)
     stage = {"name": "setup"}
     peaks: dict[str, int] = {}
+    rss_peaks: dict[str, int] = {}
     seconds: dict[str, float] = {}
     started = {"t": time.perf_counter()}
     done = threading.Event()
@@ -73,7 +81,9 @@ def case(kind: str, size: int, directions: int) -> dict:
     def sample():
         while not done.is_set():
             s = stage["name"]
-            peaks[s] = max(peaks.get(s, 0), tree_rss(os.getpid()))
+            rss, pss = tree_memory(os.getpid())
+            peaks[s] = max(peaks.get(s, 0), pss)
+            rss_peaks[s] = max(rss_peaks.get(s, 0), rss)
             done.wait(0.2)
 
     def progress(name: str, fraction: float, message: str) -> None:
@@ -92,11 +102,13 @@ def case(kind: str, size: int, directions: int) -> dict:
     done.set()
     th.join()
     peaks.pop("setup", None)
+    rss_peaks.pop("setup", None)
     seconds.pop("setup", None)
     return {"case": kind, "size": size, "faces": int(len(mesh.F)), "bodies": int(mesh.bodies),
             "directions": directions, "seconds": total, "stage_seconds": seconds,
-            "stage_peak_rss_mb": {k: v / 2**20 for k, v in peaks.items()},
-            "peak_rss_mb": max(peaks.values()) / 2**20 if peaks else None,
+            "stage_peak_pss_mb": {k: v / 2**20 for k, v in peaks.items()},
+            "peak_pss_mb": max(peaks.values()) / 2**20 if peaks else None,
+            "peak_rss_sum_mb": max(rss_peaks.values()) / 2**20 if rss_peaks else None,
             "pieces": res.report.get("pieces"), "manufacturable": res.report["verdict"]["manufacturable"]}
 
 
@@ -111,14 +123,14 @@ def plot(rows: list[dict], path: str) -> None:
     for r in rows:
         mark = "o" if r["case"] == "bunny" else "s"
         a.plot(r["faces"], r["seconds"], mark, color="C0" if r["case"] == "bunny" else "C3")
-        b.plot(r["faces"], r["peak_rss_mb"] / 1024, mark, color="C0" if r["case"] == "bunny" else "C3")
+        b.plot(r["faces"], r["peak_pss_mb"] / 1024, mark, color="C0" if r["case"] == "bunny" else "C3")
     if one:
         a.plot([r["faces"] for r in one], [r["seconds"] for r in one], "-", color="C0", label="bunny, one body")
-        b.plot([r["faces"] for r in one], [r["peak_rss_mb"] / 1024 for r in one], "-", color="C0")
+        b.plot([r["faces"] for r in one], [r["peak_pss_mb"] / 1024 for r in one], "-", color="C0")
     a.axhline(90, ls=":", color="k", label="90 s target (400k)")
     b.axhline(4, ls=":", color="k", label="4 GB target")
     a.set(xlabel="faces", ylabel="run, s", title="time")
-    b.set(xlabel="faces", ylabel="peak RSS of the process tree, GB", title="memory (squares: many bodies)")
+    b.set(xlabel="faces", ylabel="peak PSS of the process tree, GB", title="memory (squares: many bodies)")
     a.legend()
     b.legend()
     fig.tight_layout()
@@ -129,18 +141,20 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="50000,100000,200000,400000")
     ap.add_argument("--bodies", type=int, default=50, help="spheres of the many-body case (0: none)")
+    ap.add_argument("--body-level", type=int, default=4, help="icosphere subdivisions of each body (4: 5,120 faces)")
     ap.add_argument("--directions", type=int, default=600)
     ap.add_argument("--out", default=os.path.join(HERE, "out", "pipeline"))
     ap.add_argument("--case", nargs=2, metavar=("KIND", "SIZE"), help=argparse.SUPPRESS)  # the child's job
     a = ap.parse_args()
     if a.case:
-        print(json.dumps(case(a.case[0], int(a.case[1]), a.directions)))
+        print(json.dumps(case(a.case[0], int(a.case[1]), a.directions, a.body_level)))
         return
     os.makedirs(a.out, exist_ok=True)
     cases = [("bunny", int(s)) for s in a.sizes.split(",") if s] + ([("bodies", a.bodies)] if a.bodies else [])
     rows = []
     for kind, size in cases:
-        out = subprocess.run([sys.executable, __file__, "--case", kind, str(size), "--directions", str(a.directions)],
+        out = subprocess.run([sys.executable, __file__, "--case", kind, str(size), "--directions", str(a.directions),
+                              "--body-level", str(a.body_level)],
                              capture_output=True, text=True, env={**os.environ, "PYTHONPATH": HERE})
         if out.returncode != 0:
             rows.append({"case": kind, "size": size, "error": out.stderr.strip().splitlines()[-1:]})

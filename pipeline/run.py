@@ -20,6 +20,7 @@ from mold.certify import Verdict, check_build_volume
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
 from pipeline.inputs import Inputs, resolve_inputs, size_warnings
+from pipeline.memory import check_budget, estimate_after_facesets, estimate_before_facesets
 from pipeline.meshio import CleanMesh, write_json, write_ply
 from pipeline.options import StageOptions, stage_options
 from pipeline.params import JobParams
@@ -85,6 +86,7 @@ def run_pipeline(
     progress: Progress = no_progress,
     previous_dir: str | None = None,
     workers: int = 2,
+    memory_budget: int = 0,
 ) -> PipelineResult:
     """Run the pipeline up to stage ``until`` and write its artifacts.
 
@@ -104,6 +106,10 @@ def run_pipeline(
         constraints, as the paper's interface does).
     workers : int
         CPU workers of the parallel stages (face sets, restarts).
+    memory_budget : int
+        Bytes the job may use (0: no budget); checked against
+        :mod:`pipeline.memory`'s estimates before the face sets and again
+        before the segmentation problem is built.
 
     Returns
     -------
@@ -111,6 +117,8 @@ def run_pipeline(
 
     Raises
     ------
+    pipeline.memory.MemoryBudgetExceeded
+        The estimate exceeds ``memory_budget`` (a ``ValueError``).
     ValueError
         Bad constraint regions, build volume or previous labeling (before
         any long work), and :class:`segment.constraints.InfeasibleConstraints`
@@ -123,11 +131,14 @@ def run_pipeline(
         factor = params.target_size / max(float(np.ptp(mesh.V, axis=0).max()), 1e-300)
         mesh = mesh.scaled(factor)
     inputs = resolve_inputs(mesh, params, fab, previous_dir)
+    check_budget(estimate_before_facesets(len(mesh.F), params.direction_budget, workers, until == "facesets"),
+                 memory_budget)
     os.makedirs(out_dir, exist_ok=True)
     write_ply(os.path.join(out_dir, "mesh.ply"), mesh.V, mesh.F)
 
     fss = run_facesets(mesh, opts, inputs, params.seed, progress)
     fs = fss.facesets
+    need = estimate_after_facesets(len(mesh.F), len(fs.members), workers)
     timings = dict(fss.timings_s)
     result = PipelineResult(mesh=mesh, fabrication=fab, facesets=fss)
     rep: dict = {
@@ -143,6 +154,7 @@ def run_pipeline(
             "no_deform_faces": int(inputs.no_deform.sum()) if inputs.no_deform is not None else 0,
             "started_from_previous": previous_dir is not None,
         },
+        "memory": {"estimate_bytes": need.bytes, "budget_bytes": memory_budget or None},
     }
     result.report = rep
     if until == "facesets":
@@ -150,6 +162,7 @@ def run_pipeline(
         rep["timings_s"] = timings
         return result
 
+    check_budget(need, memory_budget)
     segs = _segment(mesh, fs, opts, inputs, params, progress, None)
     timings.update(segs.timings_s)
     if fab.deform and until in ("deform", "mold"):

@@ -48,7 +48,7 @@ from typing import Literal
 import numba as nb
 import numpy as np
 
-from segment.facesets import FaceSets
+from segment.facesets import FaceSets, row_counts
 from segment.geometry import (
     TOL,
     FaceGraph,
@@ -82,7 +82,7 @@ def transpose_sets(indptr, members, marked, m):
         fptr[members[p] + 1] += 1
     for f in range(m):
         fptr[f + 1] += fptr[f]
-    lab = np.empty(nnz, dtype=np.int64)
+    lab = np.empty(nnz, dtype=np.int32)  # labels < 2^31; halves the problem's largest array
     mk = np.empty(nnz, dtype=np.bool_)
     fill = fptr[:-1].copy()
     cur = indptr[:-1].copy()
@@ -102,22 +102,10 @@ def transpose_sets(indptr, members, marked, m):
     return fptr, lab, mk
 
 
-@nb.njit(cache=True)
-def _row_counts(indptr, flags):
-    """(L + 1,) int64 CSR row pointers of the set entries of ``flags`` (uint8)."""
-    L = indptr.shape[0] - 1
-    out = np.zeros(L + 1, dtype=np.int64)
-    for lb in range(L):
-        c = 0
-        for p in range(indptr[lb], indptr[lb + 1]):
-            c += flags[p]
-        out[lb + 1] = out[lb] + c
-    return out
-
-
 def _marked_rows(indptr: np.ndarray, members: np.ndarray, marked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """CSR (indptr, members) of the marked entries of a label-major incidence."""
-    return _row_counts(indptr, marked.view(np.uint8)), members[marked].astype(np.int64, copy=False)
+    """CSR (indptr, members) of the marked entries of a label-major incidence
+    (members int32, as the face sets')."""
+    return row_counts(indptr, marked.view(np.uint8)), members[marked].astype(np.int32, copy=False)
 
 
 @nb.njit(cache=True, inline="always")
@@ -366,8 +354,13 @@ class SegmentationProblem:
     D : (L, 3) float64
         Label directions.
     marked_indptr : (L + 1,) int64
-    marked_members : (k,) int64
+    marked_members : (k,) int32
         The flipped or occluded members of each face set (CSR, increasing).
+    face_indptr : (m + 1,) int64
+    face_labels : (nnz,) int32
+        The labels of each face's sets (CSR by face, increasing).
+    face_label_marked : (nnz,) bool
+        Aligned with ``face_labels``: marked in that set.
     big : float
         The finite stand-in for infinity in graph cuts; larger than any
         finite energy this problem can have.

@@ -115,8 +115,9 @@ class FaceSets:
     members_indptr : (L + 1,) int64
         CSR row pointers; the faces of set j are
         ``members[members_indptr[j]:members_indptr[j + 1]]``.
-    members : (nnz,) int64
-        Face indices, increasing within each set.
+    members : (nnz,) int32
+        Face indices, increasing within each set (int32 halves the largest
+        array of the pipeline: 600 directions hold about 0.53 m D of them).
     marked : (nnz,) bool
         Aligned with ``members``: flipped or occluded in that set.
     flipped : (nnz,) bool
@@ -140,6 +141,10 @@ class FaceSets:
     area: np.ndarray
     timings_s: dict
     frames: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.members.dtype != np.int32:  # one representation, whoever built the sets
+            object.__setattr__(self, "members", np.ascontiguousarray(self.members, dtype=np.int32))
 
     @property
     def n_labels(self) -> int:
@@ -166,9 +171,7 @@ def drop_memberships(fs: FaceSets, drop: np.ndarray) -> FaceSets:
         Aligned with ``fs.members``.
     """
     keep = ~drop
-    lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
-    indptr = np.zeros(fs.n_labels + 1, dtype=np.int64)
-    np.cumsum(np.bincount(lab[keep], minlength=fs.n_labels), out=indptr[1:])
+    indptr = row_counts(fs.members_indptr, keep.view(np.uint8))
     return FaceSets(
         label_directions=fs.label_directions,
         direction_index=fs.direction_index,
@@ -181,6 +184,20 @@ def drop_memberships(fs: FaceSets, drop: np.ndarray) -> FaceSets:
         timings_s=fs.timings_s,
         frames=fs.frames,
     )
+
+
+@nb.njit(cache=True)
+def row_counts(indptr, flags):
+    """(L + 1,) int64 CSR row pointers of the set entries of ``flags`` ((nnz,) uint8)
+    in the rows of ``indptr``: no (nnz,) temporary."""
+    L = indptr.shape[0] - 1
+    out = np.zeros(L + 1, dtype=np.int64)
+    for lb in range(L):
+        c = 0
+        for p in range(indptr[lb], indptr[lb + 1]):
+            c += flags[p]
+        out[lb + 1] = out[lb] + c
+    return out
 
 
 @dataclass(frozen=True)
@@ -811,7 +828,7 @@ def compute_face_sets(
                 r = results[i]
                 r.marked[r.indptr[j] : r.indptr[j + 1]] = subset_marks(V, F, N, nbr.consistent, dirs[i], fs)
     total = int(sizes[keep].sum())
-    members = np.empty(total, dtype=np.int64)
+    members = np.empty(total, dtype=np.int32)
     marked = np.empty(total, dtype=bool)
     flipped = np.empty(total, dtype=bool)
     pos = 0

@@ -18,6 +18,7 @@ from app.settings import Settings
 from app.uploads import BadUpload, UploadTooLarge, receive
 from app.views import job_view, mesh_view
 from app.worker import Runtime
+from pipeline.memory import MemoryBudgetExceeded, check_budget, estimate_before_facesets
 from pipeline.params import JobParams
 
 
@@ -173,6 +174,7 @@ def create_job(
     _check_regions(params, summary["triangles"])
     _check_lengths(params, summary["bounding_box"])
     _check_limits(params, settings)
+    _check_memory(params, summary["triangles"], settings)
     if from_job is not None:
         prev = store.get_job(who, from_job)
         if prev is None:
@@ -205,6 +207,16 @@ def _check_limits(params: JobParams, settings: Settings) -> None:
             msg = f"{value} is more than this service's limit of {limit}"
             errs = [{"loc": ["params", name], "msg": msg, "type": "value_error"}]
             raise ApiError(422, "validation", "Invalid request", f"params.{name}: {msg}", errors=errs)
+
+
+def _check_memory(params: JobParams, triangles: int, settings: Settings) -> None:
+    """422 when the job is estimated to need more than a job's memory budget
+    (:mod:`pipeline.memory`); the worker checks again once the face sets exist."""
+    need = estimate_before_facesets(triangles, params.direction_budget, settings.job_workers)
+    try:
+        check_budget(need, settings.estimate_budget_bytes)
+    except MemoryBudgetExceeded as exc:
+        raise ApiError(422, "memory-estimate", "Memory budget too small", f"{exc} (HEIGHTCUT_MEMORY_BUDGET)") from None
 
 
 def job_or_404(store: Store, who: str, job_id: str) -> dict:

@@ -256,14 +256,11 @@ def test_a_single_open_triangle_runs_without_numpy_warnings(tmp_path):
     assert "1 pieces" in r.stdout
 
 
-def test_a_run_over_its_memory_budget_stops_with_one_line():
+def test_a_memory_budget_that_is_not_a_size_stops_with_one_line():
+    """(A run over its budget: tests/app/test_memory.py.)"""
     import subprocess
     import sys
 
-    r = subprocess.run([sys.executable, "-m", "app.cli", "run", "--out", "/tmp/hc-mem-test", "--quiet",
-                        "--memory-budget", "300M"], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 2 and "--memory-budget 300 MiB" in r.stderr, r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     bad = subprocess.run([sys.executable, "-m", "app.cli", "run", "--out", "/tmp/hc-mem-test", "--memory-budget",
                           "lots"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "size such as 4G" in bad.stderr

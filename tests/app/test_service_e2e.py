@@ -344,7 +344,10 @@ def test_python_client_against_a_live_server(server, tmp_path):
 
 
 def test_a_job_over_its_memory_budget_fails_once_with_that_reason(tmp_path):
-    srv = LiveServer(str(tmp_path / "data"), workers=1, env={"HEIGHTCUT_MEMORY_BUDGET": "400M"})
+    """The estimate is scaled to nothing (factor 0), so the job starts; the watch
+    on its process tree stops it once it holds more than 150 MB."""
+    srv = LiveServer(str(tmp_path / "data"), workers=1,
+                     env={"HEIGHTCUT_MEMORY_BUDGET": "150M", "HEIGHTCUT_MEMORY_ESTIMATE_FACTOR": "0"})
     os.makedirs(srv.data_dir, exist_ok=True)
     key = srv.create_key()
     srv.start()
@@ -354,6 +357,25 @@ def test_a_job_over_its_memory_budget_fails_once_with_that_reason(tmp_path):
             done = wait_for(client, _job(client, mesh["id"])["id"], timeout=120)
             assert done["status"] == "failed" and done["attempts"] == 1, done
             assert done["error"]["type"].endswith("/memory-limit") and "not retried" in done["error"]["detail"]
-            assert "400 MiB" in done["error"]["detail"]
+            assert "150 MiB" in done["error"]["detail"]
+    finally:
+        srv.stop()
+
+
+def test_a_job_estimated_over_its_memory_budget_is_refused_when_submitted(tmp_path):
+    srv = LiveServer(str(tmp_path / "data"), workers=1, env={"HEIGHTCUT_MEMORY_BUDGET": "200M"})
+    os.makedirs(srv.data_dir, exist_ok=True)
+    key = srv.create_key()
+    srv.start()
+    try:
+        with httpx.Client(base_url=srv.url, headers={"Authorization": f"Bearer {key}"}, timeout=30) as client:
+            mesh = _upload(client, "spot.obj")
+            r = client.post("/v1/jobs", json={"mesh_id": mesh["id"], "params": {"directions": 600}})
+            assert r.status_code == 422 and r.headers["content-type"].startswith("application/problem+json")
+            body = r.json()
+            assert body["type"].endswith("/memory-estimate"), body
+            assert "5,856 faces x 600 directions" in body["detail"] and "budget of 200 MiB" in body["detail"]
+            assert client.get("/v1/jobs").json()["items"] == []  # nothing was queued
+            assert client.get(f"/v1/meshes/{mesh['id']}").status_code == 200  # the mesh stays
     finally:
         srv.stop()
