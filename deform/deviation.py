@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -66,6 +67,52 @@ def point_triangle_distance(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.n
     return np.linalg.norm(P - Q, axis=1)
 
 
+@nb.njit(cache=True, inline="always")
+def _closest_sq(p, a, b, c):
+    """Squared distance from point p to triangle (a, b, c): Ericson's regions, as
+    :func:`point_triangle_distance` (degenerate triangles: their first corner)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = ab @ ap, ac @ ap
+    if d1 <= 0 and d2 <= 0:
+        q = a
+    else:
+        bp = p - b
+        d3, d4 = ab @ bp, ac @ bp
+        cp = p - c
+        d5, d6 = ab @ cp, ac @ cp
+        va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+        if d3 >= 0 and d4 <= d3:
+            q = b
+        elif d6 >= 0 and d5 <= d6:
+            q = c
+        elif va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+            q = b + ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b)
+        elif vb <= 0 and d2 >= 0 and d6 <= 0:
+            q = a + (d2 / (d2 - d6)) * ac
+        elif vc <= 0 and d1 >= 0 and d3 <= 0:
+            q = a + (d1 / (d1 - d3)) * ab
+        else:
+            den = va + vb + vc
+            q = a + (vb / den) * ab + (vc / den) * ac
+        if not (np.isfinite(q[0]) and np.isfinite(q[1]) and np.isfinite(q[2])):
+            q = a
+    r = p - q
+    return r @ r
+
+
+@nb.njit(cache=True, parallel=True)
+def _nearest(P, V, F, cand):
+    """Distance from each point P[i] to the nearest of its candidate faces ``cand[i]``."""
+    out = np.empty(P.shape[0])
+    for i in nb.prange(P.shape[0]):
+        best = np.inf
+        for c in range(cand.shape[1]):
+            f = cand[i, c]
+            best = min(best, _closest_sq(P[i], V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]))
+        out[i] = np.sqrt(best)
+    return out
+
+
 def distances_to_surface(P: np.ndarray, V: np.ndarray, F: np.ndarray, levels: int = 2, k: int = 8) -> np.ndarray:
     """Distance from each point to the surface (V, F), as an upper bound.
 
@@ -87,13 +134,10 @@ def distances_to_surface(P: np.ndarray, V: np.ndarray, F: np.ndarray, levels: in
     """
     S, owner = _samples_with_faces(V, F, levels)
     k = min(k, len(S))
-    _, idx = cKDTree(S).query(P, k=k)
-    idx = idx.reshape(len(P), k)
-    best = np.full(len(P), np.inf)
-    for c in range(k):
-        f = F[owner[idx[:, c]]]
-        best = np.minimum(best, point_triangle_distance(P, V[f[:, 0]], V[f[:, 1]], V[f[:, 2]]))
-    return best
+    _, idx = cKDTree(S).query(P, k=k, workers=-1)
+    cand = owner[idx.reshape(len(P), k)]
+    return _nearest(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(V, dtype=np.float64),
+                    np.ascontiguousarray(F, dtype=np.int64), cand)
 
 
 def _samples_with_faces(V: np.ndarray, F: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray]:

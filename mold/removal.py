@@ -188,14 +188,44 @@ class Projected:
     H: np.ndarray
 
 
-def project(P: Faces, R: np.ndarray, sign: float, dot_tol: float) -> Projected:
-    """Faces of ``P`` with sign * (n . d) > dot_tol in the frame R (rows u, v, d)."""
-    Fk = P.F[sign * (P.N @ R[2]) > dot_tol]
-    Q = (P.V @ R.T)[Fk]
-    T, H = Q[:, :, :2], Q[:, :, 2]
+@nb.njit(cache=True)
+def _select(Q, F, N, d, sign, dot_tol, lo0, lo1, hi0, hi1, hlo, hhi):
+    """Faces with sign * (n . d) > dot_tol whose projected box meets [lo, hi] and
+    whose height range meets [hlo, hhi]; Q (n, 3) are the vertices in the frame."""
+    keep = np.empty(F.shape[0], dtype=np.int64)
+    k = 0
+    for f in range(F.shape[0]):
+        if sign * (N[f, 0] * d[0] + N[f, 1] * d[1] + N[f, 2] * d[2]) <= dot_tol:
+            continue
+        a, b, c = F[f, 0], F[f, 1], F[f, 2]
+        if max(Q[a, 0], Q[b, 0], Q[c, 0]) < lo0 or min(Q[a, 0], Q[b, 0], Q[c, 0]) > hi0:
+            continue
+        if max(Q[a, 1], Q[b, 1], Q[c, 1]) < lo1 or min(Q[a, 1], Q[b, 1], Q[c, 1]) > hi1:
+            continue
+        if max(Q[a, 2], Q[b, 2], Q[c, 2]) < hlo or min(Q[a, 2], Q[b, 2], Q[c, 2]) > hhi:
+            continue
+        keep[k] = f
+        k += 1
+    return keep[:k]
+
+
+def project(P: Faces, R: np.ndarray, sign: float, dot_tol: float, box: np.ndarray | None = None,
+            heights: tuple[float, float] = (-np.inf, np.inf)) -> Projected:
+    """Faces of ``P`` with sign * (n . d) > dot_tol in the frame R (rows u, v, d),
+    optionally only those meeting ``box`` ((2, 2): lo, hi in the plane) and the
+    height range ``heights``."""
+    lo, hi = (np.full(2, -np.inf), np.full(2, np.inf)) if box is None else box
+    Q = P.V @ R.T
+    Fk = P.F[_select(Q, P.F, P.N, R[2], float(sign), float(dot_tol), lo[0], lo[1], hi[0], hi[1], *heights)]
     if sign < 0:  # facing -d: clockwise seen along d; flip to counter-clockwise
-        T, H = T[:, ::-1], H[:, ::-1]
-    return Projected(np.ascontiguousarray(T), np.ascontiguousarray(H))
+        Fk = Fk[:, ::-1]
+    Qk = Q[Fk]
+    return Projected(np.ascontiguousarray(Qk[:, :, :2]), np.ascontiguousarray(Qk[:, :, 2]))
+
+
+def _box(P: Projected) -> np.ndarray:
+    """(2, 2) lo, hi of the projected faces."""
+    return np.stack([P.T.min(axis=(0, 1)), P.T.max(axis=(0, 1))])
 
 
 def _near(A: Projected, B: Projected, h_tol: float) -> tuple[Projected, Projected]:
@@ -205,15 +235,22 @@ def _near(A: Projected, B: Projected, h_tol: float) -> tuple[Projected, Projecte
     for _ in range(2):
         if len(A.H) == 0 or len(B.H) == 0:
             break
-        lo, hi = A.T.min(axis=(0, 1)), A.T.max(axis=(0, 1))
+        lo, hi = _box(A)
         kb = (B.H.max(1) >= A.H.min() - h_tol) & (B.T.max(1) >= lo).all(1) & (B.T.min(1) <= hi).all(1)
         B = Projected(B.T[kb], B.H[kb])
         if len(B.H) == 0:
             break
-        lo, hi = B.T.min(axis=(0, 1)), B.T.max(axis=(0, 1))
+        lo, hi = _box(B)
         ka = (A.H.min(1) <= B.H.max() + h_tol) & (A.T.max(1) >= lo).all(1) & (A.T.min(1) <= hi).all(1)
         A = Projected(A.T[ka], A.H[ka])
     return A, B
+
+
+def _facing(A: Projected, P: Faces, R: np.ndarray, dot_tol: float, h_tol: float) -> Projected:
+    """The faces of solid ``P`` facing the pulled faces ``A`` that can block them."""
+    if len(A.H) == 0:
+        return Projected(np.empty((0, 3, 2)), np.empty((0, 3)))
+    return project(P, R, -1.0, dot_tol, _box(A), (float(A.H.min()) - h_tol, np.inf))
 
 
 def blocked_by(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, d: np.ndarray,
@@ -240,7 +277,7 @@ def blocked_by(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, d
     """
     R = frame(d)
     A = project(prepared(VA, FA), R, 1.0, dot_tol)
-    B = project(prepared(VB, FB), R, -1.0, dot_tol)
+    B = _facing(A, prepared(VB, FB), R, dot_tol, h_rel * scale)
     return blocked_projected(A, B, R, scale, area_rel, h_rel)
 
 
@@ -333,6 +370,7 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
     by_cast = np.zeros(k, dtype=bool)
     contacts: dict[int, list] = {}
     dot_tol = tol.pop("dot_tol", 1e-6)
+    h_tol = tol.get("h_rel", 1e-9) * scale
     faces = [prepared(p.V, p.F) for p in solids]
     cast = prepared(cast_V, cast_F if cast_closed else np.concatenate([cast_F, cast_F[:, ::-1]]))
     for a in range(k):
@@ -340,11 +378,11 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
         A = project(faces[a], R, 1.0, dot_tol)
         for b in range(k):
             if a != b and not blocked[a, b]:
-                r = blocked_projected(A, project(faces[b], R, -1.0, dot_tol), R, scale, **tol)
+                r = blocked_projected(A, _facing(A, faces[b], R, dot_tol, h_tol), R, scale, **tol)
                 blocked[a, b] = r.blocked
                 if r.blocked:
                     contacts.setdefault(a, []).append({"by": f"piece {b}", "point": r.point.tolist()})
-        r = blocked_projected(A, project(cast, R, -1.0, dot_tol), R, scale, **tol)
+        r = blocked_projected(A, _facing(A, cast, R, dot_tol, h_tol), R, scale, **tol)
         by_cast[a] = r.blocked
         if r.blocked:
             contacts.setdefault(a, []).append({"by": "cast", "point": r.point.tolist()})
