@@ -68,36 +68,47 @@ def point_triangle_distance(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.n
 
 
 @nb.njit(cache=True, inline="always")
-def _closest_sq(p, a, b, c):
-    """Squared distance from point p to triangle (a, b, c): Ericson's regions, as
-    :func:`point_triangle_distance` (degenerate triangles: their first corner)."""
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = ab @ ap, ac @ ap
+def _closest_sq(P, V, i, f0, f1, f2):
+    """Squared distance from point P[i] to triangle (V[f0], V[f1], V[f2]): Ericson's
+    regions, as :func:`point_triangle_distance`, in scalars (no temporaries);
+    a degenerate triangle gives the distance to its first corner."""
+    px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+    ax, ay, az = V[f0, 0], V[f0, 1], V[f0, 2]
+    abx, aby, abz = V[f1, 0] - ax, V[f1, 1] - ay, V[f1, 2] - az
+    acx, acy, acz = V[f2, 0] - ax, V[f2, 1] - ay, V[f2, 2] - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    # P - B = AP - AB, P - C = AP - AC
+    d3 = d1 - (abx * abx + aby * aby + abz * abz)
+    ab_ac = abx * acx + aby * acy + abz * acz
+    d4 = d2 - ab_ac
+    d5 = d1 - ab_ac
+    d6 = d2 - (acx * acx + acy * acy + acz * acz)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    # (s, t): the closest point is A + s AB + t AC
     if d1 <= 0 and d2 <= 0:
-        q = a
+        s, t = 0.0, 0.0
+    elif d3 >= 0 and d4 <= d3:
+        s, t = 1.0, 0.0
+    elif d6 >= 0 and d5 <= d6:
+        s, t = 0.0, 1.0
+    elif va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        s, t = 1.0 - w, w
+    elif vb <= 0 and d2 >= 0 and d6 <= 0:
+        s, t = 0.0, d2 / (d2 - d6)
+    elif vc <= 0 and d1 >= 0 and d3 <= 0:
+        s, t = d1 / (d1 - d3), 0.0
     else:
-        bp = p - b
-        d3, d4 = ab @ bp, ac @ bp
-        cp = p - c
-        d5, d6 = ab @ cp, ac @ cp
-        va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-        if d3 >= 0 and d4 <= d3:
-            q = b
-        elif d6 >= 0 and d5 <= d6:
-            q = c
-        elif va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
-            q = b + ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b)
-        elif vb <= 0 and d2 >= 0 and d6 <= 0:
-            q = a + (d2 / (d2 - d6)) * ac
-        elif vc <= 0 and d1 >= 0 and d3 <= 0:
-            q = a + (d1 / (d1 - d3)) * ab
-        else:
-            den = va + vb + vc
-            q = a + (vb / den) * ab + (vc / den) * ac
-        if not (np.isfinite(q[0]) and np.isfinite(q[1]) and np.isfinite(q[2])):
-            q = a
-    r = p - q
-    return r @ r
+        den = va + vb + vc
+        s, t = vb / den, vc / den
+    if not (np.isfinite(s) and np.isfinite(t)):
+        s, t = 0.0, 0.0
+    rx = apx - s * abx - t * acx
+    ry = apy - s * aby - t * acy
+    rz = apz - s * abz - t * acz
+    return rx * rx + ry * ry + rz * rz
 
 
 @nb.njit(cache=True, parallel=True)
@@ -108,7 +119,7 @@ def _nearest(P, V, F, cand):
         best = np.inf
         for c in range(cand.shape[1]):
             f = cand[i, c]
-            best = min(best, _closest_sq(P[i], V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]))
+            best = min(best, _closest_sq(P, V, i, F[f, 0], F[f, 1], F[f, 2]))
         out[i] = np.sqrt(best)
     return out
 
@@ -134,7 +145,7 @@ def distances_to_surface(P: np.ndarray, V: np.ndarray, F: np.ndarray, levels: in
     """
     S, owner = _samples_with_faces(V, F, levels)
     k = min(k, len(S))
-    _, idx = cKDTree(S).query(P, k=k, workers=-1)
+    _, idx = cKDTree(S, balanced_tree=False).query(P, k=k, workers=-1)  # sliding midpoint: builds 2x faster
     cand = owner[idx.reshape(len(P), k)]
     return _nearest(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(V, dtype=np.float64),
                     np.ascontiguousarray(F, dtype=np.int64), cand)

@@ -32,6 +32,7 @@ from mold.pieces import (
     body_count,
     cavity_check,
     contact_walls,
+    overlap_volumes,
     signed_volume,
     solid_checks,
     sweep_solid,
@@ -148,12 +149,7 @@ def _checked(solids: list[Solid], D, options: AssemblyOptions, diag: float, cast
     """Overlaps and removal of a set of solids."""
     S = len(solids)
     man = [to_manifold(p) for p in solids]
-    overlaps = []
-    for i in range(S):
-        for j in range(i + 1, S):
-            v = (man[i] ^ man[j]).volume()
-            if v > OVERLAP_TOLERANCE * diag**3:
-                overlaps.append({"pieces": [i, j], "volume": float(v)})
+    overlaps = overlap_volumes(man, OVERLAP_TOLERANCE * diag**3)
     if options.kind == "mold":
         rem = _removal(solids, D, cast, diag, [o["pieces"] for o in overlaps], cast_closed)
     else:

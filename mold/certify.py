@@ -34,7 +34,16 @@ from typing import Literal
 import numpy as np
 
 from deform.deviation import distances_to_surface, surface_samples
-from mold.pieces import CAVITY_TOLERANCE, Solid, body_count, cavity_check, signed_volume, solid_checks, to_manifold
+from mold.pieces import (
+    CAVITY_TOLERANCE,
+    Solid,
+    body_count,
+    cavity_check,
+    overlap_volumes,
+    signed_volume,
+    solid_checks,
+    to_manifold,
+)
 from mold.removal import removal_table
 from segment.energy import wall_shell_fails
 from segment.geometry import face_graph, face_normals_areas, winding_edge_vectors
@@ -308,15 +317,10 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
                                   {"piece": s}))
     man = [to_manifold(p) for p in solids]
     vtol = tol.overlap_volume * diag**3
-    overlaps, pairs = [], []
-    for a in range(k):
-        for b in range(a + 1, k):
-            v = float((man[a] ^ man[b]).volume())
-            if v > vtol:
-                overlaps.append({"pieces": [a, b], "volume": v})
-                pairs.append([a, b])
-                reasons.append(Reason("overlap", f"pieces {a} and {b} overlap by a volume of {v:.4g}",
-                                      {"pieces": [a, b]}))
+    overlaps = overlap_volumes(man, vtol)
+    pairs = [o["pieces"] for o in overlaps]
+    reasons += [Reason("overlap", f"pieces {a} and {b} overlap by a volume of {o['volume']:.4g}",
+                       {"pieces": [a, b]}) for o in overlaps for a, b in [o["pieces"]]]
     measured: dict = {"pieces": k, "watertight": [c["watertight"] for c in checks],
                       "volumes": [float(c["volume"]) for c in checks], "overlaps": overlaps}
     if kind != "mold":

@@ -535,6 +535,22 @@ def to_manifold(s: Solid):
     return m3d.Manifold(mesh)
 
 
+def overlap_volumes(man: list, min_volume: float) -> list[dict]:
+    """``{"pieces": [i, j], "volume": v}`` for every pair of manifolds whose
+    intersection exceeds ``min_volume``; pairs with disjoint bounding boxes
+    are skipped (their intersection is empty)."""
+    box = np.array([m.bounding_box() for m in man]).reshape(-1, 6)
+    out = []
+    for i in range(len(man)):
+        for j in range(i + 1, len(man)):
+            if (box[i, :3] > box[j, 3:]).any() or (box[j, :3] > box[i, 3:]).any():
+                continue
+            v = float((man[i] ^ man[j]).volume())
+            if v > min_volume:
+                out.append({"pieces": [i, j], "volume": v})
+    return out
+
+
 def solid_checks(s: Solid) -> dict:
     """Watertightness (every edge has two faces, consistently) and volume."""
     he = np.concatenate([s.F[:, [0, 1]], s.F[:, [1, 2]], s.F[:, [2, 0]]])

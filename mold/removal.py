@@ -18,7 +18,7 @@ Unlike sampled rays it cannot miss a thin blocker.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba as nb
 import numpy as np
@@ -182,10 +182,25 @@ class Projected:
         Corners in the plane across d, counter-clockwise.
     H : (p, 3) float64
         Their heights along d.
+    box : (2, 2) float64
+        lo, hi of ``T`` (infinite when empty).
+    low, high : float
+        Least and greatest height.
     """
 
     T: np.ndarray
     H: np.ndarray
+    box: np.ndarray = field(init=False)
+    low: float = field(init=False)
+    high: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        empty = len(self.H) == 0
+        box = (np.array([[np.inf, np.inf], [-np.inf, -np.inf]]) if empty
+               else np.stack([self.T.min(axis=(0, 1)), self.T.max(axis=(0, 1))]))
+        object.__setattr__(self, "box", box)
+        object.__setattr__(self, "low", np.inf if empty else float(self.H.min()))
+        object.__setattr__(self, "high", -np.inf if empty else float(self.H.max()))
 
 
 @nb.njit(cache=True)
@@ -223,11 +238,6 @@ def project(P: Faces, R: np.ndarray, sign: float, dot_tol: float, box: np.ndarra
     return Projected(np.ascontiguousarray(Qk[:, :, :2]), np.ascontiguousarray(Qk[:, :, 2]))
 
 
-def _box(P: Projected) -> np.ndarray:
-    """(2, 2) lo, hi of the projected faces."""
-    return np.stack([P.T.min(axis=(0, 1)), P.T.max(axis=(0, 1))])
-
-
 def _near(A: Projected, B: Projected, h_tol: float) -> tuple[Projected, Projected]:
     """The faces of A and B that can take part in a blocking pair: B's not wholly
     behind all of A's, A's not wholly ahead of all of B's, each within the
@@ -235,13 +245,13 @@ def _near(A: Projected, B: Projected, h_tol: float) -> tuple[Projected, Projecte
     for _ in range(2):
         if len(A.H) == 0 or len(B.H) == 0:
             break
-        lo, hi = _box(A)
-        kb = (B.H.max(1) >= A.H.min() - h_tol) & (B.T.max(1) >= lo).all(1) & (B.T.min(1) <= hi).all(1)
+        lo, hi = A.box
+        kb = (B.H.max(1) >= A.low - h_tol) & (B.T.max(1) >= lo).all(1) & (B.T.min(1) <= hi).all(1)
         B = Projected(B.T[kb], B.H[kb])
         if len(B.H) == 0:
             break
-        lo, hi = _box(B)
-        ka = (A.H.min(1) <= B.H.max() + h_tol) & (A.T.max(1) >= lo).all(1) & (A.T.min(1) <= hi).all(1)
+        lo, hi = B.box
+        ka = (A.H.min(1) <= B.high + h_tol) & (A.T.max(1) >= lo).all(1) & (A.T.min(1) <= hi).all(1)
         A = Projected(A.T[ka], A.H[ka])
     return A, B
 
@@ -250,7 +260,7 @@ def _facing(A: Projected, P: Faces, R: np.ndarray, dot_tol: float, h_tol: float)
     """The faces of solid ``P`` facing the pulled faces ``A`` that can block them."""
     if len(A.H) == 0:
         return Projected(np.empty((0, 3, 2)), np.empty((0, 3)))
-    return project(P, R, -1.0, dot_tol, _box(A), (float(A.H.min()) - h_tol, np.inf))
+    return project(P, R, -1.0, dot_tol, A.box, (A.low - h_tol, np.inf))
 
 
 def blocked_by(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, d: np.ndarray,
