@@ -8,15 +8,34 @@ import numpy as np
 from segment.energy import SegmentationProblem
 
 
+#: Weight of a marked face's area in the greedy cover.
+MARKED_WEIGHT = 0.1
+
+
 @nb.njit(cache=True)
-def _uncover(take, indptr, labs, w, A, score, count):
+def _scores(indptr, labs, marked, A, L):
+    """Per label: marked-discounted area and face count of its set, summed in
+    membership order (as ``np.bincount`` would, without (nnz,) temporaries)."""
+    score = np.zeros(L)
+    count = np.zeros(L)
+    for f in range(A.shape[0]):
+        for p in range(indptr[f], indptr[f + 1]):
+            lab = labs[p]
+            score[lab] += (MARKED_WEIGHT if marked[p] else 1.0) * A[f]
+            count[lab] += 1.0
+    return score, count
+
+
+@nb.njit(cache=True)
+def _uncover(take, indptr, labs, marked, A, score, count):
     """Remove the faces ``take`` from every label's uncovered area and count."""
     for f in take:
         for p in range(indptr[f], indptr[f + 1]):
             lab = labs[p]
             count[lab] -= 1.0
             # exactly 0 once nothing is left, whatever the rounding
-            score[lab] = score[lab] - w[p] * A[f] if count[lab] > 0 else 0.0
+            w = MARKED_WEIGHT if marked[p] else 1.0
+            score[lab] = score[lab] - w * A[f] if count[lab] > 0 else 0.0
 
 
 def greedy_labels(
@@ -46,11 +65,7 @@ def greedy_labels(
     A = problem.face_area
     # per label: marked-discounted uncovered area and uncovered face count,
     # decremented as faces get covered (each face's label list is read once)
-    w = np.where(problem.face_label_marked, 0.1, 1.0)
-    score: np.ndarray = np.bincount(
-        problem.face_labels, weights=w * np.repeat(A, np.diff(problem.face_indptr)), minlength=problem.L
-    )
-    count = np.bincount(problem.face_labels, minlength=problem.L).astype(np.float64)
+    score, count = _scores(problem.face_indptr, problem.face_labels, problem.face_label_marked, A, problem.L)
     labels = np.full(problem.m, -1, dtype=np.int64)
     remaining = np.ones(problem.m, dtype=bool)
     while remaining.any():
@@ -65,5 +80,5 @@ def greedy_labels(
         take = faces[remaining[faces]]
         labels[take] = best
         remaining[take] = False
-        _uncover(take, problem.face_indptr, problem.face_labels, w, A, score, count)
+        _uncover(take, problem.face_indptr, problem.face_labels, problem.face_label_marked, A, score, count)
     return labels
