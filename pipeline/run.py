@@ -20,7 +20,7 @@ from mold.certify import Verdict, check_build_volume
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
 from pipeline.inputs import Inputs, resolve_inputs, size_warnings
-from pipeline.memory import check_budget, estimate_after_facesets, estimate_before_facesets
+from pipeline.memory import check_budget, estimate_after_facesets, estimate_before_facesets, release_freed
 from pipeline.meshio import CleanMesh, write_json, write_ply
 from pipeline.options import StageOptions, stage_options
 from pipeline.params import JobParams
@@ -138,6 +138,7 @@ def run_pipeline(
 
     fss = run_facesets(mesh, opts, inputs, params.seed, progress)
     fs = fss.facesets
+    release_freed()
     need = estimate_after_facesets(len(mesh.F), len(fs.members), workers)
     timings = dict(fss.timings_s)
     result = PipelineResult(mesh=mesh, fabrication=fab, facesets=fss)
@@ -165,6 +166,7 @@ def run_pipeline(
     check_budget(need, memory_budget)
     segs = _segment(mesh, fs, opts, inputs, params, progress, None)
     timings.update(segs.timings_s)
+    release_freed()
     if fab.deform and until in ("deform", "mold"):
         segs, result.deformation = _segment_and_deform(result, segs, params, opts, inputs, progress, timings)
     result.segmentation = segs
@@ -222,6 +224,7 @@ def _segment_and_deform(
     while True:
         dfm = run_deformation(mesh, segs.segmentation, opts, inputs, progress)
         timings["deform"] = timings.get("deform", 0.0) + dfm.timings_s["deform"]
+        release_freed()
         if len(history) == params.repair_rounds:  # no round left: nothing to locate
             break
         off = find_offenders(mesh, segs.segmentation, dfm, inputs.max_deviation)

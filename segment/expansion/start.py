@@ -7,7 +7,6 @@ import numpy as np
 
 from segment.energy import SegmentationProblem
 
-
 #: Weight of a marked face's area in the greedy cover.
 MARKED_WEIGHT = 0.1
 
