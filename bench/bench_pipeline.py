@@ -109,6 +109,7 @@ def case(kind: str, size: int, directions: int, level: int = 4) -> dict:
             "stage_peak_pss_mb": {k: v / 2**20 for k, v in peaks.items()},
             "peak_pss_mb": max(peaks.values()) / 2**20 if peaks else None,
             "peak_rss_sum_mb": max(rss_peaks.values()) / 2**20 if rss_peaks else None,
+            "estimate_mb": res.report["memory"]["estimate_bytes"] / 2**20,
             "pieces": res.report.get("pieces"), "manufacturable": res.report["verdict"]["manufacturable"]}
 
 

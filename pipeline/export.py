@@ -115,8 +115,7 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
     scene.add_geometry(trimesh.Trimesh(dfm.V, dfm.F, process=False), node_name="cast", geom_name="cast")
     with open(os.path.join(mill_dir, "manifest.json"), "w") as fh:
         json.dump({"unit": unit, "pieces": manifest}, fh, indent=1)
-    scene.export(os.path.join(out_dir, "assembly.3mf"))
-    set_3mf_unit(os.path.join(out_dir, "assembly.3mf"), unit)
+    write_3mf(os.path.join(out_dir, "assembly.3mf"), scene, unit)
     preview.export(os.path.join(out_dir, "preview.glb"))
     names = [f"{root}/{f}" for root in ("pieces", "mill") for f in sorted(os.listdir(os.path.join(out_dir, root)))]
     return [artifact_entry(out_dir, n) for n in [*names, "assembly.3mf", "preview.glb"]]
@@ -126,20 +125,24 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
 UNIT_3MF = {"mm": "millimeter", "cm": "centimeter", "m": "meter", "in": "inch"}
 
 
-def set_3mf_unit(path: str, unit: str) -> None:
-    """Declare ``unit`` in a 3MF written by trimesh (which always says millimeter),
-    so that a slicer reads the coordinates at their true size."""
+def write_3mf(path: str, scene: trimesh.Scene, unit: str) -> None:
+    """``scene`` as a 3MF that declares ``unit`` (trimesh always says millimeter),
+    so that a slicer reads the coordinates at their true size. trimesh writes
+    the package uncompressed and it is compressed once, here."""
+    import io
     import zipfile
 
-    with zipfile.ZipFile(path) as z:
-        entries = [(i, z.read(i.filename)) for i in z.infolist()]
-    tmp = f"{path}.tmp"
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        for info, data in entries:
+    from trimesh.exchange.threemf import export_3MF
+
+    raw = export_3MF(scene, compression=zipfile.ZIP_STORED)
+    with zipfile.ZipFile(io.BytesIO(raw)) as src, zipfile.ZipFile(f"{path}.tmp", "w", zipfile.ZIP_DEFLATED) as z:
+        for info in src.infolist():
+            data = src.read(info.filename)
             if info.filename.endswith(".model"):
                 data = data.replace(b'unit="millimeter"', f'unit="{UNIT_3MF[unit]}"'.encode(), 1)
+            info.compress_type = zipfile.ZIP_DEFLATED
             z.writestr(info, data)
-    os.replace(tmp, path)
+    os.replace(f"{path}.tmp", path)
 
 
 def piece_transform(solid, tool: np.ndarray, frames: np.ndarray | None, s: int) -> np.ndarray:

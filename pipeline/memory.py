@@ -15,8 +15,9 @@ So the peak resident memory of a run is estimated twice:
 A job whose estimate exceeds its budget is refused then
 (:class:`MemoryBudgetExceeded`, a ``ValueError``), instead of being killed
 after minutes of work. The coefficients are fitted to the peak PSS of the
-whole process tree measured by ``bench/bench_pipeline.py`` and err on the
-high side; the job's hard limit (:mod:`app.memory`) catches what they miss.
+whole process tree that ``bench/bench_pipeline.py`` measures (it prints the
+estimate beside it; figures in the CHANGELOG); the job's hard limit
+(:mod:`app.memory`) catches what they miss.
 """
 
 from __future__ import annotations
@@ -27,18 +28,18 @@ import gc
 from dataclasses import dataclass
 
 #: PSS of the interpreter with numpy, scipy, numba, trimesh and manifold3d loaded, bytes.
-BASE_BYTES = 256 << 20
+BASE_BYTES = 320 << 20
 #: Bytes per face-set membership held while the face sets are assembled
-#: (the per-direction sets and the joined arrays: 2 x (int32 face + 2 bools)).
-FACESET_BYTES_PER_MEMBERSHIP = 12.0
+#: (the per-direction sets and the joined arrays: 2 x (int32 face + 2 bools), and work space).
+FACESET_BYTES_PER_MEMBERSHIP = 14.0
 #: Bytes per membership from the segmentation problem on: the face sets
 #: (int32 face + 2 bools), their transpose (int32 label + bool) and the
 #: marked rows (int32, about a quarter of the memberships).
 SEGMENT_BYTES_PER_MEMBERSHIP = 12.0
 #: Bytes per face of the mesh, graph, deformation and pieces in the main process.
-MAIN_BYTES_PER_FACE = 2500.0
+MAIN_BYTES_PER_FACE = 1500.0
 #: Bytes per face a restart worker allocates of its own (labels, move state, max-flow graph).
-WORKER_BYTES_PER_FACE = 1500.0
+WORKER_BYTES_PER_FACE = 700.0
 
 
 @dataclass(frozen=True)

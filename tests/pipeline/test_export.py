@@ -4,15 +4,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.export import set_3mf_unit
+from pipeline.export import write_3mf
 
 
 @pytest.mark.parametrize(("unit", "name"), [("mm", "millimeter"), ("in", "inch"), ("cm", "centimeter"), ("m", "meter")])
 def test_3mf_unit_is_the_input_unit(tmp_path, unit, name):
     path = str(tmp_path / "a.3mf")
     box = trimesh.creation.box(extents=[2.0, 3.0, 4.0])
-    trimesh.Scene([box]).export(path)
-    set_3mf_unit(path, unit)
+    write_3mf(path, trimesh.Scene([box]), unit)
     loaded = trimesh.load(path)
     assert loaded.units.startswith(name)  # trimesh reads the model's unit attribute
     geom = next(iter(loaded.geometry.values())) if hasattr(loaded, "geometry") else loaded
