@@ -11,7 +11,8 @@ base; they are glued, never pulled apart, so removal does not apply.
 Every result is checked from its solids: watertightness and volume per
 piece, pairwise overlap volumes and overlap with the cast by manifold3d
 booleans, the enclosed cavity against the cast (mold, closed cast) and the
-removal order (:func:`mold.removal.removal_table`, exact).
+removal order (:func:`mold.removal.removal_table`, exact). Separate bodies
+get separate molds (:mod:`mold.molds`): every check runs within a mold.
 """
 
 from __future__ import annotations
@@ -23,17 +24,15 @@ from typing import Literal
 import numpy as np
 
 from mold.carve import carve_overlaps
+from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups
 from mold.pieces import (
     CAVITY_TOLERANCE,
     OVERLAP_TOLERANCE,
     ContactWalls,
     PieceBack,
     Solid,
-    body_count,
-    cavity_check,
     contact_walls,
     overlap_volumes,
-    signed_volume,
     solid_checks,
     sweep_solid,
     to_manifold,
@@ -106,6 +105,9 @@ class Assembly:
         Overlap volume counted as touching.
     carved : list of dict
         Overlaps resolved by carving one piece (:func:`mold.carve.carve_overlaps`).
+    groups : MoldGroups or None
+        The separate molds of separate bodies (:mod:`mold.molds`); pieces of
+        different molds are never checked against each other.
     """
 
     options: AssemblyOptions
@@ -121,19 +123,21 @@ class Assembly:
     cavity: dict | None
     overlap_tolerance: float
     carved: list = field(default_factory=list)
+    groups: MoldGroups | None = None
 
 
-def _removal(solids, D, cast: Solid, diag: float, overlapping: list, cast_closed: bool) -> list[dict]:
+def _removal(solids, D, cast: Solid, diag: float, overlapping: list, cast_closed: bool,
+             groups: MoldGroups) -> list[dict]:
     """Per piece: ``removable``, ``order``, ``blocked_by_cast``, ``blocked_by``
-    from the exact test (:func:`mold.removal.removal_table`)."""
-    t = removal_table(solids, D, cast.V, cast.F, cast_closed, diag, overlapping)
+    from the exact test (:func:`mold.removal.removal_table`), each piece in its own mold."""
+    t = removal_table(solids, D, cast.V, cast.F, cast_closed, diag, overlapping, molds=(groups.segment, groups.face))
     return [{"piece": i, "removable": i in t.order, "order": t.order.index(i) if i in t.order else None,
              "blocked_by_cast": bool(t.by_cast[i]), "blocked_by": np.flatnonzero(t.blocked[i]).tolist()}
             for i in range(len(solids))]
 
 
 def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | None, diag: float, cast: Solid,
-            cast_closed: bool) -> dict:
+            cast_closed: bool, groups: MoldGroups) -> dict:
     """Solids, overlaps and removal for one contact width (None: milled parts)."""
     S = len(D)
     walls = None if width is None else contact_walls(V, F, segment_of_face, D, width)
@@ -142,16 +146,17 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
                   for s in range(S)]
     else:
         solids = [sweep_solid(V, F[segment_of_face == s], -D[s], options.wall) for s in range(S)]
-    return {"width": width, "walls": walls, **_checked(solids, D, options, diag, cast, cast_closed)}
+    return {"width": width, "walls": walls, **_checked(solids, D, options, diag, cast, cast_closed, groups)}
 
 
-def _checked(solids: list[Solid], D, options: AssemblyOptions, diag: float, cast: Solid, cast_closed: bool) -> dict:
-    """Overlaps and removal of a set of solids."""
+def _checked(solids: list[Solid], D, options: AssemblyOptions, diag: float, cast: Solid, cast_closed: bool,
+             groups: MoldGroups) -> dict:
+    """Overlaps and removal of a set of solids, within each mold."""
     S = len(solids)
     man = [to_manifold(p) for p in solids]
-    overlaps = overlap_volumes(man, OVERLAP_TOLERANCE * diag**3)
+    overlaps = overlap_volumes(man, OVERLAP_TOLERANCE * diag**3, groups.segment)
     if options.kind == "mold":
-        rem = _removal(solids, D, cast, diag, [o["pieces"] for o in overlaps], cast_closed)
+        rem = _removal(solids, D, cast, diag, [o["pieces"] for o in overlaps], cast_closed, groups)
     else:
         rem = [{"piece": i, "removable": None, "order": None, "blocked_by_cast": None, "blocked_by": []}
                for i in range(S)]
@@ -186,6 +191,8 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
     S = len(directions)
     diag = float(np.linalg.norm(V.max(0) - V.min(0)))
     cast = Solid(V, F)
+    groups = mold_groups(V, F, segment_of_face, S)
+    casts = mold_casts(V, F, groups)
     tried: list[dict] = []
     if options.kind == "mold":
         widths = ([options.contact_width] if options.contact_width is not None
@@ -193,7 +200,7 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         best: dict | None = None
         best_rank: tuple[int, int] = (0, 0)
         for k, w in enumerate(widths):
-            b = _pieces(V, F, segment_of_face, directions, options, w, diag, cast, cast_closed)
+            b = _pieces(V, F, segment_of_face, directions, options, w, diag, cast, cast_closed, groups)
             n_rem = sum(r["removable"] for r in b["rem"])
             tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
             rank = (len(b["overlaps"]), -n_rem)  # ties keep the wider walls
@@ -204,16 +211,15 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
             if not b["overlaps"] and n_rem == S:
                 break
     else:
-        best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast, cast_closed)
+        best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast, cast_closed, groups)
     assert best is not None
     carved: list[dict] = []
     if options.kind == "mold" and best["overlaps"]:
         accept: Callable[[list[Solid]], bool] | None = None
         if cast_closed:
-            vol, bodies = signed_volume(V, F), body_count(F)
 
             def encloses(trial: list[Solid]) -> bool:
-                rel = cavity_check([to_manifold(p) for p in trial], vol, bodies)["relative_difference"]
+                rel = cavity_by_mold([to_manifold(p) for p in trial], casts, groups)["relative_difference"]
                 return rel is not None and rel <= CAVITY_TOLERANCE
 
             # a mold that already leaks cannot get worse by carving
@@ -221,9 +227,8 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         c = carve_overlaps(best["solids"], directions, best["overlaps"], diag, accept)
         if c.carved:
             carved = c.carved
-            best = {**best, **_checked(c.solids, directions, options, diag, cast, cast_closed)}
+            best = {**best, **_checked(c.solids, directions, options, diag, cast, cast_closed, groups)}
     man = best["man"]
-    cast_m = to_manifold(cast) if cast_closed else None
     return Assembly(
         options=options,
         solids=best["solids"],
@@ -234,10 +239,9 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         tried=tried,
         checks=[solid_checks(p) for p in best["solids"]],
         manifold_status=[mi.status().name for mi in man],
-        # intersection volumes: manifold3d's rounding can give -1e-20 for none
-        cast_overlap=[max(0.0, float((mi ^ cast_m).volume())) for mi in man] if cast_m is not None else [],
-        cavity=cavity_check(man, signed_volume(V, F), bodies=body_count(F))
-        if (cast_closed and options.kind == "mold") else None,
+        cast_overlap=cast_overlaps(man, casts, groups) if cast_closed else [],
+        cavity=cavity_by_mold(man, casts, groups) if (cast_closed and options.kind == "mold") else None,
         overlap_tolerance=OVERLAP_TOLERANCE * diag**3,
         carved=carved,
+        groups=groups,
     )

@@ -20,7 +20,9 @@ and directions, and the piece solids.
   manifold3d booleans; mold with a closed cast: no piece inside the cast and
   the enclosed cavity equal to the cast's volume; every piece leaves by a
   translation along its direction in some order (:mod:`mold.removal`, an
-  exact test: it cannot miss a thin blocker).
+  exact test: it cannot miss a thin blocker). Separate bodies get separate
+  molds (:mod:`mold.molds`): overlaps, the cast, the cavity and removal are
+  checked within each mold.
 
 Lengths are in input units; tolerances are relative to the input's bounding
 box diagonal (:data:`CHECK_TOL`).
@@ -34,13 +36,12 @@ from typing import Literal
 import numpy as np
 
 from deform.deviation import distances_to_surface, surface_samples
+from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, one_mold
 from mold.pieces import (
     CAVITY_TOLERANCE,
     Solid,
     body_count,
-    cavity_check,
     overlap_volumes,
-    signed_volume,
     solid_checks,
     to_manifold,
 )
@@ -303,9 +304,12 @@ def check_deviation(dev: Deviation, max_deviation: float) -> tuple[list[Reason],
 
 def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_closed: bool,
                  kind: Literal["mold", "mill"], diag: float,
-                 tol: CheckTolerances = CHECK_TOL) -> tuple[list[Reason], dict]:
+                 tol: CheckTolerances = CHECK_TOL,
+                 segment_of_face: np.ndarray | None = None) -> tuple[list[Reason], dict]:
     """Watertight, positive volume, no overlaps; for molds also cast overlap,
-    cavity and removal (see the module docstring)."""
+    cavity and removal (see the module docstring), each within its mold
+    (:mod:`mold.molds`; ``segment_of_face`` (m,) int64 tells each piece's
+    faces, None: all pieces in one mold)."""
     reasons: list[Reason] = []
     k = len(solids)
     checks = [solid_checks(p) for p in solids]
@@ -317,42 +321,48 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
                                   {"piece": s}))
     man = [to_manifold(p) for p in solids]
     vtol = tol.overlap_volume * diag**3
-    overlaps = overlap_volumes(man, vtol)
+    groups = (one_mold(len(cast.F), k, body_count(cast.F)) if segment_of_face is None
+              else mold_groups(cast.V, cast.F, segment_of_face, k))
+    overlaps = overlap_volumes(man, vtol, groups.segment)
     pairs = [o["pieces"] for o in overlaps]
     reasons += [Reason("overlap", f"pieces {a} and {b} overlap by a volume of {o['volume']:.4g}",
                        {"pieces": [a, b]}) for o in overlaps for a, b in [o["pieces"]]]
-    measured: dict = {"pieces": k, "watertight": [c["watertight"] for c in checks],
+    measured: dict = {"pieces": k, "molds": groups.count, "watertight": [c["watertight"] for c in checks],
                       "volumes": [float(c["volume"]) for c in checks], "overlaps": overlaps}
     if kind != "mold":
         return reasons, measured
     if cast_closed:
-        cm = to_manifold(cast)
-        inside = [max(0.0, float((m ^ cm).volume())) for m in man]  # rounding: never below 0
+        casts = mold_casts(cast.V, cast.F, groups)
+        inside = cast_overlaps(man, casts, groups)
         measured["cast_overlap_volumes"] = inside
         for s, v in enumerate(inside):
             if v > vtol:
                 reasons.append(Reason("cast_overlap", f"piece {s} reaches into the cast by a volume of {v:.4g}",
                                       {"piece": s}))
-        cav = cavity_check(man, signed_volume(cast.V, cast.F), bodies=body_count(cast.F))
+        cav = cavity_by_mold(man, casts, groups)
         measured["cavity"] = cav
-        rel = cav["relative_difference"]
-        if rel is None or rel > CAVITY_TOLERANCE:
-            reasons.append(Reason("cavity", f"the pieces enclose a cavity of {cav['cavity_volume']:.6g}, the cast "
-                                  f"has {cav['cast_volume']:.6g}: the mold does not cast the input", {}))
+        for g, c in enumerate(cav["molds"] or [cav]):
+            rel = c["relative_difference"]
+            if rel is None or rel > CAVITY_TOLERANCE:
+                of = f"mold {g}'s pieces" if groups.count > 1 else "the pieces"
+                reasons.append(Reason("cavity", f"{of} enclose a cavity of {c['cavity_volume']:.6g}, its cast "
+                                      f"has {c['cast_volume']:.6g}: the mold does not cast the input",
+                                      {"mold": g, "pieces": groups.pieces_of(g).tolist()} if groups.count > 1 else {}))
     reasons += _removal(solids, directions, cast, cast_closed, diag, tol, measured,
-                        pairs)
+                        pairs, groups)
     return reasons, measured
 
 
 def _removal(solids, directions, cast: Solid, cast_closed: bool, diag: float, tol: CheckTolerances,
-             measured: dict, overlapping: list[list[int]]) -> list[Reason]:
+             measured: dict, overlapping: list[list[int]], groups: MoldGroups) -> list[Reason]:
     """Exact pairwise blocking, then a removal order; a reason per piece that cannot leave.
 
     Pieces that already overlap each other count as blocking each other: they
     cannot be separated as the mold intends.
     """
     t = removal_table(solids, directions, cast.V, cast.F, cast_closed, diag, overlapping,
-                      dot_tol=tol.removal_dot, area_rel=tol.removal_area, h_rel=tol.removal_height)
+                      molds=(groups.segment, groups.face), dot_tol=tol.removal_dot, area_rel=tol.removal_area,
+                      h_rel=tol.removal_height)
     k = len(solids)
     measured["removal"] = {
         "order": t.order,
@@ -414,6 +424,7 @@ def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segmen
     r, measured["deviation"] = check_deviation(dev, max_deviation)
     reasons += r
     if solids is not None:
-        r, measured["pieces"] = check_pieces(solids, directions, Solid(V, F), cast_closed, kind, diag)
+        r, measured["pieces"] = check_pieces(solids, directions, Solid(V, F), cast_closed, kind, diag,
+                                             segment_of_face=segment_of_face)
         reasons += r
     return Verdict(not reasons, reasons, measured)

@@ -535,15 +535,17 @@ def to_manifold(s: Solid):
     return m3d.Manifold(mesh)
 
 
-def overlap_volumes(man: list, min_volume: float) -> list[dict]:
+def overlap_volumes(man: list, min_volume: float, mold: np.ndarray | None = None) -> list[dict]:
     """``{"pieces": [i, j], "volume": v}`` for every pair of manifolds whose
     intersection exceeds ``min_volume``; pairs with disjoint bounding boxes
-    are skipped (their intersection is empty)."""
+    are skipped (their intersection is empty), and so are pairs of different
+    molds when ``mold`` ((k,) int64, :mod:`mold.molds`) is given."""
     box = np.array([m.bounding_box() for m in man]).reshape(-1, 6)
+    mold = np.zeros(len(man), dtype=np.int64) if mold is None else mold
     out = []
     for i in range(len(man)):
         for j in range(i + 1, len(man)):
-            if (box[i, :3] > box[j, 3:]).any() or (box[j, :3] > box[i, 3:]).any():
+            if mold[i] != mold[j] or (box[i, :3] > box[j, 3:]).any() or (box[j, :3] > box[i, 3:]).any():
                 continue
             v = float((man[i] ^ man[j]).volume())
             if v > min_volume:

@@ -354,7 +354,8 @@ def removal_order(blocked: np.ndarray, by_cast: np.ndarray) -> list[int]:
 
 
 def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast_F: np.ndarray, cast_closed: bool,
-                  scale: float, overlapping: list[list[int]] | None = None, **tol) -> RemovalTable:
+                  scale: float, overlapping: list[list[int]] | None = None,
+                  molds: tuple[np.ndarray, np.ndarray] | None = None, **tol) -> RemovalTable:
     """Exact blocking between every ordered pair of pieces and with the cast, and a removal order.
 
     Parameters
@@ -370,6 +371,9 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
         The scene's length scale (bbox diagonal), for the tolerances.
     overlapping : list of [a, b], optional
         Pairs that already overlap: they count as blocking each other.
+    molds : ((k,) int64, (m,) int64), optional
+        Mold of each piece and of each cast face (:mod:`mold.molds`): a piece
+        is tested only against the pieces and the cast faces of its own mold.
     **tol
         ``dot_tol``, ``area_rel``, ``h_rel`` of :func:`blocked_by`.
     """
@@ -381,13 +385,17 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
     contacts: dict[int, list] = {}
     dot_tol = tol.pop("dot_tol", 1e-6)
     h_tol = tol.get("h_rel", 1e-9) * scale
+    mold, face_mold = molds if molds is not None else (np.zeros(k, dtype=np.int64), np.zeros(len(cast_F), np.int64))
     faces = [prepared(p.V, p.F) for p in solids]
-    cast = prepared(cast_V, cast_F if cast_closed else np.concatenate([cast_F, cast_F[:, ::-1]]))
+    cast_faces = cast_F if cast_closed else np.concatenate([cast_F, cast_F[:, ::-1]])
+    cast_mold = face_mold if cast_closed else np.concatenate([face_mold, face_mold])
+    casts = {g: prepared(cast_V, cast_faces[cast_mold == g]) for g in np.unique(mold)}
     for a in range(k):
         R = frame(directions[a])
         A = project(faces[a], R, 1.0, dot_tol)
+        cast = casts[mold[a]]
         for b in range(k):
-            if a != b and not blocked[a, b]:
+            if a != b and mold[a] == mold[b] and not blocked[a, b]:
                 r = blocked_projected(A, _facing(A, faces[b], R, dot_tol, h_tol), R, scale, **tol)
                 blocked[a, b] = r.blocked
                 if r.blocked:

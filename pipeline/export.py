@@ -99,7 +99,8 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
         lo, hi = tm_m.vertices.min(0), tm_m.vertices.max(0)
         reach = tool_reach(np.asarray(tm_m.vertices), np.asarray(tm_m.faces, dtype=np.int64))
         manifest.append({
-            "piece": s, "file": f"mill/{name}", "stock_size": (hi - lo).tolist(), "cut_depth": float(hi[2] - lo[2]),
+            "piece": s, "mold": int(asm.groups.segment[s]) if asm.groups is not None else 0,
+            "file": f"mill/{name}", "stock_size": (hi - lo).tolist(), "cut_depth": float(hi[2] - lo[2]),
             "origin": "the stock's min corner is (0, 0, 0); +Z is the tool axis, the stock's top at z = stock_size[2]",
             "milled_depth": reach.cut_depth, "base_thickness": reach.base_thickness,
             "min_concave_radius": reach.min_concave_radius, "sharp_concave_edges": reach.sharp_concave_edges,

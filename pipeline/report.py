@@ -176,6 +176,7 @@ def mold_report(asm: Assembly, unit: str, artifacts: list[dict]) -> dict:
     for s in range(S):
         per.append({
             "piece": s,
+            "mold": int(asm.groups.segment[s]) if asm.groups is not None else 0,
             "watertight": asm.checks[s]["watertight"],
             "volume": asm.checks[s]["volume"],
             "manifold_status": asm.manifold_status[s],
@@ -189,6 +190,8 @@ def mold_report(asm: Assembly, unit: str, artifacts: list[dict]) -> dict:
         "mode": asm.options.kind,
         "wall_thickness": asm.options.wall,
         "unit": unit,
+        # separate bodies get separate molds (mold.molds); checks run within each
+        "molds": asm.groups.count if asm.groups is not None else 1,
         "pieces": per,
         "valid_pieces": sum(1 for p in per if p["watertight"] and p["volume"] > 0),
         "piece_overlaps": asm.overlaps,
