@@ -28,7 +28,7 @@ import gc
 from dataclasses import dataclass
 
 #: PSS of the interpreter with numpy, scipy, numba, trimesh and manifold3d loaded, bytes.
-BASE_BYTES = 320 << 20
+BASE_BYTES = 384 << 20
 #: Bytes per face-set membership held while the face sets are assembled
 #: (the per-direction sets and the joined arrays: 2 x (int32 face + 2 bools), and work space).
 FACESET_BYTES_PER_MEMBERSHIP = 14.0
