@@ -120,6 +120,7 @@ def test_killed_job_process_is_retried(server):
     assert done["attempts"] == 2
 
 
+@pytest.mark.slow  # 12-18 s
 def test_server_killed_and_restarted_finishes_running_and_queued(tmp_path):
     srv = LiveServer(str(tmp_path / "data"), workers=1)
     os.makedirs(srv.data_dir)
@@ -251,6 +252,7 @@ def test_readme_walkthrough_runs_verbatim(server, tmp_path):
     assert bad.returncode != 0 and "401" in bad.stderr and "unbound" not in bad.stderr, bad.stderr
 
 
+@pytest.mark.slow  # 12-18 s
 def test_rerun_from_job_with_constraint(server):
     srv, client = server
     mesh = _upload(client, "spot.obj")

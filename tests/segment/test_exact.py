@@ -32,6 +32,7 @@ def test_cube_optimum_is_two_corner_pieces():
     assert ex.lower_bound <= ex.energy + 1e-6
 
 
+@pytest.mark.slow  # 12-18 s
 def test_expansion_never_beats_the_exact_minimum():
     s = trimesh.creation.icosphere(1)
     V, F = (np.asarray(s.vertices) + 1) / 2, np.asarray(s.faces, dtype=np.int64)
