@@ -106,6 +106,7 @@ def test_cancel_running_job(server):
     assert client.post(f"/v1/jobs/{job['id']}/cancel").status_code == 409
 
 
+@pytest.mark.slow  # 6-8 s
 def test_killed_job_process_is_retried(server):
     srv, client = server
     mesh = _upload(client, "spot.obj")
@@ -169,6 +170,7 @@ class _Hook(http.server.BaseHTTPRequestHandler):
         pass
 
 
+@pytest.mark.slow  # 6-8 s
 def test_callback_signed_and_retried(server):
     srv, client = server
     hook = http.server.HTTPServer(("127.0.0.1", 0), _Hook)
@@ -204,6 +206,7 @@ def test_callback_signed_and_retried(server):
         hook.shutdown()
 
 
+@pytest.mark.slow  # 6-8 s
 def test_job_time_limit(tmp_path):
     srv = LiveServer(str(tmp_path / "data"), workers=1, env={"HEIGHTCUT_JOB_TIMEOUT_S": "1.5"})
     os.makedirs(srv.data_dir)
@@ -321,6 +324,7 @@ def test_a_client_cut_off_mid_upload_leaves_no_file_and_no_traceback(server):
         assert "Traceback" not in fh.read()
 
 
+@pytest.mark.slow  # 6-8 s
 def test_python_client_against_a_live_server(server, tmp_path):
     from app.client import ApiError, Client
 

@@ -95,6 +95,7 @@ def test_zip_bomb_3mf_refused():
         load_mesh(zip_bomb_3mf())
 
 
+@pytest.mark.slow  # 6-8 s
 def test_3mf_elements_are_counted_while_streaming(tmp_path):
     """A 3MF that inflates to 130 MB of unused vertices is refused by counting its
     elements chunk by chunk: the parse stays far below 500 MB and takes seconds."""

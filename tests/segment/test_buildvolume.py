@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 import trimesh
 from helpers.meshes import data_path, grid_faces
 
@@ -43,6 +44,7 @@ def test_trim_a_long_strip_keeps_one_box_worth():
     np.testing.assert_array_equal(full, faces)  # fits: untouched
 
 
+@pytest.mark.slow  # 6-8 s
 def test_every_piece_fits_the_build_volume(tmp_path):
     m0 = trimesh.load(data_path("spot.obj"), process=False)
     big = trimesh.Trimesh(np.asarray(m0.vertices) * 100.0, m0.faces).export(file_type="stl")  # ~ 94 x 169 x 172 mm

@@ -91,6 +91,7 @@ def test_projection_orientation():
 # --- winding-number marks (the pipeline's method) ---------------------------
 
 
+@pytest.mark.slow  # 6-8 s
 def test_winding_fold_and_torus_match_bruteforce():
     """Face for face against the shapely all-pairs reference: the fold (front
     faces, and all faces with the flipped ones) and a torus, whose inner
