@@ -312,7 +312,8 @@ def _verdict_line(r: dict) -> str:
 
 def _summary(r: dict) -> str:
     what = "pieces" if "mold" in r else "segments"
-    line = (f"{r['pieces']} {what}, seam length {r['seam_length']:.4g}, "
+    molds = r.get("mold", {}).get("molds", 1)
+    line = (f"{r['pieces']} {what}{f' in {molds} molds' if molds > 1 else ''}, seam length {r['seam_length']:.4g}, "
             f"hard violations {r['energy']['hard_violations']}")
     dev = r["verdict"].get("measured", {}).get("deviation")
     if dev is not None:

@@ -67,7 +67,8 @@ def _as_file_mesh(V: np.ndarray, F: np.ndarray) -> trimesh.Trimesh:
 def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_directions: np.ndarray,
                  fab: Fabrication, unit: str, frames: np.ndarray | None) -> list[dict]:
     """Every piece as STL (world and machine frame), ``assembly.3mf``,
-    ``preview.glb`` and ``mill/manifest.json``.
+    ``preview.glb``, ``mill/manifest.json`` and, for several molds,
+    ``molds/mold_GG.3mf`` (:func:`write_molds`).
 
     Parameters
     ----------
@@ -118,8 +119,36 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
         json.dump({"unit": unit, "pieces": manifest}, fh, indent=1)
     write_3mf(os.path.join(out_dir, "assembly.3mf"), scene, unit)
     preview.export(os.path.join(out_dir, "preview.glb"))
+    molds = write_molds(out_dir, asm, dfm, unit)
     names = [f"{root}/{f}" for root in ("pieces", "mill") for f in sorted(os.listdir(os.path.join(out_dir, root)))]
-    return [artifact_entry(out_dir, n) for n in [*names, "assembly.3mf", "preview.glb"]]
+    return [artifact_entry(out_dir, n) for n in [*names, "assembly.3mf", "preview.glb", *molds]]
+
+
+def write_molds(out_dir: str, asm: Assembly, dfm: DeformationStage, unit: str) -> list[str]:
+    """With separate molds (several bodies, :mod:`mold.molds`): ``molds/mold_GG.3mf``
+    per mold, its pieces and its cast, so that each mold opens on its own.
+
+    Returns
+    -------
+    list of str
+        The files written, relative to ``out_dir`` (none for one mold).
+    """
+    g = asm.groups
+    if g is None or g.count < 2:
+        return []
+    os.makedirs(os.path.join(out_dir, "molds"), exist_ok=True)
+    names = []
+    for k in range(g.count):
+        scene = trimesh.Scene()
+        for s in g.pieces_of(k):
+            p = asm.solids[s]
+            scene.add_geometry(_as_file_mesh(p.V, p.F), node_name=f"piece_{s:02d}", geom_name=f"piece_{s:02d}")
+        cast = trimesh.Trimesh(dfm.V, dfm.F[g.faces_of(k)], process=False)
+        cast.remove_unreferenced_vertices()
+        scene.add_geometry(cast, node_name="cast", geom_name="cast")
+        names.append(f"molds/mold_{k:02d}.3mf")
+        write_3mf(os.path.join(out_dir, names[-1]), scene, unit)
+    return names
 
 
 #: 3MF's names of the input units (3MF Core Specification, model element).

@@ -1,10 +1,14 @@
-"""Exports: the 3MF declares the input's unit, so a slicer reads the true size."""
+"""Exports: the 3MF declares the input's unit, so a slicer reads the true size;
+several bodies give one 3MF per mold with its own pieces and cast."""
 
 import numpy as np
 import pytest
 import trimesh
 
 from pipeline.export import write_3mf
+from pipeline.meshio import clean_mesh
+from pipeline.params import JobParams
+from pipeline.run import run_pipeline
 
 
 @pytest.mark.parametrize(("unit", "name"), [("mm", "millimeter"), ("in", "inch"), ("cm", "centimeter"), ("m", "meter")])
@@ -30,3 +34,27 @@ def test_thirty_segment_colours_stay_distinct():
     np.fill_diagonal(gap, np.inf)
     assert gap.min() >= 20.0
     assert (segment_colors(5) == c[:5]).all()  # a prefix: colours do not change with the count
+
+
+def test_two_bodies_give_two_mold_files_each_with_its_pieces_and_cast(tmp_path):
+    a = trimesh.creation.icosphere(2, radius=8.0)
+    b = trimesh.creation.icosphere(2, radius=8.0).apply_translation([30.0, 0, 0])
+    m = trimesh.util.concatenate([a, b])
+    mesh = clean_mesh(np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64))
+    rep = run_pipeline(mesh, JobParams(directions=40, restarts=1), str(tmp_path)).report
+    assert rep["verdict"]["manufacturable"], rep["verdict"]["reasons"]
+    assert rep["mold"]["molds"] == 2
+    mold_of = [p["mold"] for p in rep["mold"]["pieces"]]
+    names = [x["name"] for x in rep["mold"]["artifacts"]]
+    assert [n for n in names if n.startswith("molds/")] == ["molds/mold_00.3mf", "molds/mold_01.3mf"]
+    for g in (0, 1):
+        scene = trimesh.load(str(tmp_path / "molds" / f"mold_{g:02d}.3mf"))
+        pieces = sorted(k for k in scene.geometry if k.startswith("piece_"))
+        assert pieces == [f"piece_{s:02d}" for s, k in enumerate(mold_of) if k == g] and pieces
+        cast = scene.geometry["cast"]
+        assert len(cast.faces) == len(a.faces)  # one sphere, not both
+        centre = cast.vertices.mean(0)
+        assert np.allclose(centre, [0, 0, 0], atol=0.5) or np.allclose(centre, [30, 0, 0], atol=0.5)
+        for k in pieces:  # every piece of the mold surrounds its own sphere
+            lo, hi = scene.geometry[k].bounds
+            assert (lo[0] - 1e-6 <= centre[0] + 8.0) and (hi[0] + 1e-6 >= centre[0] - 8.0)
