@@ -138,7 +138,8 @@ def segmentation_report(mesh: CleanMesh, stage: SegmentationStage, labels: dict)
              "refined": r.refined}
             for r in seg.expansion.runs
         ],
-        "best_restart": seg.expansion.best.restart,
+        # None: a mesh of several bodies keeps each body's best restart (segment.bodies)
+        "best_restart": seg.expansion.best.restart if seg.expansion.best.restart >= 0 else None,
         "phases_s": seg.expansion.timings_s,
         "merged_fragments": seg.merged_fragments,
     }

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from segment.bodies import by_body_result, mesh_bodies, minimize_by_body
 from segment.energy import (
     Energy,
     EnergyOptions,
@@ -230,13 +231,25 @@ def segment_mesh(
     """
     t0 = time.perf_counter()
     g = face_graph(F)
-    problem = SegmentationProblem(V, F, g, facesets, energy, no_seam=no_seam, edge_weight=edge_weight)
+    bodies = mesh_bodies(g, len(F), facesets)
+    problem: SegmentationProblem | None = None
     if previous is not None and labels0 is None:
         from segment.constraints import labels_from_previous
 
+        problem = SegmentationProblem(V, F, g, facesets, energy, no_seam=no_seam, edge_weight=edge_weight)
         labels0 = labels_from_previous(problem, *previous)
-    t1 = time.perf_counter()
-    res = minimize(problem, expansion, progress, labels0)
+    if bodies.count > 1:  # each body on its own (segment.bodies); the whole problem after
+        problem = None
+        t1 = time.perf_counter()
+        runs = minimize_by_body(V, F, g, facesets, bodies, energy, expansion, progress, labels0, no_seam,
+                                edge_weight)
+        problem = SegmentationProblem(V, F, g, facesets, energy, no_seam=no_seam, edge_weight=edge_weight)
+        res = by_body_result(problem, runs)
+    else:
+        if problem is None:
+            problem = SegmentationProblem(V, F, g, facesets, energy, no_seam=no_seam, edge_weight=edge_weight)
+        t1 = time.perf_counter()
+        res = minimize(problem, expansion, progress, labels0)
     t2 = time.perf_counter()
     N, A = face_normals_areas(V, F)
     tol = merge_area if energy.kind == "overhang" else 0.0

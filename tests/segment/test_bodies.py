@@ -1,0 +1,57 @@
+"""Labeling several bodies one at a time (segment.bodies): the body's face sets
+are exactly the whole mesh's, each body ends with its own labels, and the
+result is no worse than labeling the whole mesh at once."""
+
+import numpy as np
+import trimesh
+
+from segment.bodies import mesh_bodies, sub_facesets
+from segment.directions import DirectionOptions
+from segment.energy import EnergyOptions, SegmentationProblem
+from segment.expansion import ExpansionOptions, minimize
+from segment.facesets import FaceSetOptions, compute_face_sets
+from segment.geometry import face_graph
+from segment.segments import segment_mesh
+
+
+def _three_bodies():
+    parts = [trimesh.creation.icosphere(2, radius=0.15).apply_translation([0.2, 0.2, 0.2]),
+             trimesh.creation.box(bounds=[[0.5, 0.1, 0.1], [0.8, 0.4, 0.3]]),
+             trimesh.creation.icosphere(2, radius=0.12).apply_translation([0.3, 0.7, 0.6])]
+    m = trimesh.util.concatenate(parts)
+    V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=60)), rng=np.random.default_rng(0))
+    return V, F, fs
+
+
+def test_a_bodys_face_sets_are_the_whole_meshs_renumbered():
+    V, F, fs = _three_bodies()
+    b = mesh_bodies(face_graph(F), len(F), fs)
+    assert b.count == 3
+    local = np.zeros(len(F), dtype=np.int64)
+    seen = 0
+    for k in range(3):
+        faces = np.flatnonzero(b.body == k)
+        local[faces] = np.arange(len(faces))
+        labels = np.flatnonzero(b.label_body == k)
+        sub = sub_facesets(fs, labels, local)
+        seen += len(labels)
+        for i, j in enumerate(labels):
+            ptr, sp = slice(fs.members_indptr[j], fs.members_indptr[j + 1]), slice(*sub.members_indptr[i:i + 2])
+            assert np.array_equal(faces[sub.faces_of(i)], fs.faces_of(j))  # same faces, same order
+            assert np.array_equal(sub.marked[sp], fs.marked[ptr]) and np.array_equal(sub.flipped[sp], fs.flipped[ptr])
+            assert np.allclose(sub.label_directions[i], fs.label_directions[j])
+    assert seen == int((np.diff(fs.members_indptr) > 0).sum())  # every face set lies on one body
+
+
+def test_bodies_labelled_alone_are_no_worse_than_together():
+    V, F, fs = _three_bodies()
+    energy, expansion = EnergyOptions(label_cost=1000.0), ExpansionOptions(restarts=2, workers=1, seed=0)
+    seg = segment_mesh(V, F, fs, energy, expansion)
+    b = mesh_bodies(face_graph(F), len(F), fs)
+    assert (b.label_body[seg.labels] == b.body).all()  # every face labelled from its own body
+    assert seg.violations.count == 0 and seg.n_segments >= 3
+    whole = minimize(SegmentationProblem(V, F, face_graph(F), fs, energy), expansion).best.energy
+    assert seg.energy.key() <= whole.key()
+    assert seg.expansion.best.restart == -1
+    assert all(seg.energy.key() <= r.energy.key() for r in seg.expansion.runs)
