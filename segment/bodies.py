@@ -9,6 +9,7 @@ move's screening, so 50 bodies cost about 50 times as much per accepted
 move. Each body keeps its best restart; the combined restart r (every body's
 restart r) is reported as before, and the best labeling is at least as good
 as every combined restart (lexicographically, per body and so in sum).
+Small bodies are labelled together, in groups of :data:`GROUP_FACES` faces.
 """
 
 from __future__ import annotations
@@ -23,18 +24,21 @@ from segment.expansion import ExpansionOptions, ExpansionResult, RunResult, mini
 from segment.facesets import FaceSets
 from segment.geometry import FaceGraph, connected_components, face_graph
 
+#: Bodies are labelled in groups of at least this many faces (see :func:`mesh_bodies`).
+GROUP_FACES = 2_000
+
 
 @dataclass(frozen=True)
 class Bodies:
-    """Edge-connected bodies of a mesh and the labels on each.
+    """Edge-connected bodies of a mesh (or groups of them) and the labels on each.
 
     Attributes
     ----------
     count : int
     body : (m,) int64
-        Body of each face.
+        Body (group) of each face.
     label_body : (L,) int64
-        Body of each label (-1 for an empty face set).
+        Body (group) of each label (-1 for an empty face set).
     """
 
     count: int
@@ -42,9 +46,23 @@ class Bodies:
     label_body: np.ndarray
 
 
-def mesh_bodies(g: FaceGraph, n_faces: int, fs: FaceSets) -> Bodies:
-    """The bodies of a mesh (its dual graph's components) and of its labels."""
+def mesh_bodies(g: FaceGraph, n_faces: int, fs: FaceSets, min_faces: int = 0) -> Bodies:
+    """The bodies of a mesh (its dual graph's components) and of its labels.
+
+    Bodies of fewer than ``min_faces`` faces are joined, in order, into
+    groups of at least that many (the energy separates over any grouping):
+    a mesh of thousands of specks is then labelled in a few problems, not in
+    thousands."""
     count, body = connected_components(n_faces, g.dual_i, g.dual_j)
+    if min_faces > 0 and count > 1:
+        size = np.bincount(body, minlength=count)
+        group = np.zeros(count, dtype=np.int64)
+        k, fill = 0, 0
+        for c in range(count):
+            if fill >= min_faces:
+                k, fill = k + 1, 0
+            group[c], fill = k, fill + size[c]
+        count, body = k + 1, group[body]
     ptr = fs.members_indptr
     first = np.minimum(ptr[:-1], max(len(fs.members) - 1, 0))
     label_body = np.where(np.diff(ptr) > 0, body[fs.members[first]] if len(fs.members) else -1, -1)

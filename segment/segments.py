@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from segment.bodies import by_body_result, mesh_bodies, minimize_by_body
+from segment.bodies import GROUP_FACES, by_body_result, mesh_bodies, minimize_by_body
 from segment.energy import (
     Energy,
     EnergyOptions,
@@ -231,7 +231,7 @@ def segment_mesh(
     """
     t0 = time.perf_counter()
     g = face_graph(F)
-    bodies = mesh_bodies(g, len(F), facesets)
+    bodies = mesh_bodies(g, len(F), facesets, GROUP_FACES)
     problem: SegmentationProblem | None = None
     if previous is not None and labels0 is None:
         from segment.constraints import labels_from_previous

@@ -5,7 +5,7 @@ result is no worse than labeling the whole mesh at once."""
 import numpy as np
 import trimesh
 
-from segment.bodies import mesh_bodies, sub_facesets
+from segment.bodies import by_body_result, mesh_bodies, minimize_by_body, sub_facesets
 from segment.directions import DirectionOptions
 from segment.energy import EnergyOptions, SegmentationProblem
 from segment.expansion import ExpansionOptions, minimize
@@ -47,11 +47,28 @@ def test_a_bodys_face_sets_are_the_whole_meshs_renumbered():
 def test_bodies_labelled_alone_are_no_worse_than_together():
     V, F, fs = _three_bodies()
     energy, expansion = EnergyOptions(label_cost=1000.0), ExpansionOptions(restarts=2, workers=1, seed=0)
-    seg = segment_mesh(V, F, fs, energy, expansion)
-    b = mesh_bodies(face_graph(F), len(F), fs)
-    assert (b.label_body[seg.labels] == b.body).all()  # every face labelled from its own body
-    assert seg.violations.count == 0 and seg.n_segments >= 3
-    whole = minimize(SegmentationProblem(V, F, face_graph(F), fs, energy), expansion).best.energy
-    assert seg.energy.key() <= whole.key()
-    assert seg.expansion.best.restart == -1
-    assert all(seg.energy.key() <= r.energy.key() for r in seg.expansion.runs)
+    g = face_graph(F)
+    b = mesh_bodies(g, len(F), fs)
+    problem = SegmentationProblem(V, F, g, fs, energy)
+    res = by_body_result(problem, minimize_by_body(V, F, g, fs, b, energy, expansion))
+    labels = res.best.labels
+    assert (b.label_body[labels] == b.body).all()  # every face labelled from its own body
+    assert res.best.energy.hard_violations == 0
+    whole = minimize(problem, expansion).best.energy
+    assert res.best.energy.key() <= whole.key()
+    assert res.best.restart == -1
+    assert all(res.best.energy.key() <= r.energy.key() for r in res.runs)
+    assert res.best.energy.key() == problem.energy(labels).key()
+
+
+def test_small_bodies_are_labelled_in_groups():
+    V, F, fs = _three_bodies()
+    g = face_graph(F)
+    sizes = np.bincount(mesh_bodies(g, len(F), fs).body)
+    grouped = mesh_bodies(g, len(F), fs, min_faces=int(sizes[0]) + 1)  # the first body joins the second
+    assert grouped.count == 2
+    assert np.bincount(grouped.body).tolist() == [sizes[0] + sizes[1], sizes[2]]
+    assert mesh_bodies(g, len(F), fs, min_faces=10**6).count == 1
+    # segment_mesh groups these small bodies into one problem
+    seg = segment_mesh(V, F, fs, EnergyOptions(label_cost=1000.0), ExpansionOptions(restarts=2, workers=1))
+    assert seg.expansion.best.restart >= 0 and seg.violations.count == 0
