@@ -35,7 +35,7 @@ class MoldGroups:
     face : (m,) int64
         Mold of each cast face, in [0, count).
     segment : (S,) int64
-        Mold of each segment (the mold of most of its faces).
+        Mold of each segment (the mold of its faces).
     bodies : (count,) int64
         Bodies (edge-connected components of the cast) in each mold.
     count : int
@@ -61,11 +61,11 @@ def _box_components(lo: np.ndarray, hi: np.ndarray, gap: float) -> tuple[int, np
     by a sweep over boxes sorted by their low x."""
     c = len(lo)
     order = np.argsort(lo[:, 0], kind="stable")
+    end = np.searchsorted(lo[order, 0], hi[order, 0] + gap, side="right")  # boxes starting before each ends
     ii: list[np.ndarray] = []
     jj: list[np.ndarray] = []
     for r, a in enumerate(order):
-        rest = order[r + 1:]
-        rest = rest[lo[rest, 0] <= hi[a, 0] + gap]
+        rest = order[r + 1:end[r]]
         if len(rest):
             hit = rest[((lo[rest] <= hi[a] + gap) & (lo[a] <= hi[rest] + gap)).all(1)]
             ii.append(np.full(len(hit), a))
@@ -103,9 +103,8 @@ def mold_groups(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, n_seg
     diag = float(np.linalg.norm(V.max(0) - V.min(0))) if len(V) else 0.0
     count, mold_of_body = _box_components(lo, hi, BOX_GAP * diag)
     face = mold_of_body[body].astype(np.int64)
-    votes = np.zeros((n_segments, count), dtype=np.int64)
-    np.add.at(votes, (segment_of_face, face), 1)
-    segment = votes.argmax(1).astype(np.int64)
+    segment = np.zeros(n_segments, dtype=np.int64)
+    segment[segment_of_face] = face  # a segment is face-connected: one body, one mold
     return MoldGroups(face, segment, np.bincount(mold_of_body, minlength=count).astype(np.int64), int(count))
 
 

@@ -89,13 +89,16 @@ def sub_facesets(fs: FaceSets, labels: np.ndarray, local: np.ndarray) -> FaceSet
     )
 
 
-def _edge_weight(g: FaceGraph, sub: FaceGraph, faces: np.ndarray, weight: np.ndarray, m: int) -> np.ndarray:
-    """(e_b,) float64: the whole graph's edge weights on a body's dual edges."""
-    key = np.minimum(g.dual_i, g.dual_j) * m + np.maximum(g.dual_i, g.dual_j)
-    order = np.argsort(key, kind="stable")
-    gi, gj = faces[sub.dual_i], faces[sub.dual_j]
-    pos = np.searchsorted(key[order], np.minimum(gi, gj) * m + np.maximum(gi, gj))
-    return weight[order[np.minimum(pos, len(order) - 1)]]
+def _edge_keys(i: np.ndarray, j: np.ndarray, m: int) -> np.ndarray:
+    """(e,) int64: one key per unordered face pair."""
+    return np.minimum(i, j) * m + np.maximum(i, j)
+
+
+def _edge_weight(sorted_keys: np.ndarray, sorted_weight: np.ndarray, sub: FaceGraph, faces: np.ndarray,
+                 m: int) -> np.ndarray:
+    """(e_b,) float64: the whole graph's edge weights (by sorted face-pair key) on a body's dual edges."""
+    pos = np.searchsorted(sorted_keys, _edge_keys(faces[sub.dual_i], faces[sub.dual_j], m))
+    return sorted_weight[np.minimum(pos, len(sorted_keys) - 1)]
 
 
 @dataclass
@@ -161,6 +164,10 @@ def minimize_by_body(
     out = BodyRuns(np.zeros(m, dtype=np.int64), [np.zeros(m, dtype=np.int64) for _ in range(R)],
                    np.zeros(R, dtype=np.int64), np.zeros(R, dtype=np.int64), np.zeros(R, dtype=bool), {})
     local = np.zeros(m, dtype=np.int64)
+    if edge_weight is not None:  # sorted once, looked up per body
+        keys = _edge_keys(g.dual_i, g.dual_j, m)
+        order = np.argsort(keys, kind="stable")
+        keys, weight = keys[order], edge_weight[order]
     for b in range(bodies.count):
         faces = np.flatnonzero(bodies.body == b)
         labels = np.flatnonzero(bodies.label_body == b)
@@ -168,7 +175,7 @@ def minimize_by_body(
         if len(labels) == 0:  # no face set reaches this body: its faces stay violations of label 0
             continue
         gb = face_graph(F[faces])
-        ew = None if edge_weight is None else _edge_weight(g, gb, faces, edge_weight, m)
+        ew = None if edge_weight is None else _edge_weight(keys, weight, gb, faces, m)
         sub = SegmentationProblem(V, F[faces], gb, sub_facesets(fs, labels, local), energy,
                                   no_seam=None if no_seam is None else no_seam[faces], edge_weight=ew)
         start = None

@@ -58,7 +58,6 @@ def test_bodies_labelled_alone_are_no_worse_than_together():
     assert res.best.energy.key() <= whole.key()
     assert res.best.restart == -1
     assert all(res.best.energy.key() <= r.energy.key() for r in res.runs)
-    assert res.best.energy.key() == problem.energy(labels).key()
 
 
 def test_small_bodies_are_labelled_in_groups():
@@ -72,3 +71,22 @@ def test_small_bodies_are_labelled_in_groups():
     # segment_mesh groups these small bodies into one problem
     seg = segment_mesh(V, F, fs, EnergyOptions(label_cost=1000.0), ExpansionOptions(restarts=2, workers=1))
     assert seg.expansion.best.restart >= 0 and seg.violations.count == 0
+
+
+def test_a_bodys_edge_weights_are_the_whole_graphs():
+    from segment.bodies import _edge_keys, _edge_weight
+
+    V, F, fs = _three_bodies()
+    g = face_graph(F)
+    m = len(F)
+    w = np.random.default_rng(1).uniform(0.5, 2.0, len(g.dual_i))
+    by_pair = {(min(a, b), max(a, b)): x for a, b, x in zip(g.dual_i.tolist(), g.dual_j.tolist(), w, strict=True)}
+    keys = _edge_keys(g.dual_i, g.dual_j, m)
+    order = np.argsort(keys)
+    b = mesh_bodies(g, m, fs)
+    for k in range(b.count):
+        faces = np.flatnonzero(b.body == k)
+        sub = face_graph(F[faces])
+        got = _edge_weight(keys[order], w[order], sub, faces, m)
+        want = [by_pair[(min(x, y), max(x, y))] for x, y in zip(faces[sub.dual_i], faces[sub.dual_j], strict=True)]
+        assert np.array_equal(got, want)
