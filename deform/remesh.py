@@ -147,7 +147,7 @@ def remesh_violations(V: np.ndarray, F: np.ndarray, d: np.ndarray, tol: float = 
             for t in tris.geoms:
                 c = np.asarray(t.exterior.coords)[:3]
                 try:
-                    ids = [pts[tuple(np.round(p, 15))] for p in c]
+                    ids = [pts[tuple(p)] for p in np.round(c, 15).tolist()]
                 except KeyError:
                     ok = False
                     break

@@ -11,7 +11,9 @@ base; they are glued, never pulled apart, so removal does not apply.
 Every result is checked from its solids: watertightness and volume per
 piece, pairwise overlap volumes and overlap with the cast by manifold3d
 booleans, the enclosed cavity against the cast (mold, closed cast) and the
-removal order (:func:`mold.removal.removal_table`, exact). Separate bodies
+removal order (:func:`mold.removal.removal_table`, exact). Where pieces
+overlap or block each other, they are carved along a removal order
+(:mod:`mold.sequence`) and checked again. Separate bodies
 get separate molds (:mod:`mold.molds`): every check runs within a mold.
 """
 
@@ -23,8 +25,7 @@ from typing import Literal
 
 import numpy as np
 
-from mold.carve import carve_overlaps
-from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups
+from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, open_casts
 from mold.pieces import (
     CAVITY_TOLERANCE,
     OVERLAP_TOLERANCE,
@@ -38,6 +39,7 @@ from mold.pieces import (
     to_manifold,
 )
 from mold.removal import removal_table
+from mold.sequence import carve_sequence
 
 PieceKind = Literal["mold", "mill"]
 Progress = Callable[[str, float, str], None]
@@ -104,7 +106,8 @@ class Assembly:
     overlap_tolerance : float
         Overlap volume counted as touching.
     carved : list of dict
-        Overlaps resolved by carving one piece (:func:`mold.carve.carve_overlaps`).
+        ``{"piece": j, "by": k, "volume": v}`` per carve: j gave k's path the
+        volume v (:func:`mold.sequence.carve_sequence`).
     groups : MoldGroups or None
         The separate molds of separate bodies (:mod:`mold.molds`); pieces of
         different molds are never checked against each other.
@@ -163,6 +166,41 @@ def _checked(solids: list[Solid], D, options: AssemblyOptions, diag: float, cast
     return {"solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
 
 
+def _carved(best: dict, directions, options: AssemblyOptions, diag: float, cast: Solid, cast_closed: bool,
+            groups: MoldGroups, casts) -> tuple[dict, list[dict]]:
+    """Pieces carved along a removal order (:func:`mold.sequence.carve_sequence`),
+    checked again; kept when they rank no worse (overlaps, then blocked pieces).
+    A carve must keep a mold that enclosed its cast enclosing it."""
+    S = len(directions)
+    walls = best["walls"]
+    far = 2.0 * diag + options.wall
+    paths = [sweep_solid(walls.patch_V[s], walls.patch_faces[s], directions[s], far, "plane") for s in range(S)]
+    patches = [Solid(walls.patch_V[s], walls.patch_faces[s]) for s in range(S)]
+    blocked = np.zeros((S, S), dtype=bool)
+    for r in best["rem"]:
+        blocked[r["piece"], r["blocked_by"]] = True
+    by_cast = np.array([bool(r["blocked_by_cast"]) for r in best["rem"]])
+    accept: Callable[[list[Solid]], bool] | None = None
+    if cast_closed:
+
+        def encloses(trial: list[Solid]) -> bool:
+            rel = cavity_by_mold([to_manifold(p) for p in trial], casts, groups)["relative_difference"]
+            return rel is not None and rel <= CAVITY_TOLERANCE
+
+        accept = encloses if encloses(best["solids"]) else None  # a leaking mold cannot get worse
+    seq = carve_sequence(best["solids"], paths, patches, blocked, by_cast, diag, accept)
+    if not seq.carved:
+        return best, []
+    trial = {**best, **_checked(seq.solids, directions, options, diag, cast, cast_closed, groups)}
+
+    def rank(b: dict) -> tuple[int, int]:
+        return len(b["overlaps"]), -sum(r["removable"] for r in b["rem"])
+
+    if rank(trial) > rank(best):
+        return best, []
+    return trial, seq.carved
+
+
 def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
                    options: AssemblyOptions, cast_closed: bool, progress: Progress | None = None) -> Assembly:
     """Build and check the pieces of a deformed, segmented surface.
@@ -193,6 +231,7 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
     cast = Solid(V, F)
     groups = mold_groups(V, F, segment_of_face, S)
     casts = mold_casts(V, F, groups)
+    cast_closed = cast_closed and not open_casts(casts)
     tried: list[dict] = []
     if options.kind == "mold":
         widths = ([options.contact_width] if options.contact_width is not None
@@ -214,20 +253,8 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast, cast_closed, groups)
     assert best is not None
     carved: list[dict] = []
-    if options.kind == "mold" and best["overlaps"]:
-        accept: Callable[[list[Solid]], bool] | None = None
-        if cast_closed:
-
-            def encloses(trial: list[Solid]) -> bool:
-                rel = cavity_by_mold([to_manifold(p) for p in trial], casts, groups)["relative_difference"]
-                return rel is not None and rel <= CAVITY_TOLERANCE
-
-            # a mold that already leaks cannot get worse by carving
-            accept = encloses if encloses(best["solids"]) else None
-        c = carve_overlaps(best["solids"], directions, best["overlaps"], diag, accept)
-        if c.carved:
-            carved = c.carved
-            best = {**best, **_checked(c.solids, directions, options, diag, cast, cast_closed, groups)}
+    if options.kind == "mold" and (best["overlaps"] or not all(r["removable"] for r in best["rem"])):
+        best, carved = _carved(best, directions, options, diag, cast, cast_closed, groups, casts)
     man = best["man"]
     return Assembly(
         options=options,

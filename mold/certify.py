@@ -36,7 +36,7 @@ from typing import Literal
 import numpy as np
 
 from deform.deviation import distances_to_surface, surface_samples
-from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, one_mold
+from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, one_mold, open_casts
 from mold.pieces import (
     CAVITY_TOLERANCE,
     Solid,
@@ -93,7 +93,7 @@ class Reason:
     Attributes
     ----------
     check : str
-        c1, c2, shell, deviation, watertight, volume, overlap, cast_overlap,
+        c1, c2, shell, deviation, watertight, volume, overlap, cast, cast_overlap,
         cavity or removal.
     detail : str
         A sentence with the numbers.
@@ -331,8 +331,14 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
                       "volumes": [float(c["volume"]) for c in checks], "overlaps": overlaps}
     if kind != "mold":
         return reasons, measured
+    casts = mold_casts(cast.V, cast.F, groups) if cast_closed else []
+    broken = open_casts(casts)
+    for g in broken:
+        of = f"mold {g}'s cast" if groups.count > 1 else "the cast"
+        reasons.append(Reason("cast", f"{of} (the deformed surface) is not a closed manifold although the input "
+                              "is: overlaps with it and the cavity cannot be checked", {"mold": g}))
+    cast_closed = cast_closed and not broken  # removal then counts both sides of its faces
     if cast_closed:
-        casts = mold_casts(cast.V, cast.F, groups)
         inside = cast_overlaps(man, casts, groups)
         measured["cast_overlap_volumes"] = inside
         for s, v in enumerate(inside):

@@ -124,6 +124,22 @@ def mold_casts(V: np.ndarray, F: np.ndarray, groups: MoldGroups) -> list[Solid]:
     return out
 
 
+def open_casts(casts: list[Solid]) -> list[int]:
+    """Molds whose cast is not a closed manifold (manifold3d refuses it): the
+    input was closed but the deformation or remeshing left it open or pinched."""
+    import manifold3d as m3d
+
+    out = []
+    for g, c in enumerate(casts):
+        try:
+            ok = len(c.F) > 0 and to_manifold(c).status() == m3d.Error.NoError
+        except (m3d.ManifoldError, ValueError):
+            ok = False
+        if not ok:
+            out.append(g)
+    return out
+
+
 def cast_overlaps(man: list, casts: list[Solid], groups: MoldGroups) -> list[float]:
     """(k,) overlap volume of each piece (manifold3d Manifold) with its own mold's cast."""
     cm = [to_manifold(c) for c in casts]

@@ -147,3 +147,16 @@ def test_cap_and_ring_pulled_the_same_way_make_a_mold():
     assert v.manufacturable, [r.detail for r in v.reasons]
     # the cap and the ring come apart along +z with a wall between them
     assert asm.walls is not None and asm.walls.line_edges[:2].sum() == 0
+
+
+def test_a_cast_left_open_by_the_deformation_fails_without_crashing():
+    """The input is closed but the cast lost a face (a remeshing gone wrong):
+    the pieces are still built, and the verdict names the open cast."""
+    V, F = _sphere()
+    seg, D = _halves(V, F)
+    Fo, so = F[1:], seg[1:]
+    asm = build_assembly(V, Fo, so, D, AssemblyOptions("mold", wall=0.3), cast_closed=True)
+    assert asm.cavity is None and asm.cast_overlap == []
+    v = certify(V, F, V, Fo, so, D, asm.solids, "mold", 0.01 * 2 * np.sqrt(3), cast_closed=True)
+    assert not v.manufacturable
+    assert [r.check for r in v.reasons if r.check == "cast"] == ["cast"]
