@@ -26,6 +26,7 @@ from pipeline.stages import DeformationStage
 from segment.facesets import FaceSets, drop_memberships
 from segment.geometry import connected_components, face_graph
 from segment.segments import Segmentation
+from segment.visibility import blocked_memberships
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,17 @@ def islands(fs: FaceSets, F: np.ndarray, labels: np.ndarray, faces: np.ndarray) 
     return marked & hit[comp]
 
 
+def take_out_memberships(fs: FaceSets, drop: np.ndarray) -> tuple[FaceSets, int]:
+    """Drop the given memberships ((nnz,) bool) except where a face would be left
+    in no set; the face sets and how many were dropped."""
+    if drop.any():
+        left = np.bincount(fs.members[~drop], minlength=int(fs.members.max()) + 1)
+        drop = drop & (left[fs.members] > 0)
+    if not drop.any():
+        return fs, 0
+    return drop_memberships(fs, drop), int(drop.sum())
+
+
 def take_out(fs: FaceSets, faces: np.ndarray) -> tuple[FaceSets, int]:
     """Drop every membership where the given faces are flipped: wherever they go
     next, they need not be turned around.
@@ -110,13 +122,36 @@ def take_out(fs: FaceSets, faces: np.ndarray) -> tuple[FaceSets, int]:
     int
         Memberships dropped.
     """
-    drop = faces[fs.members] & fs.flipped
-    if drop.any():
-        left = np.bincount(fs.members[~drop], minlength=len(faces))
-        drop &= left[fs.members] > 0  # every face stays in some set
-    if not drop.any():
-        return fs, 0
-    return drop_memberships(fs, drop), int(drop.sum())
+    return take_out_memberships(fs, faces[fs.members] & fs.flipped)
+
+
+def unreachable(V: np.ndarray, F: np.ndarray, fs: FaceSets, labels: np.ndarray, segment_of_face: np.ndarray,
+                segments: list[int], min_distance: float) -> np.ndarray:
+    """Memberships that keep the given segments' pieces on the cast: a face of
+    one of them in its own label whose ray along the label's direction hits
+    the surface farther than ``min_distance`` (:mod:`segment.visibility`).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Unit-cube vertices (the face sets' frame).
+    F : (m, 3) int64
+    fs : FaceSets
+    labels, segment_of_face : (m,) int64
+        The labeling and its segments.
+    segments : list of int
+        The pieces blocked by the cast.
+    min_distance : float
+        Unit-cube units.
+
+    Returns
+    -------
+    (nnz,) bool
+    """
+    lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
+    mine = np.isin(segment_of_face, segments)
+    among = mine[fs.members] & (lab == labels[fs.members])
+    return blocked_memberships(V, F, fs, min_distance, among=among)
 
 
 def valid_start(fs: FaceSets, labels: np.ndarray) -> np.ndarray:

@@ -19,12 +19,12 @@ from mold.assembly import Assembly
 from mold.certify import Verdict, check_build_volume
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
-from pipeline.inputs import Inputs, resolve_inputs, size_warnings
+from pipeline.inputs import RELAX_DEPTH_SHARE, Inputs, resolve_inputs, size_warnings
 from pipeline.memory import check_budget, estimate_after_facesets, estimate_before_facesets, release_freed
 from pipeline.meshio import CleanMesh, write_json, write_ply
 from pipeline.options import StageOptions, stage_options
 from pipeline.params import JobParams
-from pipeline.repair import find_offenders, islands, take_out, valid_start
+from pipeline.repair import find_offenders, islands, take_out, take_out_memberships, unreachable, valid_start
 from pipeline.stages import (
     DeformationStage,
     FaceSetStage,
@@ -39,6 +39,7 @@ from pipeline.stages import (
     run_print_parts,
     run_segmentation,
 )
+from segment.facesets import FaceSets
 
 #: Version of report.json's layout: raised when a key changes meaning or goes.
 REPORT_SCHEMA_VERSION = 2
@@ -167,14 +168,17 @@ def run_pipeline(
     segs = _segment(mesh, fs, opts, inputs, params, progress, None)
     timings.update(segs.timings_s)
     release_freed()
+    asm = None
     if fab.deform and until in ("deform", "mold"):
-        segs, result.deformation = _segment_and_deform(result, segs, params, opts, inputs, progress, timings)
+        segs, result.deformation = _segment_and_deform(result, fs, segs, params, opts, inputs, progress, timings)
+        if until == "mold" and fab.pieces == "mold" and params.removal_rounds:
+            segs, result.deformation, asm = _removal_rounds(result, segs, params, opts, inputs, progress, timings)
     result.segmentation = segs
     labels = report.segmentation_labels(mesh, segs)
     export.write_segmentation(out_dir, mesh, segs, labels)
     rep.update(report.segmentation_report(mesh, segs, labels))
     if until != "segment":
-        _later_stages(result, params, opts, inputs, out_dir, until, progress, timings)
+        _later_stages(result, params, opts, inputs, out_dir, until, progress, timings, asm)
         t = time.perf_counter()
         progress("certify", 0.0, "checking the result")
         result.verdict = _with_build_volume(
@@ -212,14 +216,13 @@ def _segment(mesh: CleanMesh, fs, opts: StageOptions, inputs: Inputs, params: Jo
 
 
 def _segment_and_deform(
-    result: PipelineResult, segs: SegmentationStage, params: JobParams, opts: StageOptions, inputs: Inputs,
-    progress: Progress, timings: dict,
+    result: PipelineResult, fs: FaceSets, segs: SegmentationStage, params: JobParams, opts: StageOptions,
+    inputs: Inputs, progress: Progress, timings: dict,
 ) -> tuple[SegmentationStage, DeformationStage]:
     """Deform; while faces end up beyond the deviation tolerance or segments fail
     C1/C2, take those islands out of their face sets and re-optimise from the
     current labeling (:mod:`pipeline.repair`), at most ``params.repair_rounds`` times."""
     mesh = result.mesh
-    fs = result.facesets.facesets
     history: list[dict] = []
     while True:
         dfm = run_deformation(mesh, segs.segmentation, opts, inputs, progress)
@@ -246,6 +249,67 @@ def _segment_and_deform(
     return segs, dfm
 
 
+def _removal_rounds(
+    result: PipelineResult, segs: SegmentationStage, params: JobParams, opts: StageOptions, inputs: Inputs,
+    progress: Progress, timings: dict,
+) -> tuple[SegmentationStage, DeformationStage, Assembly]:
+    """Build the pieces; while some are blocked by the cast, take their faces
+    that cannot see out along their label's direction out of that label's face
+    set, re-optimise from the current labeling, deform and build again (at most
+    ``params.removal_rounds`` times), keeping the best result (fewest pieces
+    that are stuck, overlap or fail C1/C2, then fewest pieces)."""
+    mesh, fs = result.mesh, result.facesets.facesets
+    dfm = result.deformation
+    assert dfm is not None
+    t = time.perf_counter()
+    asm = run_pieces(mesh, segs.segmentation, dfm, opts, params.wall_thickness, params.contact_width, progress)
+    timings["mold"] = time.perf_counter() - t
+    best = (segs, dfm, asm, result.report.get("repair"))
+    kept = 0
+    history: list[dict] = []
+    for _ in range(params.removal_rounds):
+        stuck = [r["piece"] for r in asm.removal if r["blocked_by_cast"]]
+        row = {"round": len(history), "pieces": segs.segmentation.n_segments, "failures": _failures(dfm, asm),
+               "blocked_by_cast": stuck, "dropped": 0}
+        history.append(row)
+        if not stuck:
+            break
+        sg = segs.segmentation
+        drop = unreachable(mesh.V_unit, mesh.F, fs, sg.labels, sg.segment_of_face, stuck,
+                           RELAX_DEPTH_SHARE * inputs.max_deviation / mesh.scale)
+        fs, row["dropped"] = take_out_memberships(fs, drop)
+        if row["dropped"] == 0:
+            break
+        progress("segment", 0.0, f"removal round {len(history)}: {row['dropped']} memberships taken out")
+        segs = _segment(mesh, fs, opts, inputs, params, progress, valid_start(fs, segs.segmentation.labels))
+        timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
+        segs, dfm = _segment_and_deform(result, fs, segs, params, opts, inputs, progress, timings)
+        t = time.perf_counter()
+        asm = run_pieces(mesh, segs.segmentation, dfm, opts, params.wall_thickness, params.contact_width, progress)
+        timings["mold"] += time.perf_counter() - t
+        if _rank(dfm, asm) < _rank(best[1], best[2]):
+            best, kept = (segs, dfm, asm, result.report.get("repair")), len(history)
+    else:
+        history.append({"round": len(history), "pieces": segs.segmentation.n_segments,
+                        "failures": _failures(dfm, asm), "dropped": 0,
+                        "blocked_by_cast": [r["piece"] for r in asm.removal if r["blocked_by_cast"]]})
+    segs, dfm, asm, repair = best
+    result.report["repair"] = repair
+    result.report["removal_repair"] = {"rounds": sum(1 for r in history if r["dropped"]), "history": history,
+                                       "kept": kept}
+    return segs, dfm, asm
+
+
+def _failures(dfm: DeformationStage, asm: Assembly) -> int:
+    """Pieces that cannot leave, overlapping pairs and segments failing C1/C2."""
+    return (sum(not r["removable"] for r in asm.removal) + len(asm.overlaps)
+            + len(dfm.deformation.failing_segments))
+
+
+def _rank(dfm: DeformationStage, asm: Assembly) -> tuple[int, int]:
+    return _failures(dfm, asm), len(asm.solids)
+
+
 def _later_stages(
     result: PipelineResult,
     params: JobParams,
@@ -255,8 +319,10 @@ def _later_stages(
     until: Stage,
     progress: Progress,
     timings: dict,
+    asm: Assembly | None = None,
 ) -> None:
-    """Deformation and pieces (or printed parts) with their artifacts and report sections."""
+    """Deformation and pieces (or printed parts) with their artifacts and report sections
+    (``asm``: the pieces, when already built)."""
     mesh, segs, rep, fab = result.mesh, result.segmentation, result.report, result.fabrication
     assert segs is not None
     seg = segs.segmentation
@@ -275,7 +341,8 @@ def _later_stages(
     if until == "deform":
         return
     t = time.perf_counter()
-    asm = run_pieces(mesh, seg, dfm, opts, params.wall_thickness, params.contact_width, progress)
+    if asm is None:
+        asm = run_pieces(mesh, seg, dfm, opts, params.wall_thickness, params.contact_width, progress)
     progress("mold", 0.6, "exporting")
     fr = result.facesets.facesets.frames
     artifacts = export.write_pieces(
@@ -284,4 +351,4 @@ def _later_stages(
     progress("mold", 1.0, "exported")
     rep["mold"] = report.mold_report(asm, params.unit, artifacts)
     result.pieces = asm
-    timings["mold"] = time.perf_counter() - t
+    timings["mold"] = timings.get("mold", 0.0) + time.perf_counter() - t

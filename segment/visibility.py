@@ -56,7 +56,7 @@ class Accessibility:
 
 
 def blocked_memberships(V: np.ndarray, F: np.ndarray, fs: FaceSets, min_distance: float,
-                        offset: float = 1e-6) -> np.ndarray:
+                        offset: float = 1e-6, among: np.ndarray | None = None) -> np.ndarray:
     """(nnz,) bool: members of each face set whose ray along its direction is blocked.
 
     Parameters
@@ -69,13 +69,15 @@ def blocked_memberships(V: np.ndarray, F: np.ndarray, fs: FaceSets, min_distance
         Hits nearer than this (unit-cube units) do not count.
     offset : float
         Ray origins are lifted by this along the direction.
+    among : (nnz,) bool, optional
+        Test only these memberships (the others come out False).
     """
     N, _ = face_normals_areas(V, F)
     C = V[F].mean(1)
     label = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
     D = fs.label_directions[label]
     front = np.einsum("ij,ij->i", N[fs.members], D) > 0
-    cand = np.flatnonzero(front & ~fs.flipped)
+    cand = np.flatnonzero(front & ~fs.flipped & (True if among is None else among))
     rc = RayCaster(V, F)
     out = np.zeros(len(fs.members), dtype=bool)
     tmin = max(float(min_distance), offset) - offset

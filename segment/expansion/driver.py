@@ -7,12 +7,13 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, wait
+from dataclasses import replace
 
 import numpy as np
 
 from segment.constraints import seed_no_seam
 from segment.energy import SegmentationProblem
-from segment.expansion.multilevel import coarse_problem, multilevel_refine, multilevel_run, multilevel_start
+from segment.expansion.multilevel import Start, coarse_problem, multilevel_refine, multilevel_start
 from segment.expansion.options import ExpansionOptions, ExpansionResult, RunResult
 from segment.expansion.run import run_expansion
 from segment.expansion.start import greedy_labels
@@ -78,7 +79,7 @@ def minimize(
     start (:func:`multilevel_start`); the ``options.refine`` starts of
     lowest exact energy are refined (:func:`multilevel_refine`), the others
     are returned as they are (``refined=False``). With ``labels0`` every
-    restart refines it. Restarts run in ``options.workers`` processes
+    restart refines it (multilevel: ``options.refine`` restarts, not all). Restarts run in ``options.workers`` processes
     (forked: the problem is inherited, not copied); the result does not
     depend on their number.
 
@@ -94,7 +95,14 @@ def minimize(
     """
     R = options.restarts
     multilevel = options.resolve(problem) == "multilevel"
-    if labels0 is not None:
+    given = None
+    if labels0 is not None and multilevel:  # every restart refines the same start, as many as are refined
+        R = max(1, min(R, options.refine or R))
+        init = seed_no_seam(problem, labels0)
+        e0 = problem.energy(init)
+        given = [Start(init, e0, np.random.default_rng([options.seed, r]), [], 0, 0, r) for r in range(R)]
+        options = replace(options, restarts=R)
+    elif labels0 is not None:
         runs = []
         for r in range(R):
 
@@ -102,13 +110,11 @@ def minimize(
                 if progress is not None:
                     progress("segment", (r + f) / R, f"restart {r + 1}/{R}: {msg}")
 
-            rng = np.random.default_rng([options.seed, r])
-            runs.append(multilevel_run(problem, options, rng, r, prog, labels0) if multilevel
-                        else _flat_restart(problem, options, r, prog, labels0))
+            runs.append(_flat_restart(problem, options, r, prog, labels0))
         return ExpansionResult(best=min(runs, key=lambda x: (x.energy.key(), x.restart)), runs=runs)
     timings: dict = {}
     t0 = time.perf_counter()
-    coarse = coarse_problem(problem) if multilevel and R > 1 else None
+    coarse = coarse_problem(problem) if multilevel and R > 1 and given is None else None
     if coarse is not None:
         timings["coarse"] = time.perf_counter() - t0
     frac = np.zeros(R)
@@ -132,7 +138,7 @@ def minimize(
                 prog(1.0, "done")
             return out
 
-        runs = _staged(options, multilevel, run_jobs, frac, timings)
+        runs = _staged(options, multilevel, run_jobs, frac, timings, given=given)
     else:
         ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
         shared = ctx.Array("d", R, lock=False)
@@ -151,22 +157,22 @@ def minimize(
             def sync(f):
                 shared[:] = f
 
-            runs = _staged(options, multilevel, run_jobs, frac, timings, sync)
+            runs = _staged(options, multilevel, run_jobs, frac, timings, sync, given)
     best = min(runs, key=lambda x: (x.energy.key(), x.restart))
     return ExpansionResult(best=best, runs=runs, timings_s=timings)
 
 
-def _staged(options, multilevel, run_jobs, frac, timings, sync=None) -> list:
-    """The restarts' jobs: flat runs, or multilevel starts, then the
-    refinement of the ``options.refine`` best starts; phase times go to
-    ``timings``."""
+def _staged(options, multilevel, run_jobs, frac, timings, sync=None, given=None) -> list:
+    """The restarts' jobs: flat runs, or multilevel starts (``given``: starts
+    already made, one per restart), then the refinement of the
+    ``options.refine`` best starts; phase times go to ``timings``."""
     R = options.restarts
     t = time.perf_counter()
     if not multilevel:
         runs = run_jobs([("flat", r, options) for r in range(R)], "restarts")
         timings["restarts"] = time.perf_counter() - t
         return runs
-    starts = run_jobs([("start", r, options) for r in range(R)], "starts")
+    starts = given if given is not None else run_jobs([("start", r, options) for r in range(R)], "starts")
     timings["starts"] = time.perf_counter() - t
     t = time.perf_counter()
     order = sorted(range(R), key=lambda r: (starts[r].energy.key(), r))

@@ -55,3 +55,31 @@ def test_islands_grow_through_flipped_faces_of_the_same_label():
     assert got == [0, 25]
     labels[25] = 1  # the same faces in another label are no island of label 0
     assert np.flatnonzero(islands(fs, F, labels, seed)).tolist() == [0]
+
+
+def test_unreachable_takes_only_the_blocked_segments_faces_that_cannot_see_out():
+    """A box under a plate over its left half: the top segment (label +z) is
+    blocked by the cast; exactly its faces under the plate are taken, in
+    their own label only, and a segment that can leave gives nothing."""
+    import trimesh
+
+    from pipeline.repair import unreachable
+
+    box = trimesh.creation.box(bounds=[[0, 0, 0], [1, 1, 1]]).subdivide().subdivide()
+    plate = trimesh.creation.box(bounds=[[-0.2, -0.2, 2.0], [0.5, 1.2, 2.1]])
+    m = trimesh.util.concatenate([box, plate])
+    V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    N, C = m.face_normals, V[F].mean(1)
+    own = np.arange(len(F)) < len(box.faces)
+    top = np.flatnonzero(own & (N[:, 2] > 0.99))
+    side = np.flatnonzero(own & (N[:, 0] > 0.99))
+    fs = make_facesets([[0, 0, 1.0], [1.0, 0, 0]], [top, side])
+    labels = np.full(len(F), 1, dtype=np.int64)
+    labels[top] = 0
+    segment_of_face = labels.copy()
+    got = unreachable(V, F, fs, labels, segment_of_face, [0], min_distance=0.01)
+    expect = np.zeros(len(fs.members), dtype=bool)
+    expect[: len(top)] = C[top, 0] < 0.5  # label 0's members come first
+    np.testing.assert_array_equal(got, expect)
+    assert got.sum() == (C[top, 0] < 0.5).sum() > 0
+    assert not unreachable(V, F, fs, labels, segment_of_face, [1], min_distance=0.01).any()
