@@ -111,8 +111,7 @@ def _closest_sq(P, V, i, f0, f1, f2):
     return rx * rx + ry * ry + rz * rz
 
 
-@nb.njit(cache=True, parallel=True)
-def _nearest(P, V, F, cand):
+def _nearest_py(P, V, F, cand):
     """Distance from each point P[i] to the nearest of its candidate faces ``cand[i]``."""
     out = np.empty(P.shape[0])
     for i in nb.prange(P.shape[0]):
@@ -122,6 +121,14 @@ def _nearest(P, V, F, cand):
             best = min(best, _closest_sq(P, V, i, F[f, 0], F[f, 1], F[f, 2]))
         out[i] = np.sqrt(best)
     return out
+
+
+_nearest = nb.njit(cache=True, parallel=True)(_nearest_py)
+_nearest_serial = nb.njit(cache=True)(_nearest_py)
+
+#: Below this many query points, threads cost more than they save (the
+#: residual remeshing checks every small fill this way).
+PARALLEL_MIN = 20_000
 
 
 def distances_to_surface(P: np.ndarray, V: np.ndarray, F: np.ndarray, levels: int = 2, k: int = 8) -> np.ndarray:
@@ -145,10 +152,13 @@ def distances_to_surface(P: np.ndarray, V: np.ndarray, F: np.ndarray, levels: in
     """
     S, owner = _samples_with_faces(V, F, levels)
     k = min(k, len(S))
-    _, idx = cKDTree(S, balanced_tree=False).query(P, k=k, workers=-1)  # sliding midpoint: builds 2x faster
+    big = len(P) >= PARALLEL_MIN
+    # sliding midpoint: builds 2x faster
+    _, idx = cKDTree(S, balanced_tree=False).query(P, k=k, workers=-1 if big else 1)
     cand = owner[idx.reshape(len(P), k)]
-    return _nearest(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(V, dtype=np.float64),
-                    np.ascontiguousarray(F, dtype=np.int64), cand)
+    return (_nearest if big else _nearest_serial)(
+        np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(V, dtype=np.float64),
+        np.ascontiguousarray(F, dtype=np.int64), cand)
 
 
 def _samples_with_faces(V: np.ndarray, F: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray]:

@@ -26,6 +26,7 @@ the solids by the caller (overlaps, removal, cavity).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -33,8 +34,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from deform.deviation import distances_to_surface
-from mold.pieces import Solid
-from segment.geometry import face_normals_areas
+from mold.pieces import OVERLAP_TOLERANCE, Solid
+from segment.geometry import connected_components, face_normals_areas
+
+#: Pieces and paths of at most this many faces together get the exact cost
+#: in the carving order (a boolean); larger ones a bounding-box estimate.
+EXACT_COST_FACES = 100_000
 
 #: Area of the cavity surface or of a wall, relative to the cast's bbox
 #: diagonal squared, that a carve may take off (touching along a line only).
@@ -63,7 +68,7 @@ class Sequence:
     refused: list
 
 
-def carving_order(blocked: np.ndarray, by_cast: np.ndarray, cost: np.ndarray) -> list[int]:
+def carving_order(blocked: np.ndarray, by_cast: np.ndarray, cost: Callable[[int, int], float]) -> list[int]:
     """A removal order that breaks the blocking cycles at the cheapest piece.
 
     Parameters
@@ -72,9 +77,9 @@ def carving_order(blocked: np.ndarray, by_cast: np.ndarray, cost: np.ndarray) ->
         ``blocked[a, b]``: piece b is in the way of piece a.
     by_cast : (k,) bool
         The cast is in the way of the piece (such pieces go last).
-    cost : (k, k) float64
-        ``cost[a, b]``: what b would lose to a's path (used where
-        ``blocked[a, b]``).
+    cost : callable
+        ``cost(a, b)``: what b would lose to a's path; asked only for the
+        pairs of a cycle.
 
     Returns
     -------
@@ -91,8 +96,8 @@ def carving_order(blocked: np.ndarray, by_cast: np.ndarray, cost: np.ndarray) ->
         if len(free):
             a = int(free[0])
         else:
-            price = np.where(stuck, cost[np.ix_(rest, rest)], 0.0).sum(axis=1)
-            a = int(rest[np.argmin(price)])
+            price = [sum(cost(int(a), int(b)) for b in rest[stuck[i]]) for i, a in enumerate(rest)]
+            a = int(rest[int(np.argmin(price))])
         order.append(a)
         left.remove(a)
     return order + [a for a in range(k) if by_cast[a]]
@@ -111,9 +116,13 @@ def _manifold64(s: Solid):
 def _patch_part(cut, anchors: np.ndarray, tol: float):
     """The part of a carved manifold that holds the patch, or None when
     several parts hold substantial pieces of it."""
-    parts = cut.decompose() if cut.num_vert() else []
-    if not parts:
+    if not cut.num_vert():
         return None
+    T = np.asarray(cut.to_mesh64().tri_verts, dtype=np.int64)
+    n, _ = connected_components(cut.num_vert(), T.ravel(), np.roll(T, 1, axis=1).ravel())
+    if n == 1:  # the common case, without manifold3d's (slower) decompose
+        return cut
+    parts = cut.decompose()
     tree = cKDTree(anchors)
     held = []
     for p in parts:
@@ -133,8 +142,17 @@ def _cut_area(chunk, patch: Solid, tol: float) -> float:
     T = np.asarray(mesh.tri_verts, dtype=np.int64)
     if len(T) == 0:
         return 0.0
-    d = distances_to_surface(np.concatenate([P, P[T].mean(1)]), patch.V, patch.F, levels=1)
-    on = (d[: len(P)][T].max(1) <= tol) & (d[len(P):] <= tol)
+    # only faces whose corners all lie within an edge of a patch vertex can lie on it
+    E = patch.V[patch.F]
+    reach = float(np.linalg.norm(E - np.roll(E, 1, axis=1), axis=2).max()) + tol
+    near = cKDTree(patch.V).query(P, distance_upper_bound=reach)[0] <= reach
+    T = T[near[T].all(1)]
+    if len(T) == 0:
+        return 0.0
+    U, Tl = np.unique(T, return_inverse=True)
+    Tl = Tl.reshape(-1, 3)
+    d = distances_to_surface(np.concatenate([P[U], P[T].mean(1)]), patch.V, patch.F, levels=1)
+    on = (d[: len(U)][Tl].max(1) <= tol) & (d[len(U):] <= tol)
     _, A = face_normals_areas(P, T[on])
     return float(A.sum())
 
@@ -146,15 +164,19 @@ def _solid(m) -> Solid:
 
 
 def _carve(cut, path, patch: Solid, diag: float):
-    """``(carved manifold, lost volume)``, or ``(None, reason)`` when the carve is not made."""
+    """``(carved manifold, lost volume)``, or ``(None, reason)`` when the carve is not
+    made (``(None, None)``: the path only touches the piece)."""
     tol = 1e-5 * diag
     chunk = cut ^ path
+    lost = float(chunk.volume())
+    if lost <= OVERLAP_TOLERANCE * diag**3:
+        return None, None
     if _cut_area(chunk, patch, tol) > CUT_AREA * diag**2:
         return None, "the carve would cut the cavity or a wall"
     trial = _patch_part(cut - path, patch.V, tol)
     if trial is None:
         return None, "the carve would split the piece"
-    return trial, float(chunk.volume())
+    return trial, lost
 
 
 def carve_sequence(solids: list[Solid], paths: list[Solid], patches: list[Solid], blocked: np.ndarray,
@@ -188,28 +210,47 @@ def carve_sequence(solids: list[Solid], paths: list[Solid], patches: list[Solid]
     Sequence
     """
     k = len(solids)
-    man = [_manifold64(s) for s in solids]
-    path = [None if by_cast[a] else _manifold64(p) for a, p in enumerate(paths)]
-    vol = np.array([max(m.volume(), 1e-300) for m in man])
-    cost = np.zeros((k, k))
-    for a, b in zip(*np.nonzero(blocked), strict=True):
-        if path[a] is not None and a != b:
-            cost[a, b] = (path[a] ^ man[b]).volume() / vol[b]
-    order = carving_order(blocked, by_cast, cost)
+    man: dict[int, object] = {}
+    path: dict[int, object] = {}
+
+    def piece(b: int):
+        if b not in man:
+            man[b] = _manifold64(solids[b])
+        return man[b]
+
+    def path_of(a: int):
+        if a not in path:
+            path[a] = _manifold64(paths[a])
+        return path[a]
+
+    def cost(a: int, b: int) -> float:
+        """The share of b's volume a's path takes: exact for small pieces; for
+        large ones the share of b's bounding box inside the path's box (an exact
+        boolean per pair of a cycle took most of the carving's time there)."""
+        if len(solids[b].F) + len(paths[a].F) <= EXACT_COST_FACES:
+            return (path_of(a) ^ piece(b)).volume() / max(piece(b).volume(), 1e-300)
+        lo, hi = boxes[b]
+        plo, phi = boxes[k + a]
+        inter = np.clip(np.minimum(hi, phi) - np.maximum(lo, plo), 0.0, None).prod()
+        return float(inter / max(np.prod(hi - lo), 1e-300))
+
+    boxes = [(s.V.min(0), s.V.max(0)) for s in list(solids) + list(paths)]
+
+    order = carving_order(blocked, by_cast, functools.cache(cost))
     pos = np.empty(k, dtype=np.int64)
     pos[order] = np.arange(k)
     out = list(solids)
     carved: list[dict] = []
     refused: list[dict] = []
     for b in order:  # b gives up what the earlier pieces' paths need
-        by = [a for a in order[: pos[b]] if blocked[a, b] and path[a] is not None and cost[a, b] > 0.0]
+        by = [a for a in order[: pos[b]] if blocked[a, b] and not by_cast[a]]
         if not by:
             continue
-        cut, made = _carve_all(man[b], [path[a] for a in by], patches[b], diag)
+        cut, made = _carve_all(piece(b), [path_of(a) for a in by], patches[b], diag)
         if _any_made(made) and accept is not None and not accept(out[:b] + [_solid(cut)] + out[b + 1:]):
-            made, cut = [None] * len(by), man[b]
+            made, cut = [None] * len(by), piece(b)
             for i, a in enumerate(by):  # one at a time, each checked
-                c, v = _carve(cut, path[a], patches[b], diag)
+                c, v = _carve(cut, path_of(a), patches[b], diag)
                 if c is None:
                     made[i] = v
                 elif accept(out[:b] + [_solid(c)] + out[b + 1:]):
@@ -221,7 +262,7 @@ def carve_sequence(solids: list[Solid], paths: list[Solid], patches: list[Solid]
         for a, m in zip(by, made, strict=True):
             if isinstance(m, float):
                 carved.append({"piece": int(b), "by": int(a), "volume": m})
-            else:
+            elif m is not None:  # None: they only touch, nothing to carve
                 refused.append({"piece": int(b), "by": int(a), "reason": m})
     return Sequence(out, order, carved, refused)
 

@@ -45,10 +45,11 @@ def test_order_follows_the_blocking_and_breaks_a_cycle_at_the_cheapest_piece():
     blocked[2, 3] = blocked[3, 2] = True  # a cycle: 3's path costs less
     cost = np.zeros((4, 4))
     cost[2, 3], cost[3, 2] = 0.5, 0.1
-    order = carving_order(blocked, np.array([False, False, False, False]), cost)
+    order = carving_order(blocked, np.array([False, False, False, False]), lambda a, b: cost[a, b])
     assert order.index(1) < order.index(0)
     assert order.index(3) < order.index(2)
-    assert carving_order(blocked, np.array([False, True, False, False]), cost)[-1] == 1  # blocked by the cast: last
+    by_cast = np.array([False, True, False, False])
+    assert carving_order(blocked, by_cast, lambda a, b: cost[a, b])[-1] == 1  # blocked by the cast: last
 
 
 def _quad(*corners) -> Solid:
