@@ -992,6 +992,15 @@ components:
             no height field are taken out of their face sets and the labeling re-optimised, at most this many times (default
             0: off; so far it trades deviation for many more pieces).'
           default: 0
+        removal_rounds:
+          type: integer
+          maximum: 5.0
+          minimum: 0.0
+          title: Removal Rounds
+          description: 'Mold mode, experimental: after the pieces are built, the faces of pieces blocked by the cast whose
+            ray along their direction hits the surface are taken out of that direction''s face sets and the labeling re-optimised,
+            deformed and built again, at most this many times; the better result is kept.'
+          default: 0
         target_size:
           anyOf:
           - type: number
