@@ -349,6 +349,7 @@ def test_python_client_against_a_live_server(server, tmp_path):
     assert missing.value.status == 404
 
 
+@pytest.mark.slow  # 5-8 s
 def test_a_job_over_its_memory_budget_fails_once_with_that_reason(tmp_path):
     """The estimate is scaled to nothing (factor 0), so the job starts; the watch
     on its process tree stops it once it holds more than 150 MB."""
@@ -368,6 +369,7 @@ def test_a_job_over_its_memory_budget_fails_once_with_that_reason(tmp_path):
         srv.stop()
 
 
+@pytest.mark.slow  # 4-6 s
 def test_a_job_estimated_over_its_memory_budget_is_refused_when_submitted(tmp_path):
     srv = LiveServer(str(tmp_path / "data"), workers=1, env={"HEIGHTCUT_MEMORY_BUDGET": "200M"})
     os.makedirs(srv.data_dir, exist_ok=True)

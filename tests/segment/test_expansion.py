@@ -41,6 +41,7 @@ def test_multilevel_sphere_two_pieces_and_monotone(sphere):
     assert_valid(F, fs, seg)
 
 
+@pytest.mark.slow  # 4 s each
 @pytest.mark.parametrize("strategy", ["flat", "multilevel"])
 def test_screening_skips_only_rejected_moves(strategy):
     """Skipping the moves worth_trying rules out (new labels that can neither
