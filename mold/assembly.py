@@ -183,11 +183,14 @@ def _carved(best: dict, directions, options: AssemblyOptions, diag: float, cast:
     accept: Callable[[list[Solid]], bool] | None = None
     if cast_closed:
 
-        def encloses(trial: list[Solid]) -> bool:
-            rel = cavity_by_mold([to_manifold(p) for p in trial], casts, groups)["relative_difference"]
+        def sealed(man: list) -> bool:
+            rel = cavity_by_mold(man, casts, groups)["relative_difference"]
             return rel is not None and rel <= CAVITY_TOLERANCE
 
-        accept = encloses if encloses(best["solids"]) else None  # a leaking mold cannot get worse
+        def encloses(trial: list[Solid]) -> bool:
+            return sealed([to_manifold(p) for p in trial])
+
+        accept = encloses if sealed(best["man"]) else None  # a leaking mold cannot get worse
     seq = carve_sequence(best["solids"], paths, patches, blocked, by_cast, diag, accept)
     if not seq.carved:
         return best, []

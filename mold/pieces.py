@@ -524,10 +524,15 @@ def shell_volumes(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.bincount(comp, weights=np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0, minlength=k)
 
 
-def to_manifold(s: Solid):
-    """The solid as a manifold3d Manifold (float32 vertices)."""
+def to_manifold(s: Solid, precise: bool = False):
+    """The solid as a manifold3d Manifold: float32 vertices, or float64 with
+    ``precise`` (carving: a carved face then lies on the cutting solid to
+    rounding, not to float32's 1e-7)."""
     import manifold3d as m3d
 
+    if precise:
+        return m3d.Manifold(m3d.Mesh64(vert_properties=np.ascontiguousarray(s.V, dtype=np.float64),
+                                       tri_verts=np.ascontiguousarray(s.F, dtype=np.uint64)))
     mesh = m3d.Mesh(
         vert_properties=np.ascontiguousarray(s.V, dtype=np.float32),
         tri_verts=np.ascontiguousarray(s.F, dtype=np.uint32),

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from deform.deviation import distances_to_surface
-from mold.pieces import OVERLAP_TOLERANCE, Solid
+from mold.pieces import OVERLAP_TOLERANCE, Solid, to_manifold
 from segment.geometry import connected_components, face_normals_areas
 
 #: Pieces and paths of at most this many faces together get the exact cost
@@ -101,16 +101,6 @@ def carving_order(blocked: np.ndarray, by_cast: np.ndarray, cost: Callable[[int,
         order.append(a)
         left.remove(a)
     return order + [a for a in range(k) if by_cast[a]]
-
-
-def _manifold64(s: Solid):
-    """The solid as a manifold3d Manifold with float64 vertices: a carved face then
-    lies on the path's side to rounding, not to float32's 1e-7, so it does not
-    graze the pulled piece in the exact removal test."""
-    import manifold3d as m3d
-
-    return m3d.Manifold(m3d.Mesh64(vert_properties=np.ascontiguousarray(s.V, dtype=np.float64),
-                                   tri_verts=np.ascontiguousarray(s.F, dtype=np.uint64)))
 
 
 def _patch_part(cut, anchors: np.ndarray, tol: float):
@@ -215,12 +205,12 @@ def carve_sequence(solids: list[Solid], paths: list[Solid], patches: list[Solid]
 
     def piece(b: int):
         if b not in man:
-            man[b] = _manifold64(solids[b])
+            man[b] = to_manifold(solids[b], precise=True)
         return man[b]
 
     def path_of(a: int):
         if a not in path:
-            path[a] = _manifold64(paths[a])
+            path[a] = to_manifold(paths[a], precise=True)
         return path[a]
 
     def cost(a: int, b: int) -> float:
@@ -246,17 +236,15 @@ def carve_sequence(solids: list[Solid], paths: list[Solid], patches: list[Solid]
         by = [a for a in order[: pos[b]] if blocked[a, b] and not by_cast[a]]
         if not by:
             continue
-        cut, made = _carve_all(piece(b), [path_of(a) for a in by], patches[b], diag)
+        todo = [path_of(a) for a in by]
+        cut, made = _carve_all(piece(b), todo, patches[b], diag)
         if _any_made(made) and accept is not None and not accept(out[:b] + [_solid(cut)] + out[b + 1:]):
-            made, cut = [None] * len(by), piece(b)
-            for i, a in enumerate(by):  # one at a time, each checked
-                c, v = _carve(cut, path_of(a), patches[b], diag)
-                if c is None:
-                    made[i] = v
-                elif accept(out[:b] + [_solid(c)] + out[b + 1:]):
-                    cut, made[i] = c, v
-                else:
-                    made[i] = "the carve would open the cavity"
+            check: Callable[[list[Solid]], bool] = accept
+
+            def keep(c, b: int = b, out: list[Solid] = out, check=check) -> bool:
+                return check(out[:b] + [_solid(c)] + out[b + 1:])
+
+            cut, made = _carve_all(piece(b), todo, patches[b], diag, keep)  # one carve at a time, each checked
         if _any_made(made):
             out = out[:b] + [_solid(cut)] + out[b + 1:]
         for a, m in zip(by, made, strict=True):
@@ -271,12 +259,16 @@ def _any_made(made: list) -> bool:
     return any(isinstance(m, float) for m in made)
 
 
-def _carve_all(cut, paths: list, patch: Solid, diag: float) -> tuple:
+def _carve_all(cut, paths: list, patch: Solid, diag: float,
+               keep: Callable[[object], bool] | None = None) -> tuple:
     """Carve ``cut`` by each path in turn: the result and, per path, the lost
-    volume (float) or the reason it was not carved (str)."""
+    volume (float), the reason it was not carved (str) or None (they only
+    touch). ``keep(carved)`` False undoes that carve."""
     made: list = []
     for p in paths:
         c, v = _carve(cut, p, patch, diag)
+        if c is not None and keep is not None and not keep(c):
+            c, v = None, "the carve would open the cavity"
         if c is not None:
             cut = c
         made.append(v)

@@ -268,10 +268,9 @@ def _removal_rounds(
     kept = 0
     history: list[dict] = []
     for _ in range(params.removal_rounds):
-        stuck = [r["piece"] for r in asm.removal if r["blocked_by_cast"]]
-        row = {"round": len(history), "pieces": segs.segmentation.n_segments, "failures": _failures(dfm, asm),
-               "blocked_by_cast": stuck, "dropped": 0}
+        row = _round_row(len(history), segs, dfm, asm)
         history.append(row)
+        stuck = row["blocked_by_cast"]
         if not stuck:
             break
         sg = segs.segmentation
@@ -290,14 +289,18 @@ def _removal_rounds(
         if _rank(dfm, asm) < _rank(best[1], best[2]):
             best, kept = (segs, dfm, asm, result.report.get("repair")), len(history)
     else:
-        history.append({"round": len(history), "pieces": segs.segmentation.n_segments,
-                        "failures": _failures(dfm, asm), "dropped": 0,
-                        "blocked_by_cast": [r["piece"] for r in asm.removal if r["blocked_by_cast"]]})
+        history.append(_round_row(len(history), segs, dfm, asm))
     segs, dfm, asm, repair = best
     result.report["repair"] = repair
     result.report["removal_repair"] = {"rounds": sum(1 for r in history if r["dropped"]), "history": history,
                                        "kept": kept}
     return segs, dfm, asm
+
+
+def _round_row(k: int, segs: SegmentationStage, dfm: DeformationStage, asm: Assembly) -> dict:
+    """What a removal round starts from (``dropped`` is filled in by the round)."""
+    return {"round": k, "pieces": segs.segmentation.n_segments, "failures": _failures(dfm, asm),
+            "blocked_by_cast": [r["piece"] for r in asm.removal if r["blocked_by_cast"]], "dropped": 0}
 
 
 def _failures(dfm: DeformationStage, asm: Assembly) -> int:

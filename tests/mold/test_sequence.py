@@ -15,16 +15,6 @@ def _box(lo, hi):
     return Solid(np.asarray(b.vertices), np.asarray(b.faces, dtype=np.int64))
 
 
-def _face(lo, hi, axis: int, side: int) -> Solid:
-    """The face of box [lo, hi] whose outward normal is ``side`` along ``axis``,
-    wound with that normal (a piece's patch)."""
-    b = trimesh.creation.box(bounds=[lo, hi])
-    n = np.zeros(3)
-    n[axis] = side
-    keep = b.face_normals @ n > 0.99
-    return Solid(np.asarray(b.vertices), np.asarray(b.faces[keep], dtype=np.int64))
-
-
 def _path(patch: Solid, d) -> Solid:
     return sweep_solid(patch.V, patch.F, np.asarray(d, float), FAR, "plane")
 
