@@ -997,10 +997,12 @@ components:
           maximum: 5.0
           minimum: 0.0
           title: Removal Rounds
-          description: 'Mold mode, experimental: after the pieces are built, the faces of pieces blocked by the cast whose
-            ray along their direction hits the surface are taken out of that direction''s face sets and the labeling re-optimised,
-            deformed and built again, at most this many times; the better result is kept.'
-          default: 0
+          description: 'Mold mode: while pieces are blocked by the cast or segments are no height field after deformation,
+            the faces of the blocked pieces leave every direction''s face set along which their ray hits the surface, the
+            folded segments'' flipped islands leave the sets where they are flipped, and the labeling is re-optimised, deformed
+            and built again: at most this many times, and only while each round is better (fewer stuck, overlapping, folded
+            or shell-violating pieces); the best result is kept.'
+          default: 2
         target_size:
           anyOf:
           - type: number

@@ -97,10 +97,11 @@ class JobParams(BaseModel):
         "or in segments still no height field are taken out of their face sets and the labeling re-optimised, "
         "at most this many times (default 0: off; so far it trades deviation for many more pieces).")
     removal_rounds: int = Field(
-        0, ge=0, le=5, description="Mold mode, experimental: after the pieces are built, the faces of pieces blocked "
-        "by the cast "
-        "whose ray along their direction hits the surface are taken out of that direction's face sets and the "
-        "labeling re-optimised, deformed and built again, at most this many times; the better result is kept.")
+        2, ge=0, le=5, description="Mold mode: while pieces are blocked by the cast or segments are no height field "
+        "after deformation, the faces of the blocked pieces leave every direction's face set along which their ray "
+        "hits the surface, the folded segments' flipped islands leave the sets where they are flipped, and the "
+        "labeling is re-optimised, deformed and built again: at most this many times, and only while each round "
+        "is better (fewer stuck, overlapping, folded or shell-violating pieces); the best result is kept.")
     target_size: float | None = Field(
         None, gt=0.0, le=1e7, allow_inf_nan=False,
         description="Scale the input about the origin so that its longest bounding-box side is this long "

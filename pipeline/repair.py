@@ -122,14 +122,21 @@ def take_out(fs: FaceSets, faces: np.ndarray) -> tuple[FaceSets, int]:
     int
         Memberships dropped.
     """
-    return take_out_memberships(fs, faces[fs.members] & fs.flipped)
+    return take_out_memberships(fs, take_out_mask(fs, faces))
 
 
-def unreachable(V: np.ndarray, F: np.ndarray, fs: FaceSets, labels: np.ndarray, segment_of_face: np.ndarray,
-                segments: list[int], min_distance: float) -> np.ndarray:
+def take_out_mask(fs: FaceSets, faces: np.ndarray) -> np.ndarray:
+    """(nnz,) bool: the memberships where the given faces ((m,) bool) are flipped."""
+    return faces[fs.members] & fs.flipped
+
+
+def unreachable(V: np.ndarray, F: np.ndarray, fs: FaceSets, segment_of_face: np.ndarray, segments: list[int],
+                min_distance: float) -> np.ndarray:
     """Memberships that keep the given segments' pieces on the cast: a face of
-    one of them in its own label whose ray along the label's direction hits
-    the surface farther than ``min_distance`` (:mod:`segment.visibility`).
+    one of them in any label whose ray along the label's direction hits the
+    surface farther than ``min_distance`` (:mod:`segment.visibility`). Every
+    label, not only the face's own: otherwise the next labeling may move the
+    face into another label that is just as blocked.
 
     Parameters
     ----------
@@ -137,8 +144,8 @@ def unreachable(V: np.ndarray, F: np.ndarray, fs: FaceSets, labels: np.ndarray, 
         Unit-cube vertices (the face sets' frame).
     F : (m, 3) int64
     fs : FaceSets
-    labels, segment_of_face : (m,) int64
-        The labeling and its segments.
+    segment_of_face : (m,) int64
+        The segment of each face.
     segments : list of int
         The pieces blocked by the cast.
     min_distance : float
@@ -148,10 +155,36 @@ def unreachable(V: np.ndarray, F: np.ndarray, fs: FaceSets, labels: np.ndarray, 
     -------
     (nnz,) bool
     """
-    lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
     mine = np.isin(segment_of_face, segments)
-    among = mine[fs.members] & (lab == labels[fs.members])
+    among = mine[fs.members]
     return blocked_memberships(V, F, fs, min_distance, among=among)
+
+
+def violating_segments(fs: FaceSets, labels: np.ndarray, segment_of_face: np.ndarray,
+                       seam_faces: np.ndarray) -> np.ndarray:
+    """Memberships that take the smaller segment of each pair meeting at a
+    hard-violating seam edge out of its own label, so that the next labeling
+    covers those faces differently instead of keeping the seam.
+
+    Parameters
+    ----------
+    fs : FaceSets
+    labels, segment_of_face : (m,) int64
+        The labeling and its segments.
+    seam_faces : (k, 2) int64
+        The two faces of each hard-violating seam edge.
+
+    Returns
+    -------
+    (nnz,) bool
+    """
+    if not len(seam_faces):
+        return np.zeros(len(fs.members), dtype=bool)
+    a, b = segment_of_face[seam_faces[:, 0]], segment_of_face[seam_faces[:, 1]]
+    size = np.bincount(segment_of_face)
+    small = np.unique(np.where(size[a] <= size[b], a, b))
+    lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
+    return np.isin(segment_of_face, small)[fs.members] & (lab == labels[fs.members])
 
 
 def valid_start(fs: FaceSets, labels: np.ndarray) -> np.ndarray:

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 
 from mold.assembly import Assembly
-from mold.certify import Verdict, check_build_volume
+from mold.certify import Verdict, check_build_volume, check_height_fields, check_shell
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
 from pipeline.inputs import RELAX_DEPTH_SHARE, Inputs, resolve_inputs, size_warnings
@@ -24,7 +24,16 @@ from pipeline.memory import check_budget, estimate_after_facesets, estimate_befo
 from pipeline.meshio import CleanMesh, write_json, write_ply
 from pipeline.options import StageOptions, stage_options
 from pipeline.params import JobParams
-from pipeline.repair import find_offenders, islands, take_out, take_out_memberships, unreachable, valid_start
+from pipeline.repair import (
+    find_offenders,
+    islands,
+    take_out,
+    take_out_mask,
+    take_out_memberships,
+    unreachable,
+    valid_start,
+    violating_segments,
+)
 from pipeline.stages import (
     DeformationStage,
     FaceSetStage,
@@ -253,11 +262,16 @@ def _removal_rounds(
     result: PipelineResult, segs: SegmentationStage, params: JobParams, opts: StageOptions, inputs: Inputs,
     progress: Progress, timings: dict,
 ) -> tuple[SegmentationStage, DeformationStage, Assembly]:
-    """Build the pieces; while some are blocked by the cast, take their faces
-    that cannot see out along their label's direction out of that label's face
-    set, re-optimise from the current labeling, deform and build again (at most
-    ``params.removal_rounds`` times), keeping the best result (fewest pieces
-    that are stuck, overlap or fail C1/C2, then fewest pieces)."""
+    """Build the pieces; while some are blocked by the cast or are no height
+    field after deformation, take the faces of the blocked ones out of every
+    label whose direction they cannot see out along, and the flipped islands
+    of the folded ones out of the labels where they are flipped; when only
+    shell violations are left, take the smaller segment at each violating
+    seam out of its label (:func:`pipeline.repair.violating_segments`); re-optimise
+    from the current labeling, deform and build again (at most
+    ``params.removal_rounds`` times, and only while a round improves on the
+    best so far), keeping the best result (fewest failures as
+    :func:`_round_row` counts them, then fewest pieces)."""
     mesh, fs = result.mesh, result.facesets.facesets
     dfm = result.deformation
     assert dfm is not None
@@ -265,31 +279,34 @@ def _removal_rounds(
     asm = run_pieces(mesh, segs.segmentation, dfm, opts, params.wall_thickness, params.contact_width, progress)
     timings["mold"] = time.perf_counter() - t
     best = (segs, dfm, asm, result.report.get("repair"))
+    history = [_round_row(0, segs, dfm, asm)]
     kept = 0
-    history: list[dict] = []
-    for _ in range(params.removal_rounds):
-        row = _round_row(len(history), segs, dfm, asm)
-        history.append(row)
-        stuck = row["blocked_by_cast"]
-        if not stuck:
+    while len(history) <= params.removal_rounds:
+        row = history[-1]
+        stuck, folded = row["blocked_by_cast"], row["failing_segments"]
+        if not stuck and not folded and not row["shell_pairs"]:
             break
         sg = segs.segmentation
-        drop = unreachable(mesh.V_unit, mesh.F, fs, sg.labels, sg.segment_of_face, stuck,
+        drop = unreachable(mesh.V_unit, mesh.F, fs, sg.segment_of_face, stuck,
                            RELAX_DEPTH_SHARE * inputs.max_deviation / mesh.scale)
+        if folded:  # as a repair round does: their flipped islands need not be turned around
+            drop |= take_out_mask(fs, islands(fs, mesh.F, sg.labels, np.isin(sg.segment_of_face, folded)))
+        if not stuck and not folded:  # the most disruptive: only when nothing else is left to fix
+            drop |= violating_segments(fs, sg.labels, sg.segment_of_face, sg.violations.seam_faces)
         fs, row["dropped"] = take_out_memberships(fs, drop)
         if row["dropped"] == 0:
             break
         progress("segment", 0.0, f"removal round {len(history)}: {row['dropped']} memberships taken out")
-        segs = _segment(mesh, fs, opts, inputs, params, progress, valid_start(fs, segs.segmentation.labels))
+        segs = _segment(mesh, fs, opts, inputs, params, progress, valid_start(fs, sg.labels))
         timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
         segs, dfm = _segment_and_deform(result, fs, segs, params, opts, inputs, progress, timings)
         t = time.perf_counter()
         asm = run_pieces(mesh, segs.segmentation, dfm, opts, params.wall_thickness, params.contact_width, progress)
         timings["mold"] += time.perf_counter() - t
-        if _rank(dfm, asm) < _rank(best[1], best[2]):
-            best, kept = (segs, dfm, asm, result.report.get("repair")), len(history)
-    else:
         history.append(_round_row(len(history), segs, dfm, asm))
+        if _rank(history[-1]) >= _rank(history[kept]):  # no better: stop here, keep the best
+            break
+        best, kept = (segs, dfm, asm, result.report.get("repair")), len(history) - 1
     segs, dfm, asm, repair = best
     result.report["repair"] = repair
     result.report["removal_repair"] = {"rounds": sum(1 for r in history if r["dropped"]), "history": history,
@@ -298,19 +315,24 @@ def _removal_rounds(
 
 
 def _round_row(k: int, segs: SegmentationStage, dfm: DeformationStage, asm: Assembly) -> dict:
-    """What a removal round starts from (``dropped`` is filled in by the round)."""
-    return {"round": k, "pieces": segs.segmentation.n_segments, "failures": _failures(dfm, asm),
-            "blocked_by_cast": [r["piece"] for r in asm.removal if r["blocked_by_cast"]], "dropped": 0}
+    """What a built result leaves to fix, checked on the outputs as the verdict
+    checks them (``dropped`` is filled in by the round that starts from it).
+    ``failures`` counts pieces that cannot leave, overlapping pairs, segments
+    failing C1/C2 and pairs of segments whose seam violates the shell
+    constraint somewhere."""
+    V, F, sof = dfm.V, dfm.F, dfm.deformation.segment_of_face
+    D = segs.segmentation.segment_directions
+    folded = sorted({int(r.where["segment"]) for r in check_height_fields(V, F, sof, D)[0]})
+    shell = check_shell(V, F, sof, D)[0]
+    pairs = len(shell[0].where["segment_pairs"]) if shell else 0
+    failures = sum(not r["removable"] for r in asm.removal) + len(asm.overlaps) + len(folded) + pairs
+    return {"round": k, "pieces": segs.segmentation.n_segments, "failures": failures,
+            "blocked_by_cast": [r["piece"] for r in asm.removal if r["blocked_by_cast"]],
+            "failing_segments": folded, "shell_pairs": pairs, "dropped": 0}
 
 
-def _failures(dfm: DeformationStage, asm: Assembly) -> int:
-    """Pieces that cannot leave, overlapping pairs and segments failing C1/C2."""
-    return (sum(not r["removable"] for r in asm.removal) + len(asm.overlaps)
-            + len(dfm.deformation.failing_segments))
-
-
-def _rank(dfm: DeformationStage, asm: Assembly) -> tuple[int, int]:
-    return _failures(dfm, asm), len(asm.solids)
+def _rank(row: dict) -> tuple[int, int]:
+    return row["failures"], row["pieces"]
 
 
 def _later_stages(

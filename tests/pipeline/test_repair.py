@@ -57,10 +57,12 @@ def test_islands_grow_through_flipped_faces_of_the_same_label():
     assert np.flatnonzero(islands(fs, F, labels, seed)).tolist() == [0]
 
 
-def test_unreachable_takes_only_the_blocked_segments_faces_that_cannot_see_out():
+def test_unreachable_takes_the_blocked_segments_faces_out_of_every_label_they_cannot_leave_by():
     """A box under a plate over its left half: the top segment (label +z) is
-    blocked by the cast; exactly its faces under the plate are taken, in
-    their own label only, and a segment that can leave gives nothing."""
+    blocked by the cast. Its faces under the plate leave label 0; its faces
+    whose ray along label 2 (up and to the left) hits the plate leave label 2,
+    so the next labeling cannot move them there either. The side segment,
+    which can leave, gives nothing, and neither do other segments' faces."""
     import trimesh
 
     from pipeline.repair import unreachable
@@ -73,13 +75,38 @@ def test_unreachable_takes_only_the_blocked_segments_faces_that_cannot_see_out()
     own = np.arange(len(F)) < len(box.faces)
     top = np.flatnonzero(own & (N[:, 2] > 0.99))
     side = np.flatnonzero(own & (N[:, 0] > 0.99))
-    fs = make_facesets([[0, 0, 1.0], [1.0, 0, 0]], [top, side])
+    fs = make_facesets([[0, 0, 1.0], [1.0, 0, 0], [-0.6, 0, 0.8]], [top, side, top])
     labels = np.full(len(F), 1, dtype=np.int64)
     labels[top] = 0
     segment_of_face = labels.copy()
-    got = unreachable(V, F, fs, labels, segment_of_face, [0], min_distance=0.01)
-    expect = np.zeros(len(fs.members), dtype=bool)
-    expect[: len(top)] = C[top, 0] < 0.5  # label 0's members come first
+    got = unreachable(V, F, fs, segment_of_face, [0], min_distance=0.01)
+    x = C[top, 0]
+    # a ray along (-0.6, 0, 0.8) from x reaches the plate's height at x - 0.75
+    expect = np.concatenate([x < 0.5, np.zeros(len(side), dtype=bool), (x - 0.75 > -0.2) & (x - 0.75 < 0.5)])
     np.testing.assert_array_equal(got, expect)
-    assert got.sum() == (C[top, 0] < 0.5).sum() > 0
-    assert not unreachable(V, F, fs, labels, segment_of_face, [1], min_distance=0.01).any()
+    assert got[: len(top)].sum() > 0 and got[len(top) + len(side):].sum() > 0
+    assert not unreachable(V, F, fs, segment_of_face, [1], min_distance=0.01).any()
+
+
+def _strips(n=9):
+    """A flat grid cut into three strips across x: segments 0, 1, 2 (left to right)."""
+    V, F = height_grid(n)
+    x = V[F].mean(1)[:, 0]
+    return V, F, np.digitize(x, [1 / 3, 2 / 3]).astype(np.int64)
+
+
+def test_violating_segments_take_the_smaller_side_out_of_its_own_label_only():
+    from pipeline.repair import violating_segments
+
+    V, F, seg = _strips()
+    m = len(F)
+    seg = np.where(seg == 2, 1, seg)  # two segments: 0 (a third) and 1 (two thirds)
+    every = np.arange(m)
+    fs = make_facesets([[0, 0, 1.0], [0.1, 0, 1.0]], [every, every], n_faces=m)
+    labels = seg.copy()
+    lab = np.repeat(np.arange(2), np.diff(fs.members_indptr))
+    g_i = np.flatnonzero(seg == 0)
+    edge = np.array([[g_i[-1], np.flatnonzero(seg == 1)[0]]])
+    got = violating_segments(fs, labels, seg, edge)
+    np.testing.assert_array_equal(got, (lab == 0) & (seg[fs.members] == 0))
+    assert not violating_segments(fs, labels, seg, np.zeros((0, 2), dtype=np.int64)).any()

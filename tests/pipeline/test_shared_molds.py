@@ -14,15 +14,9 @@ from pipeline.params import JobParams
 from pipeline.run import run_pipeline
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["spot.obj", "fandisk.obj"])
-def test_default_run_gives_a_mold(tmp_path, name):
-    mesh = load_mesh(data_path(name))
-    out = tmp_path / "out"
-    res = run_pipeline(mesh, JobParams(), str(out))
-    rep = json.loads((out / "report.json").read_text())
-    assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
-    # from the files: every piece closed, no two overlapping, the cast within 1% of the input
+def _check_outputs(mesh, out, rep):
+    """The verdict's claims, checked from the files: every piece closed, no two
+    overlapping, the cast within 1% of the input both ways."""
     pieces = [trimesh.load(p, process=False) for p in sorted((out / "pieces").glob("piece_*.stl"))]
     assert len(pieces) == rep["pieces"] >= 2
     man = []
@@ -41,4 +35,34 @@ def test_default_run_gives_a_mold(tmp_path, name):
         pts = np.concatenate([a.vertices, trimesh.sample.sample_surface(a, 20000, seed=rng)[0]])
         _, dist, _ = trimesh.proximity.closest_point(b, pts)
         assert dist.max() <= 0.01 * diag
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["spot.obj", "fandisk.obj"])
+def test_default_run_gives_a_mold(tmp_path, name):
+    mesh = load_mesh(data_path(name))
+    out = tmp_path / "out"
+    res = run_pipeline(mesh, JobParams(), str(out))
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
+    _check_outputs(mesh, out, rep)
     assert res.verdict is not None and res.verdict.manufacturable
+
+
+@pytest.mark.slow
+def test_a_removal_round_frees_the_rocker_arms_bore(tmp_path):
+    """The first labeling of the rocker arm leaves a piece inside its bore that
+    the cast blocks (its faces' rays along its direction hit the bore's far
+    side). A removal round takes those faces out of every direction they
+    cannot leave along and relabels: the report shows the round, the result
+    kept is the relabeled one, and it is a mold."""
+    mesh = load_mesh(data_path("rocker-arm.obj"))
+    out = tmp_path / "out"
+    run_pipeline(mesh, JobParams(), str(out))
+    rep = json.loads((out / "report.json").read_text())
+    rr = rep["removal_repair"]
+    assert rr["history"][0]["blocked_by_cast"], rr
+    assert rr["rounds"] >= 1 and rr["kept"] >= 1, rr
+    assert rr["history"][rr["kept"]]["failures"] < rr["history"][0]["failures"]
+    assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
+    _check_outputs(mesh, out, rep)
