@@ -1002,7 +1002,7 @@ components:
             folded segments'' flipped islands leave the sets where they are flipped, and the labeling is re-optimised, deformed
             and built again: at most this many times, and only while each round is better (fewer stuck, overlapping, folded
             or shell-violating pieces); the best result is kept.'
-          default: 2
+          default: 1
         target_size:
           anyOf:
           - type: number
@@ -1208,7 +1208,8 @@ components:
           - type: string
           - type: 'null'
           title: Stage
-          description: queued, load, facesets, segment, deform, mold, or a final status.
+          description: queued, load, facesets, segment, deform, mold (or print), repair (removal rounds), export, certify,
+            or a final status.
         percent:
           type: number
           maximum: 100.0

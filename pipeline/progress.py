@@ -7,16 +7,24 @@ a typical run each stage takes, so the overall percent moves evenly.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+Progress = Callable[[str, float, str], None]
+
 #: Stages in the order a run passes them, with their share of the run (sums to 100).
 STAGE_WEIGHTS: dict[str, float] = {
     "load": 2.0,
     "facesets": 8.0,
     "segment": 45.0,
     "deform": 10.0,
-    "mold": 25.0,
+    "mold": 12.0,
     "print": 0.0,  # print mode: runs in mold's place and shares its weight
-    "certify": 10.0,
+    "repair": 15.0,  # removal rounds: segment, deform and mold again, reported as one stage
+    "export": 3.0,
+    "certify": 5.0,
 }
+#: The stages a repair round runs again, reported within ``repair``.
+ROUND_STAGES = ("segment", "deform", "mold")
 
 
 def overall_percent(stage: str | None, percent: float, status: str | None = None) -> float:
@@ -50,3 +58,31 @@ def overall_percent(stage: str | None, percent: float, status: str | None = None
             break
         done += w
     return round(min(100.0, done), 1)
+
+
+def within_rounds(progress: Progress, stage: str, k: int, rounds: int) -> Progress:
+    """The progress of round ``k`` (0-based) of at most ``rounds``, reported as
+    ``stage``: the round's own events (:data:`ROUND_STAGES`) map onto its share
+    of that stage, so that the overall percent never goes back.
+
+    Parameters
+    ----------
+    progress : callable
+        ``progress(stage, fraction, message)`` to report to.
+    stage : str
+        The stage the rounds are reported as (``repair``).
+    k, rounds : int
+        This round and the most there may be.
+    """
+    w = [STAGE_WEIGHTS[s] for s in ROUND_STAGES]
+
+    def report(inner: str, fraction: float, message: str) -> None:
+        done = 0.0
+        for name, wi in zip(ROUND_STAGES, w, strict=True):
+            if name == inner:
+                done += wi * max(0.0, min(1.0, fraction))
+                break
+            done += wi
+        progress(stage, (k + done / sum(w)) / rounds, f"round {k + 1}/{rounds}: {inner} {message}".rstrip())
+
+    return report

@@ -24,6 +24,7 @@ from pipeline.memory import check_budget, estimate_after_facesets, estimate_befo
 from pipeline.meshio import CleanMesh, write_json, write_ply
 from pipeline.options import StageOptions, stage_options
 from pipeline.params import JobParams
+from pipeline.progress import within_rounds
 from pipeline.repair import (
     find_offenders,
     islands,
@@ -296,12 +297,13 @@ def _removal_rounds(
         fs, row["dropped"] = take_out_memberships(fs, drop)
         if row["dropped"] == 0:
             break
-        progress("segment", 0.0, f"removal round {len(history)}: {row['dropped']} memberships taken out")
-        segs = _segment(mesh, fs, opts, inputs, params, progress, valid_start(fs, sg.labels))
+        rp = within_rounds(progress, "repair", len(history) - 1, params.removal_rounds)
+        rp("segment", 0.0, f"{row['dropped']} memberships taken out")
+        segs = _segment(mesh, fs, opts, inputs, params, rp, valid_start(fs, sg.labels))
         timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
-        segs, dfm = _segment_and_deform(result, fs, segs, params, opts, inputs, progress, timings)
+        segs, dfm = _segment_and_deform(result, fs, segs, params, opts, inputs, rp, timings)
         t = time.perf_counter()
-        asm = run_pieces(mesh, segs.segmentation, dfm, opts, params.wall_thickness, params.contact_width, progress)
+        asm = run_pieces(mesh, segs.segmentation, dfm, opts, params.wall_thickness, params.contact_width, rp)
         timings["mold"] += time.perf_counter() - t
         history.append(_round_row(len(history), segs, dfm, asm))
         if _rank(history[-1]) >= _rank(history[kept]):  # no better: stop here, keep the best
@@ -368,12 +370,12 @@ def _later_stages(
     t = time.perf_counter()
     if asm is None:
         asm = run_pieces(mesh, seg, dfm, opts, params.wall_thickness, params.contact_width, progress)
-    progress("mold", 0.6, "exporting")
+    progress("export", 0.0, "writing the pieces")
     fr = result.facesets.facesets.frames
     artifacts = export.write_pieces(
         out_dir, asm, dfm, seg.segment_directions, fab, params.unit, None if fr is None else fr[seg.seg_label]
     )
-    progress("mold", 1.0, "exported")
+    progress("export", 1.0, "written")
     rep["mold"] = report.mold_report(asm, params.unit, artifacts)
     result.pieces = asm
     timings["mold"] = timings.get("mold", 0.0) + time.perf_counter() - t

@@ -68,7 +68,8 @@ class MeshOut(BaseModel):
 
 
 class ProgressOut(BaseModel):
-    stage: str | None = Field(description="queued, load, facesets, segment, deform, mold, or a final status.")
+    stage: str | None = Field(description="queued, load, facesets, segment, deform, mold (or print), "
+                              "repair (removal rounds), export, certify, or a final status.")
     percent: float = Field(ge=0, le=100, description="Progress of the current stage.")
     overall_percent: float = Field(ge=0, le=100, description="Progress of the whole job, over all stages.")
     message: str | None

@@ -22,10 +22,10 @@ _SHARED_PROGRESS = None  # per-restart fractions, shared with forked workers
 _WORKER_DATA = None  # (problem, coarse problem or None), inherited by forked workers
 
 
-def _init_worker(shared, problem, coarse) -> None:
+def _init_worker(shared, problem, coarse, labels0) -> None:
     global _SHARED_PROGRESS, _WORKER_DATA
     _SHARED_PROGRESS = shared
-    _WORKER_DATA = (problem, coarse)
+    _WORKER_DATA = (problem, coarse, labels0)
 
 
 def _flat_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
@@ -44,11 +44,12 @@ def _job_span(job) -> tuple[int, float, float]:
     return arg, 0.0, 0.5 if kind == "start" else 1.0
 
 
-def _run_job(job, problem, coarse, prog):
-    """One job: ("flat", r, options), ("start", r, options) or ("refine", start, options)."""
+def _run_job(job, problem, coarse, labels0, prog):
+    """One job: ("flat", r, options), from ``labels0`` when given, ("start", r,
+    options) or ("refine", start, options)."""
     kind, arg, options = job
     if kind == "flat":
-        return _flat_restart(problem, options, arg, prog)
+        return _flat_restart(problem, options, arg, prog, labels0)
     if kind == "start":
         return multilevel_start(problem, options, np.random.default_rng([options.seed, arg]), arg, prog, coarse)
     return multilevel_refine(problem, options, arg, prog)
@@ -78,8 +79,9 @@ def minimize(
     Flat: every restart is a full run. Multilevel: every restart builds a
     start (:func:`multilevel_start`); the ``options.refine`` starts of
     lowest exact energy are refined (:func:`multilevel_refine`), the others
-    are returned as they are (``refined=False``). With ``labels0`` every
-    restart refines it (multilevel: ``options.refine`` restarts, not all). Restarts run in ``options.workers`` processes
+    are returned as they are (``refined=False``). With ``labels0``, only
+    ``options.refine`` restarts run (either strategy), each refining it with
+    its own label orders. Restarts run in ``options.workers`` processes
     (forked: the problem is inherited, not copied); the result does not
     depend on their number.
 
@@ -96,22 +98,13 @@ def minimize(
     R = options.restarts
     multilevel = options.resolve(problem) == "multilevel"
     given = None
-    if labels0 is not None and multilevel:  # every restart refines the same start, as many as are refined
+    if labels0 is not None:  # every restart refines the same start, as many as a cold run refines
         R = max(1, min(R, options.refine or R))
-        init = seed_no_seam(problem, labels0)
-        e0 = problem.energy(init)
-        given = [Start(init, e0, np.random.default_rng([options.seed, r]), [], 0, 0, r) for r in range(R)]
         options = replace(options, restarts=R)
-    elif labels0 is not None:
-        runs = []
-        for r in range(R):
-
-            def prog(f, msg, r=r):
-                if progress is not None:
-                    progress("segment", (r + f) / R, f"restart {r + 1}/{R}: {msg}")
-
-            runs.append(_flat_restart(problem, options, r, prog, labels0))
-        return ExpansionResult(best=min(runs, key=lambda x: (x.energy.key(), x.restart)), runs=runs)
+        if multilevel:
+            init = seed_no_seam(problem, labels0)
+            e0 = problem.energy(init)
+            given = [Start(init, e0, np.random.default_rng([options.seed, r]), [], 0, 0, r) for r in range(R)]
     timings: dict = {}
     t0 = time.perf_counter()
     coarse = coarse_problem(problem) if multilevel and R > 1 and given is None else None
@@ -134,7 +127,7 @@ def minimize(
                     frac[r] = lo + (hi - lo) * f
                     report(f"{what} {t + 1}/{len(jobs)}: {msg}")
 
-                out.append(_run_job(job, problem, coarse, prog))
+                out.append(_run_job(job, problem, coarse, labels0, prog))
                 prog(1.0, "done")
             return out
 
@@ -143,7 +136,7 @@ def minimize(
         ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
         shared = ctx.Array("d", R, lock=False)
         with ProcessPoolExecutor(max_workers=options.workers, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(shared, problem, coarse)) as ex:
+                                 initargs=(shared, problem, coarse, labels0)) as ex:
 
             def run_jobs(jobs, what):
                 futs = [ex.submit(_job, job) for job in jobs]

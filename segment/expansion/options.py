@@ -41,6 +41,8 @@ class ExpansionOptions:
         multilevel: how many starts are refined, those of lowest exact
         energy (default 2: one round on 2 workers; None: all); the others
         are returned unrefined. Refining all rarely wins at twice the time.
+        A warm start (``labels0``) runs this many restarts with either
+        strategy.
     screen : bool
         Skip expansion moves that cannot be accepted (default True); the
         result is the same either way, off only to check that.

@@ -42,3 +42,21 @@ def test_overall_percent_rises_through_the_stages_to_100():
     assert overall_percent("queued", 0.0) == 0.0 and overall_percent("certify", 40.0, "succeeded") == 100.0
     assert overall_percent("print", 50.0) == overall_percent("mold", 50.0)
     assert abs(sum(STAGE_WEIGHTS.values()) - 100.0) < 1e-9
+
+
+def test_removal_rounds_report_forward_within_repair():
+    """Two rounds, each running segment, deform and mold again, report as one
+    repair stage: after the first build (mold at 100%) the overall percent
+    only rises, and stays below the export that follows."""
+    from pipeline.progress import within_rounds
+
+    seen = []
+    for k in range(2):
+        rp = within_rounds(lambda s, f, m: seen.append((s, f, m)), "repair", k, 2)
+        for stage in ("segment", "deform", "mold"):
+            for f in (0.0, 0.5, 1.0):
+                rp(stage, f, "working")
+    assert {s for s, _, _ in seen} == {"repair"} and seen[0][2].startswith("round 1/2: segment")
+    seq = [overall_percent(s, 100 * f) for s, f, _ in seen]
+    assert seq == sorted(seq)
+    assert overall_percent("mold", 100.0) <= seq[0] and seq[-1] <= overall_percent("export", 0.0)

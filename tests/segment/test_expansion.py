@@ -1,5 +1,7 @@
 """Alpha-expansion with label costs (segment.expansion, Sec. 5.2)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from helpers.meshes import data_path
@@ -386,3 +388,21 @@ def test_multilevel_refines_the_best_starts_only():
     two = minimize(p, ExpansionOptions(restarts=3, workers=2, seed=5, strategy="multilevel", refine=1))
     for a, b in zip(res.runs, two.runs, strict=False):
         np.testing.assert_array_equal(a.labels, b.labels)
+
+
+def test_a_flat_warm_start_runs_the_refined_restarts_on_the_pool():
+    """From a labeling (a previous job's, a repair round's), a flat problem runs
+    ``refine`` restarts, not all, each from that labeling; the result is the
+    same on two workers as in-process, and no worse than the start."""
+    from segment.expansion import minimize
+
+    fs, p = spot_problem(60, 2)
+    assert ExpansionOptions().resolve(p) == "flat"
+    start = greedy_labels(p, np.random.default_rng(0), jitter=0.5)
+    opts = ExpansionOptions(restarts=4, refine=2, seed=1, max_sweeps=1)
+    one = minimize(p, replace(opts, workers=1), labels0=start)
+    two = minimize(p, replace(opts, workers=2), labels0=start)
+    assert [r.restart for r in one.runs] == [0, 1]
+    for a, b in zip(one.runs, two.runs, strict=True):
+        np.testing.assert_array_equal(a.labels, b.labels)
+    assert one.best.energy.key() <= p.energy(start).key()
