@@ -74,17 +74,20 @@ def blocked_memberships(V: np.ndarray, F: np.ndarray, fs: FaceSets, min_distance
     """
     N, _ = face_normals_areas(V, F)
     C = V[F].mean(1)
-    label = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
-    D = fs.label_directions[label]
-    front = np.einsum("ij,ij->i", N[fs.members], D) > 0
-    cand = np.flatnonzero(front & ~fs.flipped & (True if among is None else among))
+    nnz = len(fs.members)
+    idx = None if among is None else np.flatnonzero(among)
     rc = RayCaster(V, F)
-    out = np.zeros(len(fs.members), dtype=bool)
+    out = np.zeros(nnz, dtype=bool)
     tmin = max(float(min_distance), offset) - offset
-    for s in range(0, len(cand), RAY_BATCH):
-        k = cand[s : s + RAY_BATCH]
-        d = D[k]
-        out[k] = rc.any_hit(C[fs.members[k]] + offset * d, d, tmin=tmin)
+    # one batch of memberships at a time: (nnz, 3) directions would take 3 GB at 400k faces
+    for s in range(0, nnz if idx is None else len(idx), RAY_BATCH):
+        k = np.arange(s, min(s + RAY_BATCH, nnz)) if idx is None else idx[s : s + RAY_BATCH]
+        d = fs.label_directions[np.searchsorted(fs.members_indptr, k, side="right") - 1]
+        f = fs.members[k]
+        ok = (np.einsum("ij,ij->i", N[f], d) > 0) & ~fs.flipped[k]
+        k, d, f = k[ok], d[ok], f[ok]
+        if len(k):
+            out[k] = rc.any_hit(C[f] + offset * d, d, tmin=tmin)
     return out
 
 
