@@ -101,7 +101,8 @@ class JobParams(BaseModel):
         "after deformation, the faces of the blocked pieces leave every direction's face set along which their ray "
         "hits the surface, the folded segments' flipped islands leave the sets where they are flipped, and the "
         "labeling is re-optimised, deformed and built again: at most this many times, and only while each round "
-        "is better (fewer stuck, overlapping, folded or shell-violating pieces); the best result is kept.")
+        "is better (fewer stuck, overlapping, folded or shell-violating pieces); the best result is kept. "
+        "Meshes over 100,000 faces run no round (memory).")
     target_size: float | None = Field(
         None, gt=0.0, le=1e7, allow_inf_nan=False,
         description="Scale the input about the origin so that its longest bounding-box side is this long "

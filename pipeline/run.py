@@ -182,7 +182,12 @@ def run_pipeline(
     if fab.deform and until in ("deform", "mold"):
         segs, result.deformation = _segment_and_deform(result, fs, segs, params, opts, inputs, progress, timings)
         if until == "mold" and fab.pieces == "mold" and params.removal_rounds:
-            segs, result.deformation, asm = _removal_rounds(result, segs, params, opts, inputs, progress, timings)
+            if len(mesh.F) <= ROUND_MAX_FACES:
+                segs, result.deformation, asm = _removal_rounds(result, segs, params, opts, inputs, progress,
+                                                                timings)
+            else:
+                rep["removal_repair"] = {"rounds": 0, "skipped": f"{len(mesh.F):,} faces: removal rounds run up to "
+                                         f"{ROUND_MAX_FACES:,} (a round holds a second labeling in memory)"}
     result.segmentation = segs
     labels = report.segmentation_labels(mesh, segs)
     export.write_segmentation(out_dir, mesh, segs, labels)
@@ -216,6 +221,12 @@ def _with_build_volume(verdict: Verdict, result: PipelineResult, params: JobPara
     reasons, measured = check_build_volume(sizes, params.build_volume, 1e-6 * diag)
     return Verdict(verdict.manufacturable and not reasons, verdict.reasons + reasons,
                    {**verdict.measured, "build_volume": measured})
+
+
+#: Removal rounds run on meshes up to this many faces: a round holds a second
+#: labeling problem next to the first, which at 400k faces took the peak from
+#: 2.6 GB to 6.7 GB and the run from 205 s to 490 s (CHANGELOG).
+ROUND_MAX_FACES = 100_000
 
 
 def _segment(mesh: CleanMesh, fs, opts: StageOptions, inputs: Inputs, params: JobParams, progress: Progress,

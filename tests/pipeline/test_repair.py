@@ -110,3 +110,22 @@ def test_violating_segments_take_the_smaller_side_out_of_its_own_label_only():
     got = violating_segments(fs, labels, seg, edge)
     np.testing.assert_array_equal(got, (lab == 0) & (seg[fs.members] == 0))
     assert not violating_segments(fs, labels, seg, np.zeros((0, 2), dtype=np.int64)).any()
+
+
+def test_removal_rounds_are_skipped_above_the_size_limit_and_say_so(tmp_path, monkeypatch, sphere):
+    """Above ROUND_MAX_FACES a mold run builds its pieces once and the report
+    says why no round ran; below it, the rounds' history is reported."""
+    import pipeline.run as run
+    from pipeline.meshio import clean_mesh
+    from pipeline.params import JobParams
+
+    V, F = sphere
+    mesh = clean_mesh(V, F)
+    params = JobParams(direction_budget=60, restarts=1)
+    below = run.run_pipeline(mesh, params, str(tmp_path / "below"), workers=1)
+    assert "history" in below.report["removal_repair"]
+    monkeypatch.setattr(run, "ROUND_MAX_FACES", len(F) - 1)
+    above = run.run_pipeline(mesh, params, str(tmp_path / "above"), workers=1)
+    rr = above.report["removal_repair"]
+    assert rr["rounds"] == 0 and f"{len(F):,} faces" in rr["skipped"]
+    assert above.pieces is not None and len(above.pieces.solids) == 2
