@@ -3,11 +3,12 @@
 Where faces of a segment still have d . n < 0 after deformation, the segment
 is projected along d, the violating triangles (grown by one ring, more if
 needed, so the hole boundary projects to a simple polygon) are deleted, and
-each hole is triangulated in the plane by a constrained Delaunay
-triangulation of its boundary polygon. The new triangles use only the hole's
-boundary vertices, so their heights are those vertices' heights (the linear
-interpolation of the boundary) and no new vertex is needed; every new
-triangle is counter-clockwise in the plane, hence d . n > 0 when lifted.
+each hole is triangulated in the plane. The triangulation keeps the hole's
+interior vertices that lie on the upper envelope of the deleted faces (the
+layer a piece pulled along +d touches; Sec. 6.4 interpolates heights, which
+flattens every detail of a large hole), each at its own height, and no new
+vertex is needed. Every new triangle is counter-clockwise in the plane, hence
+d . n > 0 when lifted, and the fill is a height field over the hole polygon.
 """
 
 from __future__ import annotations
@@ -72,6 +73,136 @@ def _fill_distance(rest: np.ndarray, F_old: np.ndarray, V: np.ndarray, F_new: np
     a = distances_to_surface(surface_samples(rest, F_old, 1), V, F_new, levels=1)
     b = distances_to_surface(surface_samples(V, F_new, 1), rest, F_old, levels=1)
     return float(max(a.max(), b.max()))
+
+
+def _orient2d(P: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Twice the signed area of each triangle T (k, 3) over plane points P (n, 2)."""
+    a, b, c = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
+    return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+
+
+def _barycentric(P: np.ndarray, T: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """(q, k, 3) barycentric coordinates of points Q (q, 2) in triangles T (k, 3) over P;
+    NaN for degenerate triangles."""
+    a, b, c = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
+    area = _orient2d(P, T)
+    area = np.where(np.abs(area) > 0, area, np.nan)
+
+    def o(u, v):  # twice the signed area of (u, v, q) for every q and triangle
+        return ((v[None, :, 0] - u[None, :, 0]) * (Q[:, None, 1] - u[None, :, 1])
+                - (v[None, :, 1] - u[None, :, 1]) * (Q[:, None, 0] - u[None, :, 0]))
+
+    return np.stack([o(b, c), o(c, a), o(a, b)], axis=-1) / area[None, :, None]
+
+
+def upper_envelope_vertices(uv: np.ndarray, h: np.ndarray, F: np.ndarray, candidates: np.ndarray,
+                            eps: float) -> np.ndarray:
+    """The candidates no face of F lies above: no face not incident to vertex v
+    covers v's projection at a height over ``h[v] + eps``.
+
+    Parameters
+    ----------
+    uv : (n, 2) float64
+        Vertices projected to the plane orthogonal to d.
+    h : (n,) float64
+        Heights along d.
+    F : (k, 3) int64
+    candidates : (c,) int64
+        Vertex ids to test.
+    eps : float
+        Height tolerance.
+
+    Returns
+    -------
+    (c',) int64
+        The candidates on the upper envelope.
+    """
+    keep = np.ones(len(candidates), dtype=bool)
+    for lo in range(0, len(candidates), max(1, 200_000 // max(len(F), 1))):
+        q = candidates[lo: lo + max(1, 200_000 // max(len(F), 1))]
+        lam = _barycentric(uv, F, uv[q])
+        inside = np.nanmin(lam, axis=-1) > -1e-12
+        above = np.einsum("qkj,kj->qk", np.nan_to_num(lam), h[F]) > h[q][:, None] + eps
+        incident = (F[None, :, :] == q[:, None, None]).any(-1)
+        keep[lo: lo + len(q)] = ~(inside & above & ~incident).any(1)
+    return candidates[keep]
+
+
+def _insert(uv: np.ndarray, T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Split the triangle strictly containing each point into three (T stays counter-clockwise)."""
+    T = T.copy()
+    for p in points:
+        lam = _barycentric(uv, T, uv[p][None])[0]
+        k = np.flatnonzero(np.nanmin(lam, axis=1) > 1e-9)
+        if not len(k):
+            continue
+        a, b, c = T[k[0]]
+        T[k[0]] = (a, b, p)
+        T = np.concatenate([T, [[b, c, p], [c, a, p]]])
+    return T
+
+
+def _delaunay_fill(uv: np.ndarray, loop: np.ndarray, points: np.ndarray, area: float) -> np.ndarray | None:
+    """Delaunay triangulation of the loop's and the points' projections clipped to
+    the loop polygon, counter-clockwise; None unless it keeps every loop edge and
+    covers the polygon's ``area`` exactly."""
+    from scipy.spatial import Delaunay, QhullError
+
+    ids = np.concatenate([loop, points])
+    try:
+        tri = Delaunay(uv[ids])
+    except (QhullError, ValueError):
+        return None
+    T = ids[tri.simplices]
+    from shapely import Polygon, contains_xy
+
+    c = uv[T].mean(1)
+    T = T[contains_xy(Polygon(uv[loop]), c[:, 0], c[:, 1])]
+    a2 = _orient2d(uv, T)
+    T = np.where((a2 < 0)[:, None], T[:, ::-1], T)
+    edges = {(int(a), int(b)) for t in T for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
+    ring = zip(loop.tolist(), np.roll(loop, -1).tolist(), strict=True)
+    if not all((a, b) in edges or (b, a) in edges for a, b in ring):
+        return None
+    if abs(0.5 * np.abs(a2).sum() - area) > 1e-9 * max(area, 1e-300) + 1e-15 or (np.abs(a2) <= 0).any():
+        return None
+    return T
+
+
+def envelope_fill(V: np.ndarray, F_region: np.ndarray, loop: np.ndarray, frame: np.ndarray, d: np.ndarray,
+                  boundary_fill: np.ndarray, area: float) -> np.ndarray:
+    """A hole's fill through the deleted faces' upper-envelope vertices.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F_region : (k, 3) int64
+        The faces the fill replaces.
+    loop : (b,) int64
+        The hole's boundary loop (a simple polygon in projection).
+    frame : (2, 3) float64
+        Projection frame of d.
+    d : (3,) float64
+    boundary_fill : (t, 3) int64
+        A counter-clockwise triangulation of the loop alone (the fallback).
+    area : float
+        The loop polygon's area in the plane.
+
+    Returns
+    -------
+    (t', 3) int64
+        Counter-clockwise in the plane, over the loop and kept vertices.
+    """
+    uv, h = V @ frame.T, V @ d
+    inner = np.setdiff1d(np.unique(F_region), loop)
+    if not len(inner):
+        return boundary_fill
+    scale = float(np.ptp(uv[loop], axis=0).max())
+    keep = upper_envelope_vertices(uv, h, F_region, inner, 1e-9 * scale)
+    if not len(keep):
+        return boundary_fill
+    T = _delaunay_fill(uv, np.asarray(loop), keep, area)
+    return T if T is not None else _insert(uv, boundary_fill, keep)
 
 
 def remesh_violations(V: np.ndarray, F: np.ndarray, d: np.ndarray, tol: float = 0.0, max_grow: int = 6,
@@ -155,7 +286,8 @@ def remesh_violations(V: np.ndarray, F: np.ndarray, d: np.ndarray, tol: float = 
                 out.append(ids if a2 > 0 else ids[::-1])
             if not ok or not out:
                 continue
-            fill = np.array(out, dtype=np.int64)
+            fill = envelope_fill(V, F[region], np.asarray(loop), frame, d, np.array(out, dtype=np.int64),
+                                 float(poly.area))
             if max_fill_distance is not None and rest is not None and \
                     _fill_distance(rest, F[region], V, fill) > max_fill_distance:
                 break  # growing further only removes more of the input

@@ -146,3 +146,78 @@ def test_remeshing_refuses_a_fill_beyond_the_tolerance():
     kept = remesh_violations(V, F, D, rest=V, max_fill_distance=0.01)
     assert kept.holes == 0 and kept.failed_regions >= 1
     np.testing.assert_array_equal(kept.F, F)
+
+
+def _ray_heights(V, F, xy):
+    """Height of the first surface hit by rays from above at xy (k, 2): the upper envelope."""
+    import trimesh
+
+    m = trimesh.Trimesh(V, F, process=False)
+    origins = np.column_stack([xy, np.full(len(xy), 10.0)])
+    loc, ray, _ = m.ray.intersects_location(origins, np.tile([0.0, 0.0, -1.0], (len(xy), 1)), multiple_hits=True)
+    top = np.full(len(xy), -np.inf)
+    np.maximum.at(top, ray, loc[:, 2])
+    return top
+
+
+def test_remeshing_follows_the_upper_envelope_of_a_fold():
+    """A sheared bump overhangs on one side of a rippled sheet (ripple amplitude
+    0.01). A piece pulled along +z only touches the surface's upper envelope,
+    so the fill keeps the ripples of the hole it replaces: over the new faces
+    the fill's height is within a quarter of the ripple of the envelope's (ray
+    casts) at the median, where a fill through the hole's boundary alone is
+    off by about half of it. Only a band along the fold's edge, where the
+    envelope drops, is bridged."""
+    import trimesh
+
+    V, F = height_grid(61)
+    r = np.linalg.norm(V[:, :2] - 0.5, axis=1)
+    bump = np.exp(-((r / 0.15) ** 2))
+    V = V.copy()
+    V[:, 0] += 0.3 * bump
+    V[:, 2] += 0.08 * bump + 0.01 * np.sin(40 * V[:, 1])
+    rm = remesh_violations(V, F, D)
+    assert rm.holes >= 1 and rm.failed_regions == 0 and check_height_field(V, rm.F, D).ok
+    old = set(map(tuple, np.sort(F, 1).tolist()))
+    new = np.array([tuple(sorted(t)) not in old for t in rm.F.tolist()])
+    xy = 0.5 + np.random.default_rng(0).uniform(-0.3, 0.3, (4000, 2))
+    origins = np.column_stack([xy, np.full(len(xy), 10.0)])
+    tri, ray, loc = trimesh.Trimesh(V, rm.F, process=False).ray.intersects_id(
+        origins, np.tile([0.0, 0.0, -1.0], (len(xy), 1)), multiple_hits=False, return_locations=True)
+    on_fill = new[tri]
+    assert on_fill.sum() > 100
+    err = np.abs(loc[on_fill, 2] - _ray_heights(V, F, xy[ray[on_fill]]))
+    assert np.median(err) < 0.0025
+    N, _ = face_normals_areas(V, rm.F)
+    assert np.all(N[new] @ D > 0)
+
+
+def test_a_non_convex_hole_keeps_its_boundary_and_every_envelope_vertex():
+    """An L-shaped hole with a vertex next to its notch: a Delaunay
+    triangulation of the points loses the notch's edge, so the fill falls
+    back to splitting the boundary's own triangulation. Either way the fill
+    covers exactly the polygon, counter-clockwise, through every interior
+    vertex no face lies above, and not through the one under a higher face."""
+    from shapely import Polygon, constrained_delaunay_triangles
+
+    from deform.remesh import _orient2d, envelope_fill
+
+    ring = np.array([[0, 0], [2, 0], [2, 1], [1.05, 1], [1.05, 2], [0, 2]], float)
+    inner = np.array([[0.5, 0.5], [1.5, 0.5], [0.5, 1.5], [1.0, 1.1], [1.03, 0.97], [0.52, 0.52]])
+    uv = np.vstack([ring, inner])
+    V = np.column_stack([uv, 0.1 * np.sin(uv[:, 0] + 2 * uv[:, 1])])
+    V[11, 2] = -1.0  # under the face around (0.5, 0.5): hidden from above
+    loop = np.arange(6)
+    poly = Polygon(ring)
+    index = {tuple(p): i for i, p in enumerate(ring.tolist())}
+    bf = np.array([[index[tuple(c)] for c in np.asarray(t.exterior.coords)[:3].tolist()]
+                   for t in constrained_delaunay_triangles(poly).geoms])
+    bf = np.where((_orient2d(uv, bf) < 0)[:, None], bf[:, ::-1], bf)
+    region = np.array([[0, 1, 6], [1, 7, 6], [0, 6, 5], [6, 8, 5], [1, 2, 7], [7, 2, 3], [6, 7, 10], [7, 3, 10],
+                       [6, 10, 9], [10, 3, 9], [9, 3, 4], [8, 9, 4], [5, 8, 4], [6, 9, 8], [0, 1, 11]])
+    frame = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    T = envelope_fill(V, region, loop, frame, D, bf, poly.area)
+    a2 = _orient2d(uv, T)
+    assert (a2 > 0).all()
+    assert abs(0.5 * a2.sum() - poly.area) < 1e-12
+    assert set(np.unique(T)) == set(range(11))
