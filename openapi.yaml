@@ -1095,6 +1095,55 @@ components:
           title: Unit
           description: Unit of the input file's coordinates.
           default: mm
+        channels:
+          type: boolean
+          title: Channels
+          description: 'Mold mode: cut a sprue with a funnel from each body''s highest point in pour orientation and an air
+            vent from every other persistent local maximum out of the mold (sizes below, in mm whatever the unit). Skipped,
+            with a warning, when the sprue is wider than a quarter of the cast''s smallest side.'
+          default: true
+        pour_direction:
+          anyOf:
+          - prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+            maxItems: 3
+            minItems: 3
+          - type: 'null'
+          title: Pour Direction
+          description: 'Mold mode: the up direction while the mold is filled (any length but zero). Default: the orientation
+            with the fewest air-trapping maxima, ties to the shortest sprue.'
+        sprue_diameter:
+          type: number
+          maximum: 1000.0
+          exclusiveMinimum: 0.0
+          title: Sprue Diameter
+          description: Sprue channel diameter, mm.
+          default: 6.0
+        funnel_diameter:
+          type: number
+          maximum: 1000.0
+          exclusiveMinimum: 0.0
+          title: Funnel Diameter
+          description: Pour funnel diameter at the top, mm.
+          default: 15.0
+        vent_diameter:
+          type: number
+          maximum: 1000.0
+          exclusiveMinimum: 0.0
+          title: Vent Diameter
+          description: Air vent diameter, mm.
+          default: 1.5
+        vent_persistence:
+          type: number
+          maximum: 1000000.0
+          exclusiveMinimum: 0.0
+          title: Vent Persistence
+          description: 'A local maximum of the cast gets a vent when the height falls by more than this (mm) before its region
+            joins a higher one (topological persistence): noise makes no vents.'
+          default: 1.0
         no_seam:
           items:
             $ref: '#/components/schemas/Region'

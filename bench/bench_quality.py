@@ -7,10 +7,16 @@ of each result (``report.json["verdict"]``, computed from the outputs by
 ``mold.certify``). Prints JSON: pieces, manufacturable, max deviation, height
 fields, removable pieces, overlaps, cavity, failed checks and time per stage.
 Writes one PNG per mesh into ``--out`` (default ``bench/out/quality``): the
-input beside the cast, coloured by segment, from two views. Look at them.
+input beside the cast, coloured by segment, from two views, with the sprue
+(red) and vents (blue) drawn on the cast. Look at them.
+
+The shared meshes come in arbitrary units (the bunny is 0.16 long); they are
+scaled to ``--size`` mm along their longest side (default 100, a size a
+caster pours; ``--size 0`` keeps their own) so that the sprue and vents,
+sized in mm, fit them. The generated shapes are in mm already.
 
 Usage: python bench/bench_quality.py [--only spot,cow] [--meshes DIR] [--out DIR] [--no-pictures]
-       [--params JSON]
+       [--params JSON] [--size MM]
 """
 
 from __future__ import annotations
@@ -77,9 +83,20 @@ def summary(rep: dict, seconds: float) -> dict:
         "removable": len(removal.get("order", [])) if removal else None,
         "overlaps": len(pieces.get("overlaps", [])),
         "cavity_relative_difference": None if cav is None else cav["relative_difference"],
+        "channels": _channels(rep.get("channels")),
         "seconds": seconds,
         "timings_s": rep["timings_s"],
     }
+
+
+def _channels(ch: dict | None) -> dict | None:
+    if ch is None:
+        return None
+    if not ch["cut"]:
+        return {"skipped": ch["skipped"]}
+    kinds = [c["kind"] for c in ch["channels"]]
+    return {"sprues": kinds.count("sprue"), "vents": kinds.count("vent"), "vents_missing": len(ch["vents_missing"]),
+            "split_pieces": len(ch["split_pieces"]), "pour_direction": ch["pour_direction"]}
 
 
 def picture(path: str, name: str, mesh, res) -> None:
@@ -108,6 +125,12 @@ def picture(path: str, name: str, mesh, res) -> None:
             ax.set_xlim(c[0] - r, c[0] + r)
             ax.set_ylim(c[1] - r, c[1] + r)
             ax.set_zlim(c[2] - r, c[2] + r)
+            if label == "cast":
+                for ch in res.report.get("channels", {}).get("channels", []):
+                    a = np.asarray(ch["start"])
+                    b = a + np.asarray(ch["axis"]) * ch["length"]
+                    ax.plot(*np.stack([a, b]).T, color="red" if ch["kind"] == "sprue" else "blue",
+                            linewidth=3 if ch["kind"] == "sprue" else 1.5)
             ax.view_init(elev=elev, azim=azim)
             ax.set_axis_off()
             ax.set_title(f"{label} ({len(F)} faces)")
@@ -126,30 +149,36 @@ def main() -> None:
     ap.add_argument("--only", help="comma-separated names (file stems or generated names)")
     ap.add_argument("--no-pictures", action="store_true")
     ap.add_argument("--params", default="{}", help="job parameters as JSON (default: the defaults)")
+    ap.add_argument("--size", type=float, default=100.0,
+                    help="shared meshes: longest side in mm (target_size) unless --params sets it; 0: their own")
     a = ap.parse_args()
     params = JobParams(**json.loads(a.params))
+    shared = params if (params.target_size is not None or not a.size) else params.model_copy(
+        update={"target_size": a.size})
     os.makedirs(a.out, exist_ok=True)
     jobs = []
     if os.path.isdir(a.meshes):
         for f in sorted(os.listdir(a.meshes)):
             if f.endswith((".obj", ".ply", ".stl", ".off")):
-                jobs.append((os.path.splitext(f)[0], lambda f=f: load_mesh(os.path.join(a.meshes, f))))
+                jobs.append((os.path.splitext(f)[0], lambda f=f: load_mesh(os.path.join(a.meshes, f)), shared))
     for name, tm in generated().items():
-        jobs.append((name, lambda tm=tm: clean_mesh(np.asarray(tm.vertices), np.asarray(tm.faces, dtype=np.int64))))
+        jobs.append((name, lambda tm=tm: clean_mesh(np.asarray(tm.vertices), np.asarray(tm.faces, dtype=np.int64)),
+                     params))
     only = set(a.only.split(",")) if a.only else None
     rows = {}
-    for name, load in jobs:
+    for name, load, job_params in jobs:
         if only and name not in only and name.split(" ")[0] not in only:
             continue
         mesh = load()
         out = os.path.join(a.out, name.split(" ")[0])
         t = time.perf_counter()
-        res = run_pipeline(mesh, params, out)
+        res = run_pipeline(mesh, job_params, out)
         rows[name] = summary(res.report, time.perf_counter() - t)
         if not a.no_pictures:
-            picture(os.path.join(a.out, f"{name.split(' ')[0]}.png"), name, mesh, res)
+            picture(os.path.join(a.out, f"{name.split(' ')[0]}.png"), name, res.mesh, res)
         print(json.dumps({name: rows[name]}), file=sys.stderr)
-    print(json.dumps({"bench": "quality", "params": json.loads(a.params) or "defaults", "rows": rows}, indent=1))
+    print(json.dumps({"bench": "quality", "params": json.loads(a.params) or "defaults", "shared_size_mm": a.size,
+                      "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ from typing import Literal
 import numpy as np
 
 from deform.deviation import distances_to_surface, surface_samples
+from mold.channels import MAX_TILT_DEG, CutChannels, channel_solid
 from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, one_mold, open_casts
 from mold.pieces import (
     CAVITY_TOLERANCE,
@@ -94,7 +95,7 @@ class Reason:
     ----------
     check : str
         c1, c2, shell, deviation, watertight, volume, overlap, cast, cast_overlap,
-        cavity or removal.
+        cavity, removal, sprue, vent or channels.
     detail : str
         A sentence with the numbers.
     where : dict
@@ -305,11 +306,13 @@ def check_deviation(dev: Deviation, max_deviation: float) -> tuple[list[Reason],
 def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_closed: bool,
                  kind: Literal["mold", "mill"], diag: float,
                  tol: CheckTolerances = CHECK_TOL,
-                 segment_of_face: np.ndarray | None = None) -> tuple[list[Reason], dict]:
+                 segment_of_face: np.ndarray | None = None,
+                 plugs: list[tuple[int, Solid]] | None = None) -> tuple[list[Reason], dict]:
     """Watertight, positive volume, no overlaps; for molds also cast overlap,
     cavity and removal (see the module docstring), each within its mold
     (:mod:`mold.molds`; ``segment_of_face`` (m,) int64 tells each piece's
-    faces, None: all pieces in one mold)."""
+    faces, None: all pieces in one mold). ``plugs`` fill the channels cut
+    into a mold's pieces for its cavity check: (mold, solid) pairs."""
     reasons: list[Reason] = []
     k = len(solids)
     checks = [solid_checks(p) for p in solids]
@@ -345,7 +348,7 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
             if v > vtol:
                 reasons.append(Reason("cast_overlap", f"piece {s} reaches into the cast by a volume of {v:.4g}",
                                       {"piece": s}))
-        cav = cavity_by_mold(man, casts, groups)
+        cav = cavity_by_mold(man, casts, groups, plugs)
         measured["cavity"] = cav
         for g, c in enumerate(cav["molds"] or [cav]):
             rel = c["relative_difference"]
@@ -387,9 +390,52 @@ def _removal(solids, directions, cast: Solid, cast_closed: bool, diag: float, to
     return out
 
 
+def check_channels(cut: CutChannels, diag: float) -> tuple[list[Reason], dict]:
+    """Every channel runs clear from the cast out of its mold, every air trap has a
+    vent, and no piece was cut in two.
+
+    A channel is clear when a core of half its radius, from its start on the
+    cast to a radius beyond where it leaves the mold, meets no piece (boolean
+    intersection volumes, exact to manifold3d's precision): the cavity then
+    reaches the outside through it.
+    """
+    import manifold3d as m3d
+
+    reasons: list[Reason] = []
+    pieces = [to_manifold(p, precise=True) for p in cut.solids]
+    rows = []
+    for k, c in enumerate(cut.channels):
+        core = channel_solid(c.start, c.axis, c.length + c.radius, 0.5 * c.radius, depth=0.0)
+        lo, hi = np.asarray(core.bounding_box()[:3]), np.asarray(core.bounding_box()[3:])
+        hit = []
+        for s, p in enumerate(pieces):
+            box = np.asarray(p.bounding_box())
+            if (box[:3] > hi).any() or (box[3:] < lo).any():
+                continue
+            if float(m3d.Manifold.batch_boolean([p, core], m3d.OpType.Intersect).volume()) > 1e-12 * diag**3:
+                hit.append(s)
+        rows.append({"channel": k, "kind": c.kind, "clear": not hit})
+        if hit:
+            names = ", ".join(f"piece {s}" for s in hit)
+            reasons.append(Reason(c.kind, f"the {c.kind} from {_fmt(c.start)} is blocked by {names}",
+                                  {"point": c.start.tolist(), "pieces": hit}))
+    for b in cut.blocked:
+        reasons.append(Reason("vent", f"air is trapped at {_fmt(np.asarray(b['point']))}: no way up out of the mold "
+                              f"within {MAX_TILT_DEG:g} degrees of the pour direction misses the cast",
+                              {"point": b["point"]}))
+    for s in cut.split:
+        reasons.append(Reason("channels", f"the channels cut piece {s} into several parts", {"piece": s}))
+    return reasons, {"channels": rows, "blocked": len(cut.blocked), "split": list(cut.split)}
+
+
+def _fmt(p: np.ndarray) -> str:
+    return "(" + ", ".join(f"{x:.4g}" for x in p) + ")"
+
+
 def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray,
             directions: np.ndarray, solids: list[Solid] | None, kind: Literal["mold", "mill"],
-            max_deviation: float, cast_closed: bool, measured_deviation: Deviation | None = None) -> Verdict:
+            max_deviation: float, cast_closed: bool, measured_deviation: Deviation | None = None,
+            channels: CutChannels | None = None) -> Verdict:
     """Check a result from its outputs (see the module docstring).
 
     Parameters
@@ -414,6 +460,10 @@ def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segmen
         The cast is a closed surface.
     measured_deviation : Deviation, optional
         :func:`deviation` of these two surfaces, when already measured.
+    channels : CutChannels, optional
+        The sprue and vents cut into ``solids`` (mold): each must run clear
+        from the cavity out of the mold (:func:`mold.channels.check_channels`),
+        and the cavity is checked with them plugged.
 
     Returns
     -------
@@ -430,7 +480,12 @@ def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segmen
     r, measured["deviation"] = check_deviation(dev, max_deviation)
     reasons += r
     if solids is not None:
+        plugs = None if channels is None else [(c.mold, p) for c, p in zip(channels.channels, channels.plugs,
+                                                                            strict=True)]
         r, measured["pieces"] = check_pieces(solids, directions, Solid(V, F), cast_closed, kind, diag,
-                                             segment_of_face=segment_of_face)
+                                             segment_of_face=segment_of_face, plugs=plugs)
         reasons += r
+        if channels is not None:
+            r, measured["channels"] = check_channels(channels, diag)
+            reasons += r
     return Verdict(not reasons, reasons, measured)

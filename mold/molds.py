@@ -147,8 +147,11 @@ def cast_overlaps(man: list, casts: list[Solid], groups: MoldGroups) -> list[flo
     return [max(0.0, float((m ^ cm[groups.segment[s]]).volume())) for s, m in enumerate(man)]
 
 
-def cavity_by_mold(man: list, casts: list[Solid], groups: MoldGroups) -> dict:
-    """:func:`mold.pieces.cavity_check` of every mold with its own cast.
+def cavity_by_mold(man: list, casts: list[Solid], groups: MoldGroups,
+                   plugs: list[tuple[int, Solid]] | None = None) -> dict:
+    """:func:`mold.pieces.cavity_check` of every mold with its own cast
+    (``plugs``: (mold, solid) pairs united with that mold's pieces first, such
+    as the channels cut into them).
 
     Returns
     -------
@@ -161,6 +164,7 @@ def cavity_by_mold(man: list, casts: list[Solid], groups: MoldGroups) -> dict:
     per: list[dict[str, Any]] = []
     for g in range(groups.count):
         pieces = [man[s] for s in groups.pieces_of(g)]
+        pieces += [to_manifold(p, precise=True) for k, p in (plugs or []) if k == g and len(p.F)]
         c = casts[g]
         per.append(cavity_check(pieces, signed_volume(c.V, c.F), bodies=int(groups.bodies[g])) if pieces else
                    {"cavity_volume": 0.0, "cast_volume": signed_volume(c.V, c.F), "relative_difference": None,

@@ -65,10 +65,12 @@ def _as_file_mesh(V: np.ndarray, F: np.ndarray) -> trimesh.Trimesh:
 
 
 def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_directions: np.ndarray,
-                 fab: Fabrication, unit: str, frames: np.ndarray | None) -> list[dict]:
+                 fab: Fabrication, unit: str, frames: np.ndarray | None, features: list[list[dict]] | None = None,
+                 pour_up: np.ndarray | None = None) -> list[dict]:
     """Every piece as STL (world and machine frame), ``assembly.3mf``,
     ``preview.glb``, ``mill/manifest.json`` and, for several molds,
-    ``molds/mold_GG.3mf`` (:func:`write_molds`).
+    ``molds/mold_GG.3mf`` (:func:`write_molds`); with ``pour_up`` also
+    ``assembly_pour.3mf``, the mold as it stands while it is filled.
 
     Parameters
     ----------
@@ -76,6 +78,10 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
     frames : (S, 3, 3) float64 or None
         Build frame of each piece's face set (rows u, v, d), which fixes the
         machine X axis; None for any axis orthogonal to the tool.
+    features : list of list of dict, optional
+        Per piece, the channels cut into it (listed in the manifest).
+    pour_up : (3,) float64, optional
+        The pour orientation's up direction.
 
     Returns
     -------
@@ -107,6 +113,7 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
             "min_concave_radius": reach.min_concave_radius, "sharp_concave_edges": reach.sharp_concave_edges,
             "steepest_wall_deg": reach.steepest_wall_deg,
             "direction_world": D[s].tolist(), "tool_axis_world": tool.tolist(), "transform": T.tolist(), "unit": unit,
+            "features": features[s] if features is not None else [],
         })
         scene.add_geometry(tm, node_name=f"piece_{s:02d}", geom_name=f"piece_{s:02d}")
         pv = tm.copy()
@@ -118,10 +125,16 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
     with open(os.path.join(mill_dir, "manifest.json"), "w") as fh:
         json.dump({"unit": unit, "pieces": manifest}, fh, indent=1)
     write_3mf(os.path.join(out_dir, "assembly.3mf"), scene, unit)
+    extra = []
+    if pour_up is not None:
+        poured = scene.copy()
+        poured.apply_transform(machine_transform(pour_up, np.concatenate([p.V for p in asm.solids])))
+        write_3mf(os.path.join(out_dir, "assembly_pour.3mf"), poured, unit)
+        extra.append("assembly_pour.3mf")
     preview.export(os.path.join(out_dir, "preview.glb"))
     molds = write_molds(out_dir, asm, dfm, unit)
     names = [f"{root}/{f}" for root in ("pieces", "mill") for f in sorted(os.listdir(os.path.join(out_dir, root)))]
-    return [artifact_entry(out_dir, n) for n in [*names, "assembly.3mf", "preview.glb", *molds]]
+    return [artifact_entry(out_dir, n) for n in [*names, "assembly.3mf", *extra, "preview.glb", *molds]]
 
 
 def write_molds(out_dir: str, asm: Assembly, dfm: DeformationStage, unit: str) -> list[str]:

@@ -20,6 +20,27 @@ from segment.visibility import AccessMode
 
 
 @dataclass(frozen=True)
+class ChannelSizes:
+    """Sprue and vents of a mold (mm, whatever the input's unit).
+
+    Attributes
+    ----------
+    sprue_diameter, funnel_diameter, vent_diameter : float
+        mm.
+    vent_persistence : float
+        mm: maxima of the cast that persist less get no vent.
+    pour_direction : (3,) tuple of float or None
+        Fixed up direction while pouring; None: chosen.
+    """
+
+    sprue_diameter: float = 6.0
+    funnel_diameter: float = 15.0
+    vent_diameter: float = 1.5
+    vent_persistence: float = 1.0
+    pour_direction: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
 class StageOptions:
     """The options of every stage of one job.
 
@@ -36,6 +57,8 @@ class StageOptions:
         are taken out before the labeling (:mod:`segment.visibility`).
     piece_back : {"plane", "shell"}
         Mold pieces' back (:class:`mold.assembly.AssemblyOptions`).
+    channels : ChannelSizes or None
+        Mold mode: the sprue and vents to cut; None: none.
     """
 
     fabrication: Fabrication
@@ -45,6 +68,7 @@ class StageOptions:
     arap: ArapOptions
     accessibility: AccessMode = "off"
     piece_back: PieceBack = "plane"
+    channels: ChannelSizes | None = None
 
 
 def stage_options(params: JobParams, workers: int = 2) -> StageOptions:
@@ -66,4 +90,7 @@ def stage_options(params: JobParams, workers: int = 2) -> StageOptions:
         arap=ArapOptions(max_iter=params.arap_iterations, tol=params.arap_tol),
         accessibility=params.accessibility if fab.removal else "off",
         piece_back=params.piece_back,
+        channels=ChannelSizes(params.sprue_diameter, params.funnel_diameter, params.vent_diameter,
+                              params.vent_persistence, params.pour_direction)
+        if params.channels and fab.pieces == "mold" else None,
     )

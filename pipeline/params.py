@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, model_validator
 
 Mode = Literal["mold", "mill", "print"]
 Unit = Literal["mm", "cm", "m", "in"]
@@ -145,6 +145,25 @@ class JobParams(BaseModel):
         "it in either order (C4, Sec. 4.2). Face sets are trimmed so that every piece, wall or base included, fits.",
     )
     unit: Unit = Field("mm", description="Unit of the input file's coordinates.")
+    channels: bool = Field(
+        True,
+        description="Mold mode: cut a sprue with a funnel from each body's highest point in pour orientation and "
+        "an air vent from every other persistent local maximum out of the mold (sizes below, in mm whatever the "
+        "unit). Skipped, with a warning, when the sprue is wider than a quarter of the cast's smallest side.",
+    )
+    pour_direction: tuple[float, float, float] | None = Field(
+        None,
+        description="Mold mode: the up direction while the mold is filled (any length but zero). Default: the "
+        "orientation with the fewest air-trapping maxima, ties to the shortest sprue.",
+    )
+    sprue_diameter: float = Field(6.0, gt=0.0, le=1000.0, description="Sprue channel diameter, mm.")
+    funnel_diameter: float = Field(15.0, gt=0.0, le=1000.0, description="Pour funnel diameter at the top, mm.")
+    vent_diameter: float = Field(1.5, gt=0.0, le=1000.0, description="Air vent diameter, mm.")
+    vent_persistence: float = Field(
+        1.0, gt=0.0, le=1e6,
+        description="A local maximum of the cast gets a vent when the height falls by more than this (mm) before "
+        "its region joins a higher one (topological persistence): noise makes no vents.",
+    )
     no_seam: list[Region] = Field(
         default_factory=list,
         max_length=1000,
@@ -155,6 +174,15 @@ class JobParams(BaseModel):
         max_length=1000,
         description="Regions kept exactly as they are: only labels they satisfy without deformation, vertices fixed.",
     )
+
+    @model_validator(mode="after")
+    def _channel_sizes(self) -> JobParams:
+        if self.pour_direction is not None and not sum(c * c for c in self.pour_direction) > 1e-24:
+            raise ValueError(f"pour_direction = {list(self.pour_direction)} has zero length: give a direction")
+        if self.funnel_diameter < self.sprue_diameter:
+            raise ValueError(f"funnel_diameter = {self.funnel_diameter:g} mm is narrower than sprue_diameter = "
+                             f"{self.sprue_diameter:g} mm: the funnel must be at least as wide as the sprue")
+        return self
 
     def check_lengths(self, diag: float) -> None:
         """Every length parameter within a sane range of the mesh (bbox diagonal ``diag``, input units).

@@ -14,7 +14,7 @@ from mold.assembly import Assembly
 from mold.certify import Verdict
 from mold.pieces import CAVITY_TOLERANCE
 from pipeline.meshio import CleanMesh
-from pipeline.stages import DeformationStage, PrintStage, SegmentationStage
+from pipeline.stages import ChannelStage, DeformationStage, PrintStage, SegmentationStage
 from segment.facesets import FaceSets
 from segment.geometry import face_normals_areas
 from segment.visibility import Accessibility
@@ -169,8 +169,9 @@ def deformation_report(dfm: DeformationStage) -> dict:
     }
 
 
-def mold_report(asm: Assembly, unit: str, artifacts: list[dict]) -> dict:
-    """``report.json["mold"]``: every piece's checks, overlaps, removal and cavity."""
+def mold_report(asm: Assembly, unit: str, artifacts: list[dict], features: list[list[dict]] | None = None) -> dict:
+    """``report.json["mold"]``: every piece's checks, overlaps, removal and cavity
+    (and ``features``, the channels cut into each piece)."""
     S = len(asm.solids)
     walls, rem, mold = asm.walls, asm.removal, asm.options.kind == "mold"
     per = []
@@ -185,6 +186,7 @@ def mold_report(asm: Assembly, unit: str, artifacts: list[dict]) -> dict:
             "blocking_contact_edges": int(walls.blocking_edges[s]) if walls is not None else None,
             "line_contact_edges": int(walls.line_edges[s]) if walls is not None else None,
             **{k: v for k, v in rem[s].items() if k != "piece"},
+            "features": features[s] if features is not None else [],
         })
     cavity = asm.cavity
     return {
@@ -250,3 +252,33 @@ def print_report(pp: PrintStage, seg_stage: SegmentationStage, overhang_angle: f
         "all_watertight": all(p.watertight for p in pp.parts),
         "all_valid": all(p.watertight and p.volume > 0 for p in pp.parts),
     }
+
+
+def channels_report(ch: ChannelStage, unit: str) -> dict:
+    """``report.json["channels"]``: the pour orientation, each channel and the pieces it crosses."""
+    if ch.pour is None or ch.cut is None:
+        return {"cut": False, "skipped": ch.skipped}
+    mx = ch.pour.maxima
+    return {
+        "cut": True,
+        "unit": unit,
+        "pour_direction": ch.pour.up.tolist(),
+        "orientations_compared": ch.pour.candidates,
+        "air_traps": len(mx.vents),
+        "sprue_length": ch.pour.sprue_length,
+        "channels": [{"kind": c.kind, "mold": c.mold, "start": c.start.tolist(), "axis": c.axis.tolist(),
+                      "length": c.length, "diameter": 2 * c.radius, "pieces": list(c.pieces)}
+                     for c in ch.cut.channels],
+        "vents_missing": ch.cut.blocked,
+        "split_pieces": ch.cut.split,
+    }
+
+
+def piece_features(ch: ChannelStage | None, n_pieces: int) -> list[list[dict]]:
+    """Per piece, the channels cut into it: ``{"kind", "channel"}``."""
+    out: list[list[dict]] = [[] for _ in range(n_pieces)]
+    if ch is not None and ch.cut is not None:
+        for k, c in enumerate(ch.cut.channels):
+            for s in c.pieces:
+                out[s].append({"kind": c.kind, "channel": k})
+    return out

@@ -17,6 +17,7 @@ import numpy as np
 
 from mold.assembly import Assembly
 from mold.certify import Verdict, check_build_volume, check_height_fields, check_shell
+from mold.pieces import solid_checks
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
 from pipeline.inputs import RELAX_DEPTH_SHARE, Inputs, resolve_inputs, size_warnings
@@ -36,6 +37,7 @@ from pipeline.repair import (
     violating_segments,
 )
 from pipeline.stages import (
+    ChannelStage,
     DeformationStage,
     FaceSetStage,
     PrintStage,
@@ -43,6 +45,7 @@ from pipeline.stages import (
     SegmentationStage,
     no_progress,
     run_certify,
+    run_channels,
     run_deformation,
     run_facesets,
     run_pieces,
@@ -72,6 +75,8 @@ class PipelineResult:
     pieces : Assembly or None
         Mold pieces or milled parts.
     print_parts : PrintStage or None
+    channels : ChannelStage or None
+        Pour orientation, sprue and vents (mold mode with channels).
     verdict : Verdict or None
         The checks of the outputs (None before deformation).
     report : dict
@@ -85,6 +90,7 @@ class PipelineResult:
     deformation: DeformationStage | None = None
     pieces: Assembly | None = None
     print_parts: PrintStage | None = None
+    channels: ChannelStage | None = None
     verdict: Verdict | None = None
     report: dict = field(default_factory=dict)
 
@@ -198,7 +204,8 @@ def run_pipeline(
         progress("certify", 0.0, "checking the result")
         result.verdict = _with_build_volume(
             run_certify(mesh, segs.segmentation, result.deformation, result.pieces, result.print_parts, opts,
-                        inputs.max_deviation), result, params)
+                        inputs.max_deviation, None if result.channels is None else result.channels.cut),
+            result, params)
         progress("certify", 1.0, "manufacturable" if result.verdict.manufacturable else "not manufacturable")
         timings["certify"] = time.perf_counter() - t
     export.write_viewer(out_dir, mesh, segs, result.deformation, params.unit, inputs.no_seam, inputs.no_deform)
@@ -381,12 +388,26 @@ def _later_stages(
     t = time.perf_counter()
     if asm is None:
         asm = run_pieces(mesh, seg, dfm, opts, params.wall_thickness, params.contact_width, progress)
+    timings["mold"] = timings.get("mold", 0.0) + time.perf_counter() - t
+    if opts.channels is not None:
+        ch = run_channels(dfm, asm, params.unit, opts.channels, progress)
+        timings.update(ch.timings_s)
+        result.channels = ch
+        rep["channels"] = report.channels_report(ch, params.unit)
+        if ch.skipped:
+            rep["warnings"].append(ch.skipped)
+        if ch.cut is not None:
+            asm = replace(asm, solids=ch.cut.solids, checks=[solid_checks(p) for p in ch.cut.solids])
+    t = time.perf_counter()
     progress("export", 0.0, "writing the pieces")
     fr = result.facesets.facesets.frames
+    feats = report.piece_features(result.channels, len(asm.solids))
+    pour = result.channels.pour.up if result.channels is not None and result.channels.pour is not None else None
     artifacts = export.write_pieces(
-        out_dir, asm, dfm, seg.segment_directions, fab, params.unit, None if fr is None else fr[seg.seg_label]
+        out_dir, asm, dfm, seg.segment_directions, fab, params.unit, None if fr is None else fr[seg.seg_label],
+        features=feats, pour_up=pour,
     )
     progress("export", 1.0, "written")
-    rep["mold"] = report.mold_report(asm, params.unit, artifacts)
+    rep["mold"] = report.mold_report(asm, params.unit, artifacts, feats)
     result.pieces = asm
-    timings["mold"] = timings.get("mold", 0.0) + time.perf_counter() - t
+    timings["export"] = time.perf_counter() - t

@@ -20,12 +20,16 @@ from deform.deformation import Deformation, deform_segments
 from deform.tilt import Tilts, tilt_directions
 from mold.assembly import Assembly, AssemblyOptions, PieceKind, build_assembly
 from mold.certify import Deviation, Reason, Verdict, certify, deviation
+from mold.channels import ChannelOptions, CutChannels, cut_channels
+from mold.molds import one_mold
 from mold.pieces import machine_transform
+from mold.pour import PourChoice, choose_pour
 from mold.printparts import PrintPart, best_single_orientation, print_part
 from pipeline.artifacts import compact
 from pipeline.inputs import RELAX_DEPTH_SHARE, Inputs
 from pipeline.meshio import CleanMesh
-from pipeline.options import StageOptions
+from pipeline.options import ChannelSizes, StageOptions
+from pipeline.params import UNIT_TO_M
 from segment.ambient import accessibility
 from segment.buildvolume import trim_face_sets
 from segment.constraints import check_feasible, restrict_facesets
@@ -236,6 +240,52 @@ def run_pieces(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage, opts: 
                           cast_closed=bool(mesh.watertight), progress=progress)
 
 
+@dataclass
+class ChannelStage:
+    """Pour orientation and the channels cut into the mold pieces.
+
+    Attributes
+    ----------
+    pour : PourChoice or None
+        None when skipped.
+    cut : CutChannels or None
+        None when skipped.
+    skipped : str or None
+        Why no channel was cut.
+    timings_s : dict
+    """
+
+    pour: PourChoice | None
+    cut: CutChannels | None
+    skipped: str | None
+    timings_s: dict
+
+
+#: Channels are skipped when the sprue is wider than this share of the cast's smallest side.
+SPRUE_MAX_SHARE = 0.25
+
+
+def run_channels(dfm: DeformationStage, asm: Assembly, unit: str, channels: ChannelSizes,
+                 progress: Progress = no_progress) -> ChannelStage:
+    """Choose the pour orientation and cut sprue and vents (:mod:`mold.pour`, :mod:`mold.channels`)."""
+    t = time.perf_counter()
+    mm = 1.0 / (UNIT_TO_M[unit] * 1000.0)  # input units per mm
+    side = float(np.ptp(dfm.V, axis=0).min())
+    sprue = channels.sprue_diameter * mm
+    if sprue > SPRUE_MAX_SHARE * side:
+        why = (f"a {channels.sprue_diameter:g} mm sprue is wider than a quarter of the cast's smallest side "
+               f"({side:.4g} {unit}): no channels cut; give the input's unit or a target_size")
+        return ChannelStage(None, None, why, {"channels": time.perf_counter() - t})
+    progress("channels", 0.0, "pour orientation")
+    pour = choose_pour(dfm.V, dfm.F, np.concatenate([p.V for p in asm.solids]), channels.vent_persistence * mm,
+                       up=None if channels.pour_direction is None else np.asarray(channels.pour_direction))
+    progress("channels", 0.3, f"{len(pour.maxima.tops)} sprue(s), {len(pour.maxima.vents)} vent(s)")
+    cut = cut_channels(asm.solids, dfm.V, dfm.F, asm.groups or one_mold(len(dfm.F), len(asm.solids)), pour,
+                       ChannelOptions(sprue, channels.funnel_diameter * mm, channels.vent_diameter * mm))
+    progress("channels", 1.0, f"{len(cut.channels)} channels cut")
+    return ChannelStage(pour, cut, None, {"channels": time.perf_counter() - t})
+
+
 def run_print_parts(mesh: CleanMesh, seg: Segmentation, overhang_angle: float, seed: int,
                     progress: Progress = no_progress) -> PrintStage:
     """Close each segment with planar bases (Sec. 8.5) and orient it for least support.
@@ -264,7 +314,8 @@ def run_print_parts(mesh: CleanMesh, seg: Segmentation, overhang_angle: float, s
 
 
 def run_certify(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage | None, pieces: Assembly | None,
-                prints: PrintStage | None, opts: StageOptions, max_deviation: float) -> Verdict:
+                prints: PrintStage | None, opts: StageOptions, max_deviation: float,
+                channels: CutChannels | None = None) -> Verdict:
     """The verdict on the outputs (:func:`mold.certify.certify`); print parts are
     checked for being closed (they are the input, undeformed)."""
     if prints is not None:
@@ -280,4 +331,4 @@ def run_certify(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage | None
     kind: PieceKind = "mold" if fab.pieces == "mold" else "mill"
     return certify(mesh.V, mesh.F, dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions,
                    None if pieces is None else pieces.solids, kind, max_deviation, bool(mesh.watertight),
-                   measured_deviation=dfm.deviation)
+                   measured_deviation=dfm.deviation, channels=channels)

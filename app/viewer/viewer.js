@@ -421,13 +421,22 @@ async function loadPieces(buffer) {
       c3.className = 'bad';
     } else c3.textContent = '—';
     if (p.info.watertight === false) c3.textContent += ', not watertight';
-    tr.append(c0, c1, c2, c3);
+    const c4 = document.createElement('td');
+    const feats = (p.info.features || []).map((f) => f.kind);
+    c4.textContent = feats.length ? feats.join(', ') : '—';
+    tr.append(c0, c1, c2, c3, c4);
     tbody.append(tr);
   }
   const order = mold.removal_order || [];
   $('removal').textContent = !mold.pieces ? ''
     : mold.mode === 'mill' ? 'milled parts (glued, not removed): no removal order'
     : `removal order: ${order.length ? order.join(' → ') : 'none'}${mold.all_removable ? '' : ' (not every piece comes out)'}`;
+  const ch = state.report.channels;
+  $('channels').textContent = !ch ? ''
+    : !ch.cut ? `no sprue or vents: ${ch.skipped}`
+    : `poured with up = (${ch.pour_direction.map((x) => x.toFixed(2)).join(', ')}): `
+      + `${ch.channels.filter((c) => c.kind === 'sprue').length} sprue, ${ch.channels.filter((c) => c.kind === 'vent').length} vents`
+      + (ch.vents_missing.length ? `, ${ch.vents_missing.length} air traps without a vent` : '');
   $('pieces-box').hidden = false;
 }
 

@@ -221,6 +221,12 @@ def test_viewer_shows_segments_deformation_and_pieces(live, browser):
     assert page.locator("#piece-list tbody tr").count() == S
     rows = page.inner_text("#piece-list")
     assert rows.count("removable") + rows.count("blocked") >= S
+    ch, said = report["channels"], page.inner_text("#channels")
+    if ch["cut"]:
+        kinds = [c["kind"] for c in ch["channels"]]
+        assert f"{kinds.count('sprue')} sprue, {kinds.count('vent')} vents" in said, said
+    else:
+        assert said.startswith("no sprue"), said
     page.screenshot(path=os.path.join(shots, "pieces-exploded.png"))
     assert not errors, errors
     page.close()
