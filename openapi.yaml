@@ -1115,6 +1115,14 @@ components:
           title: Pour Direction
           description: 'Mold mode: the up direction while the mold is filled (any length but zero). Default: the orientation
             with the fewest air-trapping maxima, ties to the shortest sprue.'
+        shrinkage:
+          type: number
+          maximum: 20.0
+          minimum: 0.0
+          title: Shrinkage
+          description: 'Mold mode: the cast material''s linear shrinkage, per cent: the cavity is the cast scaled by 1 + shrinkage
+            / 100 about its bounding-box centre, so that the part shrinks to the input''s size.'
+          default: 0.0
         sprue_diameter:
           type: number
           maximum: 1000.0

@@ -435,7 +435,7 @@ def _fmt(p: np.ndarray) -> str:
 def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray,
             directions: np.ndarray, solids: list[Solid] | None, kind: Literal["mold", "mill"],
             max_deviation: float, cast_closed: bool, measured_deviation: Deviation | None = None,
-            channels: CutChannels | None = None) -> Verdict:
+            channels: CutChannels | None = None, cavity: np.ndarray | None = None) -> Verdict:
     """Check a result from its outputs (see the module docstring).
 
     Parameters
@@ -464,6 +464,9 @@ def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segmen
         The sprue and vents cut into ``solids`` (mold): each must run clear
         from the cavity out of the mold (:func:`mold.channels.check_channels`),
         and the cavity is checked with them plugged.
+    cavity : (n, 3) float64, optional
+        The cavity's vertices (faces F) when the pieces were built around a
+        scaled cast (shrinkage): the piece checks use it, deviation uses V.
 
     Returns
     -------
@@ -482,7 +485,8 @@ def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segmen
     if solids is not None:
         plugs = None if channels is None else [(c.mold, p) for c, p in zip(channels.channels, channels.plugs,
                                                                             strict=True)]
-        r, measured["pieces"] = check_pieces(solids, directions, Solid(V, F), cast_closed, kind, diag,
+        r, measured["pieces"] = check_pieces(solids, directions, Solid(V if cavity is None else cavity, F),
+                                             cast_closed, kind, diag,
                                              segment_of_face=segment_of_face, plugs=plugs)
         reasons += r
         if channels is not None:

@@ -59,6 +59,9 @@ class StageOptions:
         Mold pieces' back (:class:`mold.assembly.AssemblyOptions`).
     channels : ChannelSizes or None
         Mold mode: the sprue and vents to cut; None: none.
+    cavity_scale : float
+        Mold mode: the pieces are built around the cast scaled by this about
+        its bounding-box centre (1 + shrinkage); 1 otherwise.
     """
 
     fabrication: Fabrication
@@ -69,6 +72,7 @@ class StageOptions:
     accessibility: AccessMode = "off"
     piece_back: PieceBack = "plane"
     channels: ChannelSizes | None = None
+    cavity_scale: float = 1.0
 
 
 def stage_options(params: JobParams, workers: int = 2) -> StageOptions:
@@ -93,4 +97,5 @@ def stage_options(params: JobParams, workers: int = 2) -> StageOptions:
         channels=ChannelSizes(params.sprue_diameter, params.funnel_diameter, params.vent_diameter,
                               params.vent_persistence, params.pour_direction)
         if params.channels and fab.pieces == "mold" else None,
+        cavity_scale=1.0 + params.shrinkage / 100.0 if fab.pieces == "mold" else 1.0,
     )

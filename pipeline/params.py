@@ -156,6 +156,11 @@ class JobParams(BaseModel):
         description="Mold mode: the up direction while the mold is filled (any length but zero). Default: the "
         "orientation with the fewest air-trapping maxima, ties to the shortest sprue.",
     )
+    shrinkage: float = Field(
+        0.0, ge=0.0, le=20.0,
+        description="Mold mode: the cast material's linear shrinkage, per cent: the cavity is the cast scaled by "
+        "1 + shrinkage / 100 about its bounding-box centre, so that the part shrinks to the input's size.",
+    )
     sprue_diameter: float = Field(6.0, gt=0.0, le=1000.0, description="Sprue channel diameter, mm.")
     funnel_diameter: float = Field(15.0, gt=0.0, le=1000.0, description="Pour funnel diameter at the top, mm.")
     vent_diameter: float = Field(1.5, gt=0.0, le=1000.0, description="Air vent diameter, mm.")

@@ -43,6 +43,7 @@ from pipeline.stages import (
     PrintStage,
     Progress,
     SegmentationStage,
+    cavity_surface,
     no_progress,
     run_certify,
     run_channels,
@@ -390,7 +391,7 @@ def _later_stages(
         asm = run_pieces(mesh, seg, dfm, opts, params.wall_thickness, params.contact_width, progress)
     timings["mold"] = timings.get("mold", 0.0) + time.perf_counter() - t
     if opts.channels is not None:
-        ch = run_channels(dfm, asm, params.unit, opts.channels, progress)
+        ch = run_channels(dfm, asm, params.unit, opts.channels, progress, opts.cavity_scale)
         timings.update(ch.timings_s)
         result.channels = ch
         rep["channels"] = report.channels_report(ch, params.unit)
@@ -403,11 +404,13 @@ def _later_stages(
     fr = result.facesets.facesets.frames
     feats = report.piece_features(result.channels, len(asm.solids))
     pour = result.channels.pour.up if result.channels is not None and result.channels.pour is not None else None
+    cavity = replace(dfm, V=cavity_surface(dfm.V, opts.cavity_scale))  # the cast as the mold holds it
     artifacts = export.write_pieces(
-        out_dir, asm, dfm, seg.segment_directions, fab, params.unit, None if fr is None else fr[seg.seg_label],
+        out_dir, asm, cavity, seg.segment_directions, fab, params.unit, None if fr is None else fr[seg.seg_label],
         features=feats, pour_up=pour,
     )
     progress("export", 1.0, "written")
     rep["mold"] = report.mold_report(asm, params.unit, artifacts, feats)
+    rep["mold"]["cavity_scale"] = opts.cavity_scale
     result.pieces = asm
     timings["export"] = time.perf_counter() - t

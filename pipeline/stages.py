@@ -230,14 +230,25 @@ def run_deformation(mesh: CleanMesh, seg: Segmentation, opts: StageOptions, inpu
 def run_pieces(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage, opts: StageOptions,
                wall_thickness: float | None, contact_width: float | None,
                progress: Progress = no_progress) -> Assembly:
-    """Mold pieces or milled parts of the deformed surface, with their checks (Sec. 8.1, 8.2)."""
+    """Mold pieces or milled parts of the deformed surface, with their checks (Sec. 8.1, 8.2);
+    mold pieces around the cavity, the cast scaled by ``opts.cavity_scale``."""
     fab = opts.fabrication
-    diag = float(np.linalg.norm(dfm.V.max(0) - dfm.V.min(0)))
+    V = cavity_surface(dfm.V, opts.cavity_scale)
+    diag = float(np.linalg.norm(V.max(0) - V.min(0)))
     kind: PieceKind = "mold" if fab.pieces == "mold" else "mill"
     aopts = AssemblyOptions(kind=kind, wall=fab.extent(wall_thickness, diag), contact_width=contact_width,
                             back=opts.piece_back)
-    return build_assembly(dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions, aopts,
+    return build_assembly(V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions, aopts,
                           cast_closed=bool(mesh.watertight), progress=progress)
+
+
+def cavity_surface(V: np.ndarray, scale: float) -> np.ndarray:
+    """(n, 3) float64: the cast's vertices V scaled by ``scale`` about their bounding-box
+    centre (the mold's cavity for a material that shrinks by ``scale - 1``)."""
+    if scale == 1.0:
+        return V
+    c = 0.5 * (V.min(0) + V.max(0))
+    return c + scale * (V - c)
 
 
 @dataclass
@@ -266,8 +277,10 @@ SPRUE_MAX_SHARE = 0.25
 
 
 def run_channels(dfm: DeformationStage, asm: Assembly, unit: str, channels: ChannelSizes,
-                 progress: Progress = no_progress) -> ChannelStage:
-    """Choose the pour orientation and cut sprue and vents (:mod:`mold.pour`, :mod:`mold.channels`)."""
+                 progress: Progress = no_progress, cavity_scale: float = 1.0) -> ChannelStage:
+    """Choose the pour orientation and cut sprue and vents (:mod:`mold.pour`,
+    :mod:`mold.channels`) into the pieces around the cavity (the cast scaled by
+    ``cavity_scale``)."""
     t = time.perf_counter()
     mm = 1.0 / (UNIT_TO_M[unit] * 1000.0)  # input units per mm
     side = float(np.ptp(dfm.V, axis=0).min())
@@ -277,10 +290,11 @@ def run_channels(dfm: DeformationStage, asm: Assembly, unit: str, channels: Chan
                f"({side:.4g} {unit}): no channels cut; give the input's unit or a target_size")
         return ChannelStage(None, None, why, {"channels": time.perf_counter() - t})
     progress("channels", 0.0, "pour orientation")
-    pour = choose_pour(dfm.V, dfm.F, np.concatenate([p.V for p in asm.solids]), channels.vent_persistence * mm,
+    V = cavity_surface(dfm.V, cavity_scale)
+    pour = choose_pour(V, dfm.F, np.concatenate([p.V for p in asm.solids]), channels.vent_persistence * mm,
                        up=None if channels.pour_direction is None else np.asarray(channels.pour_direction))
     progress("channels", 0.3, f"{len(pour.maxima.tops)} sprue(s), {len(pour.maxima.vents)} vent(s)")
-    cut = cut_channels(asm.solids, dfm.V, dfm.F, asm.groups or one_mold(len(dfm.F), len(asm.solids)), pour,
+    cut = cut_channels(asm.solids, V, dfm.F, asm.groups or one_mold(len(dfm.F), len(asm.solids)), pour,
                        ChannelOptions(sprue, channels.funnel_diameter * mm, channels.vent_diameter * mm))
     progress("channels", 1.0, f"{len(cut.channels)} channels cut")
     return ChannelStage(pour, cut, None, {"channels": time.perf_counter() - t})
@@ -331,4 +345,5 @@ def run_certify(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage | None
     kind: PieceKind = "mold" if fab.pieces == "mold" else "mill"
     return certify(mesh.V, mesh.F, dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions,
                    None if pieces is None else pieces.solids, kind, max_deviation, bool(mesh.watertight),
-                   measured_deviation=dfm.deviation, channels=channels)
+                   measured_deviation=dfm.deviation, channels=channels,
+                   cavity=cavity_surface(dfm.V, opts.cavity_scale))

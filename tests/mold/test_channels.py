@@ -154,3 +154,26 @@ def test_channels_are_skipped_on_a_cast_too_small_for_them(tmp_path):
 def test_bad_channel_parameters_are_refused(bad):
     with pytest.raises(ValueError):
         JobParams(**bad)
+
+
+def test_shrinkage_scales_the_cavity_and_not_the_cast(tmp_path):
+    """shrinkage 2%: the pieces as written enclose a void 1.02^3 times the cast's
+    volume (channels off, so the mold is sealed), while the cast itself, the one
+    compared with the input, keeps its size."""
+    import manifold3d as m3d
+
+    from mold.pieces import shell_volumes
+
+    m = trimesh.creation.icosphere(3, radius=20.0)
+    mesh = clean_mesh(np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64))
+    out = tmp_path / "out"
+    rep = run_pipeline(mesh, JobParams(shrinkage=2.0, channels=False), str(out)).report
+    assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
+    union = m3d.Manifold.batch_boolean([to_manifold(s, precise=True) for s in _pieces(out)], m3d.OpType.Add)
+    U = union.to_mesh64()
+    voids = [-v for v in shell_volumes(np.asarray(U.vert_properties)[:, :3], np.asarray(U.tri_verts, dtype=np.int64))
+             if v < 0]
+    cast = trimesh.load(out / "deformed.ply", process=False)
+    assert max(voids) == pytest.approx(1.02**3 * cast.volume, rel=1e-4)
+    assert np.ptp(cast.vertices, axis=0).max() == pytest.approx(40.0, rel=1e-3)
+    assert rep["mold"]["cavity_scale"] == pytest.approx(1.02)
