@@ -34,6 +34,8 @@ MAX_TILT_DEG = 45.0
 TILTS_DEG, AZIMUTHS = (15.0, 30.0, 45.0), 8
 #: Segments of a channel's circle.
 CIRCLE_SEGMENTS = 24
+#: The funnel's cut goes on past the mold's outside by this share of its radius.
+FUNNEL_LID = 0.05
 #: A plug is this much wider than its channel: the cut walls and a plug of the
 #: same radius would leave a float32 sliver between them that leaks.
 PLUG_FATTEN = 1.05
@@ -125,16 +127,18 @@ def _rotation_to(w: np.ndarray) -> np.ndarray:
 
 def channel_solid(start: np.ndarray, axis: np.ndarray, length: float, radius: float, depth: float,
                   funnel: tuple[float, float] | None = None):
-    """A cylinder from ``depth`` below ``start`` to ``length`` beyond it (manifold3d),
-    with a frustum ``funnel = (top radius, height)`` ending at ``length``."""
+    """A cylinder from ``depth`` below ``start`` to a radius past ``length`` along
+    ``axis`` (manifold3d), with a frustum ``funnel = (top radius, height)`` ending
+    at ``length`` and a thin lid of the top radius above it."""
     import manifold3d as m3d
 
     top = length + radius
     shape = m3d.Manifold.cylinder(top + depth, radius, radius, CIRCLE_SEGMENTS).translate([0.0, 0.0, -depth])
     if funnel is not None:
         R, h = funnel
-        cone = m3d.Manifold.cylinder(h + radius, radius, R + radius * (R - radius) / h, CIRCLE_SEGMENTS)
-        shape = shape + cone.translate([0.0, 0.0, length - h])
+        cone = m3d.Manifold.cylinder(h, radius, R, CIRCLE_SEGMENTS).translate([0.0, 0.0, length - h])
+        lid = m3d.Manifold.cylinder(FUNNEL_LID * R, R, R, CIRCLE_SEGMENTS).translate([0.0, 0.0, length - 1e-3 * h])
+        shape = shape + cone + lid
     M = np.zeros((3, 4))
     M[:, :3] = _rotation_to(axis)
     M[:, 3] = start
@@ -164,13 +168,13 @@ def _exit_length(pieces: list, boxes: np.ndarray, a: np.ndarray, w: np.ndarray, 
     return out
 
 
-def _route(cast, pieces: list, boxes: np.ndarray, p: np.ndarray, up: np.ndarray, reach: float, radius: float,
-           straight: bool) -> tuple[np.ndarray, float] | None:
-    """The shortest clear way out of the mold from cast point p (up, then tilts),
-    or straight up when that is clear and ``straight``: (axis, length), or None
-    when every direction tried runs into the cast (its axis or one of four rim
-    lines at ``radius``)."""
-    best: tuple[np.ndarray, float] | None = None
+def _routes(cast, pieces: list, boxes: np.ndarray, p: np.ndarray, up: np.ndarray, reach: float, radius: float,
+            straight: bool) -> list[tuple[np.ndarray, float]]:
+    """The clear ways out of the mold from cast point p, best first: (axis,
+    length) for every direction tried (up, then tilts) whose axis and four rim
+    lines at ``radius`` miss the cast; straight up first when it is clear and
+    ``straight``, the rest by length."""
+    clear = []
     for k, w in enumerate(_directions(up)):
         a = p + w * (1e-6 * reach)
         side = np.cross(w, [1.0, 0.0, 0.0] if abs(w[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -178,12 +182,29 @@ def _route(cast, pieces: list, boxes: np.ndarray, p: np.ndarray, up: np.ndarray,
         rim = [a + radius * (np.cos(t) * side + np.sin(t) * np.cross(w, side)) for t in np.arange(4) * np.pi / 2]
         if any(cast.ray_cast(o + w * radius, o + w * reach) for o in [a, *rim]):
             continue  # the cast is above: the channel would run through it
-        length = _exit_length(pieces, boxes, a, w, reach)
-        if best is None or length < best[1] - 1e-9 * reach:
-            best = (w, length)
-        if k == 0 and straight:
-            break
-    return best
+        clear.append((not (straight and k == 0), _exit_length(pieces, boxes, a, w, reach), k, w))
+    return [(w, length) for _, length, _, w in sorted(clear, key=lambda c: c[:3])]
+
+
+@dataclass
+class _Attempt:
+    solid: object
+    funnel: tuple[float, float] | None
+    cut: list
+    crossed: list[int]
+    splits: bool
+
+
+def _attempt(cut: list, own: list[int], p: np.ndarray, w: np.ndarray, length: float, r: float,
+             kind: ChannelKind, options: ChannelOptions, tol: float) -> _Attempt:
+    """Cut one channel along w into copies of the pieces; a funnel where the sprue
+    runs through enough of the mold to hold it."""
+    funnel = ((options.funnel_diameter / 2, options.funnel_diameter)
+              if kind == "sprue" and length >= 2 * options.funnel_diameter else None)
+    solid = channel_solid(p, w, length, r, depth=2.0 * r, funnel=funnel)
+    trial = list(cut)
+    crossed = _cut(trial, own, solid, tol)
+    return _Attempt(solid, funnel, trial, crossed, any(len(trial[s].decompose()) > 1 for s in crossed))
 
 
 def _cut(cut: list, own: list[int], solid, tol: float) -> list[int]:
@@ -237,17 +258,22 @@ def cut_channels(pieces: list[Solid], cast_V: np.ndarray, cast_F: np.ndarray, gr
         if g not in casts:
             casts[g] = _cast_of(cast_V, cast_F, groups, g)
         p = cast_V[v]
-        route = _route(casts[g], [man[s] for s in own], boxes[own], p, pour.up, 2.0 * diag, r, kind == "sprue")
-        if route is None:
+        routes = _routes(casts[g], [man[s] for s in own], boxes[own], p, pour.up, 2.0 * diag, r, kind == "sprue")
+        if not routes:
             out.blocked.append({"vertex": v, "point": p.tolist(), "kind": kind})
             continue
-        w, length = route
-        funnel = None
-        if kind == "sprue" and length > 0:
-            funnel = (options.funnel_diameter / 2, min(options.funnel_diameter, 0.5 * length))
-        solid = channel_solid(p, w, length, r, depth=2.0 * r, funnel=funnel)
-        crossed = _cut(cut, own, solid, 1e-12 * diag**3)
-        out.channels.append(Channel(kind, g, p.copy(), w, float(length), float(r), tuple(crossed), _solid(solid)))
+        first: tuple[_Attempt, np.ndarray, float] | None = None
+        for w, length in routes:  # the best that splits no piece, else the best
+            att = _attempt(cut, own, p, w, length, r, kind, options, 1e-12 * diag**3)
+            first = first or (att, w, length)
+            if not att.splits:
+                break
+        else:
+            assert first is not None
+            att, w, length = first
+        cut, funnel = att.cut, att.funnel
+        out.channels.append(Channel(kind, g, p.copy(), w, float(length), float(r), tuple(att.crossed),
+                                    _solid(att.solid)))
         fat = None if funnel is None else (funnel[0] * PLUG_FATTEN, funnel[1])
         out.plugs.append(_solid(channel_solid(p, w, length, r * PLUG_FATTEN, 2.0 * r, fat) - casts[g]))
     for s in range(len(pieces)):

@@ -61,6 +61,10 @@ class CleanMesh:
         Every edge has exactly two faces.
     dropped_degenerate, dropped_duplicate, merged_vertices : int
         What cleaning removed.
+    unit_vertices : (n, 3) float64 or None
+        The unit-cube vertices when fixed already (a scaled copy keeps its
+        original's, so that ``target_size`` changes no unit-cube stage by a
+        rounding error: the segmentation's moves are that sensitive).
     """
 
     V: np.ndarray
@@ -73,10 +77,13 @@ class CleanMesh:
     dropped_degenerate: int
     dropped_duplicate: int
     merged_vertices: int
+    unit_vertices: np.ndarray | None = None
 
     @property
     def V_unit(self) -> np.ndarray:
         """(n, 3) float64: vertices scaled into the unit cube."""
+        if self.unit_vertices is not None:
+            return self.unit_vertices
         return (self.V - self.offset) / self.scale
 
     def to_input(self, V_unit: np.ndarray) -> np.ndarray:
@@ -87,7 +94,8 @@ class CleanMesh:
         """This mesh scaled by ``factor`` about the origin (the unit cube stays the same)."""
         from dataclasses import replace
 
-        return replace(self, V=self.V * factor, offset=self.offset * factor, scale=self.scale * factor)
+        return replace(self, V=self.V * factor, offset=self.offset * factor, scale=self.scale * factor,
+                       unit_vertices=self.V_unit)
 
     def summary(self) -> dict:
         lo, hi = self.V.min(axis=0), self.V.max(axis=0)

@@ -23,3 +23,15 @@ def test_a_unit_scale_model_in_mm_is_flagged_and_target_size_scales_it(tmp_path)
     out = trimesh.load(tmp_path / "c" / "mesh.ply", process=False)
     assert abs(float(np.ptp(out.vertices, axis=0).max()) - 150.0) < 1e-4
     assert abs(big["scale"]["factor"] - 150.0 / float(np.ptp(mesh.V, axis=0).max())) < 1e-12
+
+
+def test_target_size_leaves_the_unit_cube_stages_exactly_as_they_were(tmp_path):
+    """The segmentation can change with a rounding error in the unit-cube
+    vertices, so a scaled copy keeps its original's exactly: same unit-cube
+    vertices, same labeling."""
+    mesh = load_mesh(data_path("spot.obj"))
+    a = run_pipeline(mesh, JobParams(**FAST), str(tmp_path / "a"), until="segment")
+    b = run_pipeline(mesh, JobParams(**FAST, target_size=123.456), str(tmp_path / "b"), until="segment")
+    np.testing.assert_array_equal(a.mesh.V_unit, b.mesh.V_unit)
+    np.testing.assert_array_equal(a.segmentation.segmentation.labels, b.segmentation.segmentation.labels)
+    assert abs(float(np.ptp(b.mesh.V, axis=0).max()) - 123.456) < 1e-9
