@@ -218,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(x) for x in err["loc"])
-        return _fail(f"invalid parameter {loc}: {err['msg']}")
+        msg = err["msg"].removeprefix("Value error, ")
+        return _fail(f"invalid parameter {loc}: {msg}" if loc else f"invalid parameters: {msg}")
     except _InputFileError as exc:
         return _fail(str(exc))
     from app.settings import parse_size

@@ -155,6 +155,9 @@ def test_non_finite_and_out_of_scale_params_are_refused_before_storing(svc):
         (b'{"no_seam": [{"strokes": [{"points": [[NaN, 0, 0]], "radius": 1}]}]}', "no_seam"),
         (b'{"wall_thickness": 1e308}', "wall_thickness"),
         (b'{"max_deviation": 5.0}', "max_deviation"),
+        (b'{"pour_direction": [0, 0, 0]}', "pour_direction"),
+        (b'{"sprue_diameter": NaN}', "sprue_diameter"),
+        (b'{"shrinkage": 50}', "shrinkage"),
     ):
         body = b'{"mesh_id": "' + mid.encode() + b'", "params": ' + params + b"}"
         r = c.post("/v1/jobs", content=body, headers={"Content-Type": "application/json"})

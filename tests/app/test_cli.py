@@ -96,6 +96,15 @@ def test_bad_input_exit_2_one_line(tmp_path):
         text=True,
     )
     assert r.returncode == 2 and "gamma" in r.stderr and r.stderr.count("\n") == 1
+    params = tmp_path / "p.json"
+    params.write_text('{"pour_direction": [0, 0, 0]}')
+    r = subprocess.run(
+        [sys.executable, "-m", "app.cli", "run", "--out", str(tmp_path / "o"), "--params", str(params)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "pour_direction" in r.stderr and r.stderr.count("\n") == 1
+    assert "Value error" not in r.stderr and not (tmp_path / "o").exists()
 
 
 def test_serve_refuses_no_auth_on_public_address(tmp_path, capsys):
