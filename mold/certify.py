@@ -348,7 +348,9 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
             if v > vtol:
                 reasons.append(Reason("cast_overlap", f"piece {s} reaches into the cast by a volume of {v:.4g}",
                                       {"piece": s}))
-        cav = cavity_by_mold(man, casts, groups, plugs)
+        # with channels, float64 pieces: the cut walls and their plugs meet to rounding,
+        # and in float32 a sliver between them leaks
+        cav = cavity_by_mold([to_manifold(p, precise=True) for p in solids] if plugs else man, casts, groups, plugs)
         measured["cavity"] = cav
         for g, c in enumerate(cav["molds"] or [cav]):
             rel = c["relative_difference"]
