@@ -20,6 +20,11 @@ import numpy as np
 
 from segment.directions import fibonacci_sphere
 
+#: Meshes with more vertices compare orientations on a clustered proxy
+#: (:func:`proxy`) of cells no larger than half the persistence threshold and
+#: no smaller than the longest side over ``PROXY_CELLS``.
+PROXY_VERTICES, PROXY_CELLS = 20_000, 64
+
 
 @dataclass(frozen=True)
 class Maxima:
@@ -63,13 +68,27 @@ class PourChoice:
 
 
 def vertex_adjacency(n: int, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """CSR adjacency of the vertex graph: (n+1,) indptr and neighbour ids, int64."""
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    E = np.concatenate([E, E[:, ::-1]])
-    E = np.unique(E, axis=0)
+    """CSR adjacency of the vertex graph: (n+1,) indptr and neighbour ids, int64
+    (each edge once per direction)."""
+    a = np.concatenate([F[:, 0], F[:, 1], F[:, 2]]).astype(np.int64)
+    b = np.concatenate([F[:, 1], F[:, 2], F[:, 0]]).astype(np.int64)
+    key = np.sort(np.concatenate([a * n + b, b * n + a]))
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
     indptr = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(indptr, E[:, 0] + 1, 1)
-    return np.cumsum(indptr), E[:, 1].astype(np.int64)
+    np.add.at(indptr, key // n + 1, 1)
+    return np.cumsum(indptr), key % n
+
+
+def proxy(V: np.ndarray, F: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices clustered on a grid of ``cell``: (n,) cluster of every vertex and
+    the (e, 2) edges between clusters. A coarse graph on which the maxima that
+    persist over a few cells are the same as on the mesh."""
+    g = np.floor((V - V.min(0)) / cell).astype(np.int64)
+    key = (g[:, 0] * (g[:, 1].max() + 1) + g[:, 1]) * (g[:, 2].max() + 1) + g[:, 2]
+    _, cluster = np.unique(key, return_inverse=True)
+    E = cluster[np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])]
+    E = E[E[:, 0] != E[:, 1]]
+    return cluster, E
 
 
 @nb.njit(cache=True)
@@ -170,19 +189,34 @@ def choose_pour(V: np.ndarray, F: np.ndarray, mold_V: np.ndarray, min_persistenc
     -------
     PourChoice
     """
-    adjacency = vertex_adjacency(len(V), F)
     if up is not None:
         U = np.asarray(up, dtype=np.float64)[None] / np.linalg.norm(up)
     else:
         sphere = fibonacci_sphere(candidates, np.random.default_rng(seed))
         U = np.concatenate([np.vstack([np.eye(3), -np.eye(3)]), sphere])
+    # orientations compared on a coarse proxy when the mesh is large
+    P, Q, adjacency = V, F, None
+    if len(U) > 1 and len(V) > PROXY_VERTICES:
+        cell = max(0.5 * min_persistence, float(np.ptp(V, axis=0).max()) / PROXY_CELLS)
+        cluster, E = proxy(V, F, cell)
+        k = int(cluster.max()) + 1
+        P = np.zeros((k, 3))
+        np.add.at(P, cluster, V)
+        P /= np.bincount(cluster, minlength=k)[:, None]
+        Q = np.column_stack([E, E[:, 1]])  # degenerate faces carry the edges
+    adjacency = vertex_adjacency(len(P), Q)
     best: tuple | None = None
     for u in U:
-        mx = persistent_maxima(V, F, u, min_persistence, adjacency)
+        mx = persistent_maxima(P, Q, u, min_persistence, adjacency)
         top = float((mold_V @ u).max()) if len(mold_V) else 0.0
-        length = float(sum(top - V[t] @ u for t in mx.tops))
+        length = float(sum(top - P[t] @ u for t in mx.tops))
         key = (len(mx.vents), round(length, 9))
         if best is None or key < best[0]:
             best = (key, u, mx, length)
     assert best is not None
-    return PourChoice(best[1].copy(), best[2], best[3], len(U))
+    u = best[1].copy()
+    if P is not V:  # the chosen orientation's maxima on the mesh itself
+        mx = persistent_maxima(V, F, u, min_persistence)
+        top = float((mold_V @ u).max()) if len(mold_V) else 0.0
+        return PourChoice(u, mx, float(sum(top - V[t] @ u for t in mx.tops)), len(U))
+    return PourChoice(u, best[2], best[3], len(U))

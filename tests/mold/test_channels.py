@@ -177,3 +177,24 @@ def test_shrinkage_scales_the_cavity_and_not_the_cast(tmp_path):
     assert max(voids) == pytest.approx(1.02**3 * cast.volume, rel=1e-4)
     assert np.ptp(cast.vertices, axis=0).max() == pytest.approx(40.0, rel=1e-3)
     assert rep["mold"]["cavity_scale"] == pytest.approx(1.02)
+
+
+def test_a_coarse_proxy_keeps_the_persistent_maxima():
+    """Large casts compare orientations on vertices clustered into cells: the
+    two bumps' maxima persist on the proxy (same count, same places) and the
+    noise's do not, while the mesh itself has dozens of noisy maxima."""
+    from mold.pour import proxy
+
+    V, F = _two_bumps(noise=2e-3)
+    cluster, E = proxy(V, F, cell=0.03)
+    k = int(cluster.max()) + 1
+    assert k < len(V) / 3
+    P = np.zeros((k, 3))
+    np.add.at(P, cluster, V)
+    P /= np.bincount(cluster)[:, None]
+    up = np.array([0.0, 0.0, 1.0])
+    coarse = persistent_maxima(P, np.column_stack([E, E[:, 1]]), up, min_persistence=0.05)
+    fine = persistent_maxima(V, F, up, min_persistence=0.05)
+    assert len(coarse.tops) == len(fine.tops) == 1 and len(coarse.vents) == len(fine.vents) == 1
+    assert np.allclose(P[coarse.vents[0], :2], V[fine.vents[0], :2], atol=0.03)
+    assert len(persistent_maxima(V, F, up, min_persistence=0.0).vents) > 30
