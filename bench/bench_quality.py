@@ -129,8 +129,9 @@ def picture(path: str, name: str, mesh, res) -> None:
                 for ch in res.report.get("channels", {}).get("channels", []):
                     a = np.asarray(ch["start"])
                     b = a + np.asarray(ch["axis"]) * ch["length"]
-                    ax.plot(*np.stack([a, b]).T, color="red" if ch["kind"] == "sprue" else "blue",
-                            linewidth=3 if ch["kind"] == "sprue" else 1.5)
+                    color = "red" if ch["kind"] == "sprue" else "blue"
+                    ax.plot(*np.stack([a, b]).T, color=color, linewidth=3 if ch["kind"] == "sprue" else 1.5)
+                    ax.scatter(*a, color=color, s=60 if ch["kind"] == "sprue" else 25, depthshade=False)
             ax.view_init(elev=elev, azim=azim)
             ax.set_axis_off()
             ax.set_title(f"{label} ({len(F)} faces)")
