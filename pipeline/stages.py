@@ -289,6 +289,10 @@ def run_channels(dfm: DeformationStage, asm: Assembly, unit: str, channels: Chan
         why = (f"a {channels.sprue_diameter:g} mm sprue is wider than a quarter of the cast's smallest side "
                f"({side:.4g} {unit}): no channels cut; give the input's unit or a target_size")
         return ChannelStage(None, None, why, {"channels": time.perf_counter() - t})
+    if asm.cavity is None:  # build_assembly checks the cavity only of closed casts
+        why = ("the cast is not a closed surface (the input has holes, or the deformation opened it): it encloses "
+               "no cavity to fill, so no channels were cut")
+        return ChannelStage(None, None, why, {"channels": time.perf_counter() - t})
     progress("channels", 0.0, "pour orientation")
     V = cavity_surface(dfm.V, cavity_scale)
     pour = choose_pour(V, dfm.F, np.concatenate([p.V for p in asm.solids]), channels.vent_persistence * mm,

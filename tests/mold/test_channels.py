@@ -198,3 +198,14 @@ def test_a_coarse_proxy_keeps_the_persistent_maxima():
     assert len(coarse.tops) == len(fine.tops) == 1 and len(coarse.vents) == len(fine.vents) == 1
     assert np.allclose(P[coarse.vents[0], :2], V[fine.vents[0], :2], atol=0.03)
     assert len(persistent_maxima(V, F, up, min_persistence=0.0).vents) > 30
+
+
+def test_an_open_cast_gets_no_channels_and_says_why(tmp_path):
+    """A sphere 40 mm across with a hole: nothing to fill, so no channels, a
+    warning, and no traceback (manifold3d refuses an open cast)."""
+    m = trimesh.creation.icosphere(3, radius=20.0)
+    keep = m.triangles_center[:, 2] < 18.0
+    mesh = clean_mesh(np.asarray(m.vertices), np.asarray(m.faces[keep], dtype=np.int64))
+    rep = run_pipeline(mesh, JobParams(), str(tmp_path / "out")).report
+    assert rep["channels"]["cut"] is False and "not a closed surface" in rep["channels"]["skipped"]
+    assert any("not a closed surface" in w for w in rep["warnings"])
