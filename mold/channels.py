@@ -155,34 +155,37 @@ def _directions(up: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def _exit_length(pieces: list, boxes: np.ndarray, a: np.ndarray, w: np.ndarray, reach: float) -> float:
-    """How far along w from a the last of the pieces (manifold3d, bounding boxes
-    (k, 6)) ends: where a channel from a leaves the mold."""
-    b = a + w * reach
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
+def _exit_length(pieces: list, boxes: np.ndarray, origins: list[np.ndarray], w: np.ndarray, reach: float) -> float:
+    """How far along w from the origins (the channel's axis and rim) the last of
+    the pieces (manifold3d, bounding boxes (k, 6)) ends: where a channel leaves
+    the mold all round."""
     out = 0.0
-    for m, box in zip(pieces, boxes, strict=True):
-        if (box[:3] > hi).any() or (box[3:] < lo).any():
-            continue
-        out = max([out, *(h.distance * reach for h in m.ray_cast(a, b))])
+    for a in origins:
+        b = a + w * reach
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        for m, box in zip(pieces, boxes, strict=True):
+            if (box[:3] > hi).any() or (box[3:] < lo).any():
+                continue
+            out = max([out, *(h.distance * reach for h in m.ray_cast(a, b))])
     return out
 
 
 def _routes(cast, pieces: list, boxes: np.ndarray, p: np.ndarray, up: np.ndarray, reach: float, radius: float,
             straight: bool) -> list[tuple[np.ndarray, float]]:
     """The clear ways out of the mold from cast point p, best first: (axis,
-    length) for every direction tried (up, then tilts) whose axis and four rim
-    lines at ``radius`` miss the cast; straight up first when it is clear and
+    length) for every direction tried (up, then tilts) whose axis and eight rim
+    lines at ``radius`` miss the cast, with the length where the last of those
+    lines leaves the mold; straight up first when it is clear and
     ``straight``, the rest by length."""
     clear = []
     for k, w in enumerate(_directions(up)):
         a = p + w * (1e-6 * reach)
         side = np.cross(w, [1.0, 0.0, 0.0] if abs(w[0]) < 0.9 else [0.0, 1.0, 0.0])
         side /= np.linalg.norm(side)
-        rim = [a + radius * (np.cos(t) * side + np.sin(t) * np.cross(w, side)) for t in np.arange(4) * np.pi / 2]
+        rim = [a + radius * (np.cos(t) * side + np.sin(t) * np.cross(w, side)) for t in np.arange(8) * np.pi / 4]
         if any(cast.ray_cast(o + w * radius, o + w * reach) for o in [a, *rim]):
             continue  # the cast is above: the channel would run through it
-        clear.append((not (straight and k == 0), _exit_length(pieces, boxes, a, w, reach), k, w))
+        clear.append((not (straight and k == 0), _exit_length(pieces, boxes, [a, *rim], w, reach), k, w))
     return [(w, length) for _, length, _, w in sorted(clear, key=lambda c: c[:3])]
 
 

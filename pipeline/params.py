@@ -149,7 +149,7 @@ class JobParams(BaseModel):
         True,
         description="Mold mode: cut a sprue with a funnel from each body's highest point in pour orientation and "
         "an air vent from every other persistent local maximum out of the mold (sizes below, in mm whatever the "
-        "unit). Skipped, with a warning, when the sprue is wider than a quarter of the cast's smallest side.",
+        "unit). Skipped, with a warning, when the sprue is wider than a third of the cast's smallest side.",
     )
     pour_direction: tuple[float, float, float] | None = Field(
         None,

@@ -273,7 +273,7 @@ class ChannelStage:
 
 
 #: Channels are skipped when the sprue is wider than this share of the cast's smallest side.
-SPRUE_MAX_SHARE = 0.25
+SPRUE_MAX_SHARE = 1.0 / 3.0
 
 
 def run_channels(dfm: DeformationStage, asm: Assembly, unit: str, channels: ChannelSizes,
@@ -286,7 +286,7 @@ def run_channels(dfm: DeformationStage, asm: Assembly, unit: str, channels: Chan
     side = float(np.ptp(dfm.V, axis=0).min())
     sprue = channels.sprue_diameter * mm
     if sprue > SPRUE_MAX_SHARE * side:
-        why = (f"a {channels.sprue_diameter:g} mm sprue is wider than a quarter of the cast's smallest side "
+        why = (f"a {channels.sprue_diameter:g} mm sprue is wider than a third of the cast's smallest side "
                f"({side:.4g} {unit}): no channels cut; give the input's unit or a target_size")
         return ChannelStage(None, None, why, {"channels": time.perf_counter() - t})
     if asm.cavity is None:  # build_assembly checks the cavity only of closed casts

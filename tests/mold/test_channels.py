@@ -140,8 +140,8 @@ def test_the_lower_tower_gets_a_vent_that_reaches_the_outside(tmp_path):
 
 
 def test_channels_are_skipped_on_a_cast_too_small_for_them(tmp_path):
-    """A sphere 20 mm across with a 6 mm sprue: skipped, and the report says why."""
-    m = trimesh.creation.icosphere(2, radius=10.0)
+    """A sphere 16 mm across with a 6 mm sprue: skipped, and the report says why."""
+    m = trimesh.creation.icosphere(2, radius=8.0)
     mesh = clean_mesh(np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64))
     rep = run_pipeline(mesh, JobParams(), str(tmp_path / "out")).report
     assert rep["channels"]["cut"] is False and "6 mm sprue" in rep["channels"]["skipped"]
