@@ -36,8 +36,8 @@ TILTS_DEG, AZIMUTHS = (15.0, 30.0, 45.0), 8
 CIRCLE_SEGMENTS = 24
 #: The funnel's cut goes on past the mold's outside by this share of its radius.
 FUNNEL_LID = 0.05
-#: A plug is this much wider than its channel: the cut walls and a plug of the
-#: same radius would leave a float32 sliver between them that leaks.
+#: A plug is this much wider than its channel, so that it overlaps the cut
+#: walls instead of meeting them to rounding.
 PLUG_FATTEN = 1.05
 
 
@@ -49,7 +49,8 @@ class ChannelOptions:
     ----------
     sprue_diameter : float
     funnel_diameter : float
-        The funnel's top; it is as high as it is wide, at most half the sprue.
+        The funnel's top; it is as high as it is wide, and cut only where the
+        sprue runs through at least twice that height of mold.
     vent_diameter : float
     """
 

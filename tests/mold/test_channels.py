@@ -112,6 +112,7 @@ def _towers():
     return clean_mesh(np.asarray(u.vertices), np.asarray(u.faces, dtype=np.int64))
 
 
+@pytest.mark.slow
 def test_the_lower_tower_gets_a_vent_that_reaches_the_outside(tmp_path):
     """Poured upright (+z), the sprue enters the higher tower's top and the lower
     tower's top gets a vent; both run clear out of the mold through the pieces as
