@@ -22,8 +22,8 @@ from typing import Literal
 
 import numpy as np
 
-from mold.molds import MoldGroups
-from mold.pieces import Solid, to_manifold
+from mold.molds import MoldGroups, mold_casts
+from mold.pieces import Solid, from_manifold, to_manifold
 from mold.pour import PourChoice
 
 ChannelKind = Literal["sprue", "vent"]
@@ -255,12 +255,12 @@ def cut_channels(pieces: list[Solid], cast_V: np.ndarray, cast_F: np.ndarray, gr
     todo: list[tuple[ChannelKind, int, float]] = [("sprue", int(v), options.sprue_diameter / 2)
                                                   for v in pour.maxima.tops]
     todo += [("vent", int(v), options.vent_diameter / 2) for v in pour.maxima.vents]
-    cut, casts = list(man), {}
+    cut, casts, by_mold = list(man), {}, mold_casts(cast_V, cast_F, groups)
     for kind, v, r in todo:
         g = int(mold_of_vertex[v])
         own = [int(s) for s in groups.pieces_of(g)]
         if g not in casts:
-            casts[g] = _cast_of(cast_V, cast_F, groups, g)
+            casts[g] = to_manifold(by_mold[g], precise=True)
         p = cast_V[v]
         routes = _routes(casts[g], [man[s] for s in own], boxes[own], p, pour.up, 2.0 * diag, r, kind == "sprue")
         if not routes:
@@ -277,24 +277,12 @@ def cut_channels(pieces: list[Solid], cast_V: np.ndarray, cast_F: np.ndarray, gr
             att, w, length = first
         cut, funnel = att.cut, att.funnel
         out.channels.append(Channel(kind, g, p.copy(), w, float(length), float(r), tuple(att.crossed),
-                                    _solid(att.solid)))
+                                    from_manifold(att.solid)))
         fat = None if funnel is None else (funnel[0] * PLUG_FATTEN, funnel[1])
-        out.plugs.append(_solid(channel_solid(p, w, length, r * PLUG_FATTEN, 2.0 * r, fat) - casts[g]))
+        out.plugs.append(from_manifold(channel_solid(p, w, length, r * PLUG_FATTEN, 2.0 * r, fat) - casts[g]))
     for s in range(len(pieces)):
         if cut[s] is not man[s]:
-            out.solids[s] = _solid(cut[s])
+            out.solids[s] = from_manifold(cut[s])
             if len(cut[s].decompose()) > 1:
                 out.split.append(s)
     return out
-
-
-def _cast_of(V: np.ndarray, F: np.ndarray, groups: MoldGroups, g: int):
-    Fg = F[groups.faces_of(g)]
-    used, inv = np.unique(Fg, return_inverse=True)
-    return to_manifold(Solid(V[used], inv.reshape(-1, 3).astype(np.int64)), precise=True)
-
-
-def _solid(m) -> Solid:
-    mesh = m.to_mesh64()
-    return Solid(np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3],
-                 np.asarray(mesh.tri_verts, dtype=np.int64))

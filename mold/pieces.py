@@ -540,6 +540,13 @@ def to_manifold(s: Solid, precise: bool = False):
     return m3d.Manifold(mesh)
 
 
+def from_manifold(m) -> Solid:
+    """A manifold3d Manifold as a Solid (float64 vertices, copied)."""
+    mesh = m.to_mesh64()
+    return Solid(np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3].copy(),
+                 np.asarray(mesh.tri_verts, dtype=np.int64).copy())
+
+
 def overlap_volumes(man: list, min_volume: float, mold: np.ndarray | None = None) -> list[dict]:
     """``{"pieces": [i, j], "volume": v}`` for every pair of manifolds whose
     intersection exceeds ``min_volume``; pairs with disjoint bounding boxes

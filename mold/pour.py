@@ -208,8 +208,7 @@ def choose_pour(V: np.ndarray, F: np.ndarray, mold_V: np.ndarray, min_persistenc
     best: tuple | None = None
     for u in U:
         mx = persistent_maxima(P, Q, u, min_persistence, adjacency)
-        top = float((mold_V @ u).max()) if len(mold_V) else 0.0
-        length = float(sum(top - P[t] @ u for t in mx.tops))
+        length = _sprue_length(mold_V, P, mx.tops, u)
         key = (len(mx.vents), round(length, 9))
         if best is None or key < best[0]:
             best = (key, u, mx, length)
@@ -217,6 +216,11 @@ def choose_pour(V: np.ndarray, F: np.ndarray, mold_V: np.ndarray, min_persistenc
     u = best[1].copy()
     if P is not V:  # the chosen orientation's maxima on the mesh itself
         mx = persistent_maxima(V, F, u, min_persistence)
-        top = float((mold_V @ u).max()) if len(mold_V) else 0.0
-        return PourChoice(u, mx, float(sum(top - V[t] @ u for t in mx.tops)), len(U))
+        return PourChoice(u, mx, _sprue_length(mold_V, V, mx.tops, u), len(U))
     return PourChoice(u, best[2], best[3], len(U))
+
+
+def _sprue_length(mold_V: np.ndarray, V: np.ndarray, tops: np.ndarray, u: np.ndarray) -> float:
+    """Sum over the tops of the mold's extent above them along u."""
+    top = float((mold_V @ u).max()) if len(mold_V) else 0.0
+    return float((top - V[tops] @ u).sum())

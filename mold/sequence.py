@@ -34,7 +34,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from deform.deviation import distances_to_surface
-from mold.pieces import OVERLAP_TOLERANCE, Solid, to_manifold
+from mold.pieces import OVERLAP_TOLERANCE, Solid, from_manifold, to_manifold
 from segment.geometry import connected_components, face_normals_areas
 
 #: Pieces and paths of at most this many faces together get the exact cost
@@ -147,12 +147,6 @@ def _cut_area(chunk, patch: Solid, tol: float) -> float:
     return float(A.sum())
 
 
-def _solid(m) -> Solid:
-    mesh = m.to_mesh64()
-    return Solid(np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3].copy(),
-                 np.asarray(mesh.tri_verts, dtype=np.int64).copy())
-
-
 def _carve(cut, path, patch: Solid, diag: float):
     """``(carved manifold, lost volume)``, or ``(None, reason)`` when the carve is not
     made (``(None, None)``: the path only touches the piece)."""
@@ -238,15 +232,15 @@ def carve_sequence(solids: list[Solid], paths: list[Solid], patches: list[Solid]
             continue
         todo = [path_of(a) for a in by]
         cut, made = _carve_all(piece(b), todo, patches[b], diag)
-        if _any_made(made) and accept is not None and not accept(out[:b] + [_solid(cut)] + out[b + 1:]):
+        if _any_made(made) and accept is not None and not accept(out[:b] + [from_manifold(cut)] + out[b + 1:]):
             check: Callable[[list[Solid]], bool] = accept
 
             def keep(c, b: int = b, out: list[Solid] = out, check=check) -> bool:
-                return check(out[:b] + [_solid(c)] + out[b + 1:])
+                return check(out[:b] + [from_manifold(c)] + out[b + 1:])
 
             cut, made = _carve_all(piece(b), todo, patches[b], diag, keep)  # one carve at a time, each checked
         if _any_made(made):
-            out = out[:b] + [_solid(cut)] + out[b + 1:]
+            out = out[:b] + [from_manifold(cut)] + out[b + 1:]
         for a, m in zip(by, made, strict=True):
             if isinstance(m, float):
                 carved.append({"piece": int(b), "by": int(a), "volume": m})
