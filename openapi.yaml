@@ -1152,6 +1152,40 @@ components:
           description: 'A local maximum of the cast gets a vent when the height falls by more than this (mm) before its region
             joins a higher one (topological persistence): noise makes no vents.'
           default: 1.0
+        flanges:
+          type: boolean
+          title: Flanges
+          description: 'Mold mode: flanges (two lugs meeting in the contact wall''s plane, a bolt hole through both) spread
+            along the seams between neighbouring pieces, where there is room; the report lists the seams without one (hold
+            those pieces with clamps or straps).'
+          default: true
+        keys:
+          type: boolean
+          title: Keys
+          description: 'Mold mode: registration pins on one piece in sockets of its neighbour, on the flanges and where the
+            pieces touch, at least two per pair of pieces where there is room; the report lists the rest.'
+          default: true
+        key_diameter:
+          type: number
+          maximum: 100.0
+          exclusiveMinimum: 0.0
+          title: Key Diameter
+          description: Registration pin diameter, mm.
+          default: 4.0
+        key_clearance:
+          type: number
+          maximum: 5.0
+          minimum: 0.0
+          title: Key Clearance
+          description: Gap between a pin and its socket, mm.
+          default: 0.2
+        bolt_diameter:
+          type: number
+          maximum: 100.0
+          exclusiveMinimum: 0.0
+          title: Bolt Diameter
+          description: 'Bolt hole diameter through a flange, mm (3.4: M3 clearance).'
+          default: 3.4
         no_seam:
           items:
             $ref: '#/components/schemas/Region'

@@ -37,6 +37,7 @@ import numpy as np
 
 from deform.deviation import distances_to_surface, surface_samples
 from mold.channels import MAX_TILT_DEG, CutChannels, channel_solid
+from mold.keys import Key, key_solids
 from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, one_mold, open_casts
 from mold.pieces import (
     CAVITY_TOLERANCE,
@@ -430,6 +431,30 @@ def check_channels(cut: CutChannels, diag: float) -> tuple[list[Reason], dict]:
     return reasons, {"channels": rows, "blocked": len(cut.blocked), "split": list(cut.split)}
 
 
+def check_keys(keys: list[Key], solids: list[Solid], diag: float) -> tuple[list[Reason], dict]:
+    """Every pin is part of its piece and clear of the piece its socket is in
+    (boolean volumes, exact to manifold3d's precision)."""
+    reasons: list[Reason] = []
+    tol = 1e-9 * diag**3
+    rows = []
+    man: dict[int, object] = {}
+    for k, key in enumerate(keys):
+        for s in (key.pin_piece, key.socket_piece):
+            man.setdefault(s, to_manifold(solids[s], precise=True))
+        pin, _ = key_solids(key)
+        loose = float((pin - man[key.pin_piece]).volume())
+        jammed = float((pin ^ man[key.socket_piece]).volume())
+        rows.append({"key": k, "on_piece": loose <= tol, "clear": jammed <= tol})
+        if loose > tol:
+            reasons.append(Reason("keys", f"the pin of key {k} at {_fmt(key.start)} is not part of piece "
+                                  f"{key.pin_piece}", {"point": key.start.tolist(), "pieces": [key.pin_piece]}))
+        if jammed > tol:
+            reasons.append(Reason("keys", f"the pin of key {k} at {_fmt(key.start)} runs into piece "
+                                  f"{key.socket_piece} (overlap {jammed:.3g})",
+                                  {"point": key.start.tolist(), "pieces": [key.pin_piece, key.socket_piece]}))
+    return reasons, {"keys": rows}
+
+
 def _fmt(p: np.ndarray) -> str:
     return "(" + ", ".join(f"{x:.4g}" for x in p) + ")"
 
@@ -437,7 +462,8 @@ def _fmt(p: np.ndarray) -> str:
 def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray,
             directions: np.ndarray, solids: list[Solid] | None, kind: Literal["mold", "mill"],
             max_deviation: float, cast_closed: bool, measured_deviation: Deviation | None = None,
-            channels: CutChannels | None = None, cavity: np.ndarray | None = None) -> Verdict:
+            channels: CutChannels | None = None, cavity: np.ndarray | None = None,
+            keys: list[Key] | None = None) -> Verdict:
     """Check a result from its outputs (see the module docstring).
 
     Parameters
@@ -469,6 +495,8 @@ def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segmen
     cavity : (n, 3) float64, optional
         The cavity's vertices (faces F) when the pieces were built around a
         scaled cast (shrinkage): the piece checks use it, deviation uses V.
+    keys : list of Key, optional
+        Registration keys on ``solids`` (:func:`check_keys`).
 
     Returns
     -------
@@ -493,5 +521,8 @@ def certify(V0: np.ndarray, F0: np.ndarray, V: np.ndarray, F: np.ndarray, segmen
         reasons += r
         if channels is not None:
             r, measured["channels"] = check_channels(channels, diag)
+            reasons += r
+        if keys:
+            r, measured["keys"] = check_keys(keys, solids, diag)
             reasons += r
     return Verdict(not reasons, reasons, measured)

@@ -164,6 +164,8 @@ class ContactWalls:
         Seam edges of the cast (each gives one wall shared by two pieces).
     widths : (r,) float64
         Wall width at each rim point (input units).
+    rim : (n,) int64
+        Index into ``V`` of each cast vertex's rim point, -1 off the seams.
     """
 
     V: np.ndarray
@@ -175,6 +177,7 @@ class ContactWalls:
     line_edges: np.ndarray
     seam_edges: int
     widths: np.ndarray
+    rim: np.ndarray
 
 
 def contact_walls(
@@ -332,6 +335,7 @@ def contact_walls(
         line_edges=np.bincount(seg_of[line], minlength=S).astype(np.int64),
         seam_edges=int(seam.sum() // 2),
         widths=wd[sv],
+        rim=rim,
     )
 
 

@@ -41,6 +41,26 @@ class ChannelSizes:
 
 
 @dataclass(frozen=True)
+class FastenerSizes:
+    """Flanges and keys of a mold (mm, whatever the input's unit).
+
+    Attributes
+    ----------
+    flanges : bool
+        Build flanges with bolt holes; False: keys only.
+    keys : bool
+    key_diameter, key_clearance, bolt_diameter : float
+        mm.
+    """
+
+    flanges: bool = True
+    keys: bool = True
+    key_diameter: float = 4.0
+    key_clearance: float = 0.2
+    bolt_diameter: float = 3.4
+
+
+@dataclass(frozen=True)
 class StageOptions:
     """The options of every stage of one job.
 
@@ -59,6 +79,8 @@ class StageOptions:
         Mold pieces' back (:class:`mold.assembly.AssemblyOptions`).
     channels : ChannelSizes or None
         Mold mode: the sprue and vents to cut; None: none.
+    fasteners : FastenerSizes or None
+        Mold mode: flanges and keys; None: neither.
     cavity_scale : float
         Mold mode: the pieces are built around the cast scaled by this about
         its bounding-box centre (1 + shrinkage); 1 otherwise.
@@ -72,6 +94,7 @@ class StageOptions:
     accessibility: AccessMode = "off"
     piece_back: PieceBack = "plane"
     channels: ChannelSizes | None = None
+    fasteners: FastenerSizes | None = None
     cavity_scale: float = 1.0
 
 
@@ -97,5 +120,8 @@ def stage_options(params: JobParams, workers: int = 2) -> StageOptions:
         channels=ChannelSizes(params.sprue_diameter, params.funnel_diameter, params.vent_diameter,
                               params.vent_persistence, params.pour_direction)
         if params.channels and fab.pieces == "mold" else None,
+        fasteners=FastenerSizes(params.flanges, params.keys, params.key_diameter, params.key_clearance,
+                                params.bolt_diameter)
+        if (params.flanges or params.keys) and fab.pieces == "mold" else None,
         cavity_scale=1.0 + params.shrinkage / 100.0 if fab.pieces == "mold" else 1.0,
     )

@@ -169,6 +169,21 @@ class JobParams(BaseModel):
         description="A local maximum of the cast gets a vent when the height falls by more than this (mm) before "
         "its region joins a higher one (topological persistence): noise makes no vents.",
     )
+    flanges: bool = Field(
+        True,
+        description="Mold mode: flanges (two lugs meeting in the contact wall's plane, a bolt hole through both) "
+        "spread along the seams between neighbouring pieces, where there is room; the report lists the seams "
+        "without one (hold those pieces with clamps or straps).",
+    )
+    keys: bool = Field(
+        True,
+        description="Mold mode: registration pins on one piece in sockets of its neighbour, on the flanges and "
+        "where the pieces touch, at least two per pair of pieces where there is room; the report lists the rest.",
+    )
+    key_diameter: float = Field(4.0, gt=0.0, le=100.0, description="Registration pin diameter, mm.")
+    key_clearance: float = Field(0.2, ge=0.0, le=5.0, description="Gap between a pin and its socket, mm.")
+    bolt_diameter: float = Field(3.4, gt=0.0, le=100.0, description="Bolt hole diameter through a flange, mm "
+                                 "(3.4: M3 clearance).")
     no_seam: list[Region] = Field(
         default_factory=list,
         max_length=1000,
@@ -187,6 +202,9 @@ class JobParams(BaseModel):
         if self.funnel_diameter < self.sprue_diameter:
             raise ValueError(f"funnel_diameter = {self.funnel_diameter:g} mm is narrower than sprue_diameter = "
                              f"{self.sprue_diameter:g} mm: the funnel must be at least as wide as the sprue")
+        if self.key_clearance >= self.key_diameter / 2:
+            raise ValueError(f"key_clearance = {self.key_clearance:g} mm is not below half of key_diameter = "
+                             f"{self.key_diameter:g} mm: give a smaller clearance")
         return self
 
     def check_lengths(self, diag: float) -> None:

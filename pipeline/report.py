@@ -14,7 +14,7 @@ from mold.assembly import Assembly
 from mold.certify import Verdict
 from mold.pieces import CAVITY_TOLERANCE
 from pipeline.meshio import CleanMesh
-from pipeline.stages import ChannelStage, DeformationStage, PrintStage, SegmentationStage
+from pipeline.stages import ChannelStage, DeformationStage, FastenerStage, PrintStage, SegmentationStage
 from segment.facesets import FaceSets
 from segment.geometry import face_normals_areas
 from segment.visibility import Accessibility
@@ -274,11 +274,42 @@ def channels_report(ch: ChannelStage, unit: str) -> dict:
     }
 
 
-def piece_features(ch: ChannelStage | None, n_pieces: int) -> list[list[dict]]:
-    """Per piece, the channels cut into it: ``{"kind", "channel"}``."""
+def piece_features(ch: ChannelStage | None, n_pieces: int, fs: FastenerStage | None = None) -> list[list[dict]]:
+    """Per piece, the channels cut into it (``{"kind", "channel"}``), its flange
+    lugs (``{"kind": "flange", "flange", "bolt_hole"}``) and its pins and
+    sockets (``{"kind": "pin" or "socket", "key"}``)."""
     out: list[list[dict]] = [[] for _ in range(n_pieces)]
     if ch is not None and ch.cut is not None:
         for k, c in enumerate(ch.cut.channels):
             for s in c.pieces:
                 out[s].append({"kind": c.kind, "channel": k})
+    if fs is not None and fs.done is not None:
+        for k, f in enumerate(fs.done.flanges):
+            for s in f.pieces:
+                out[s].append({"kind": "flange", "flange": k, "bolt_hole": f.bolt is not None})
+        for k, key in enumerate(fs.done.keys):
+            out[key.pin_piece].append({"kind": "pin", "key": k})
+            out[key.socket_piece].append({"kind": "socket", "key": k})
     return out
+
+
+def fasteners_report(fs: FastenerStage, unit: str) -> dict:
+    """``report.json["fasteners"]``: flanges (lugs with a bolt hole) and keys, and
+    every pair of neighbouring pieces with what it got and why not more."""
+    if fs.done is None:
+        return {"made": False, "skipped": fs.skipped}
+    d = fs.done
+    return {
+        "made": True,
+        "unit": unit,
+        "clamping": "flanges",
+        "flanges": [{"pieces": list(f.pieces), "center": f.center.tolist(), "normal": f.normal.tolist(),
+                     "bolt_hole": None if f.bolt is None else f.bolt.tolist(),
+                     "key": next((i for i, k in enumerate(d.keys) if k is f.key), None)} for f in d.flanges],
+        "keys": [{"pin_piece": k.pin_piece, "socket_piece": k.socket_piece, "start": k.start.tolist(),
+                  "axis": k.axis.tolist(), "length": k.length, "diameter": 2 * k.radius,
+                  "clearance": k.clearance} for k in d.keys],
+        "pairs": [{"pieces": r["pieces"], "seam_length": r["seam_length"], "flanges": r["flanges"],
+                   "bolts": r["bolts"], "keys": r["keys"], "reason": r["reason"]} for r in d.walls],
+        "taken_back": d.taken_back,
+    }

@@ -40,6 +40,7 @@ from pipeline.stages import (
     ChannelStage,
     DeformationStage,
     FaceSetStage,
+    FastenerStage,
     PrintStage,
     Progress,
     SegmentationStage,
@@ -49,6 +50,7 @@ from pipeline.stages import (
     run_channels,
     run_deformation,
     run_facesets,
+    run_fasteners,
     run_pieces,
     run_print_parts,
     run_segmentation,
@@ -78,6 +80,8 @@ class PipelineResult:
     print_parts : PrintStage or None
     channels : ChannelStage or None
         Pour orientation, sprue and vents (mold mode with channels).
+    fasteners : FastenerStage or None
+        Flanges and keys (mold mode with either).
     verdict : Verdict or None
         The checks of the outputs (None before deformation).
     report : dict
@@ -92,6 +96,7 @@ class PipelineResult:
     pieces: Assembly | None = None
     print_parts: PrintStage | None = None
     channels: ChannelStage | None = None
+    fasteners: FastenerStage | None = None
     verdict: Verdict | None = None
     report: dict = field(default_factory=dict)
 
@@ -205,7 +210,9 @@ def run_pipeline(
         progress("certify", 0.0, "checking the result")
         result.verdict = _with_build_volume(
             run_certify(mesh, segs.segmentation, result.deformation, result.pieces, result.print_parts, opts,
-                        inputs.max_deviation, None if result.channels is None else result.channels.cut),
+                        inputs.max_deviation, None if result.channels is None else result.channels.cut,
+                        None if result.fasteners is None or result.fasteners.done is None
+                        else result.fasteners.done.keys),
             result, params)
         progress("certify", 1.0, "manufacturable" if result.verdict.manufacturable else "not manufacturable")
         timings["certify"] = time.perf_counter() - t
@@ -399,10 +406,27 @@ def _later_stages(
             rep["warnings"].append(ch.skipped)
         if ch.cut is not None:
             asm = replace(asm, solids=ch.cut.solids, checks=[solid_checks(p) for p in ch.cut.solids])
+    if opts.fasteners is not None:
+        cut = None if result.channels is None else result.channels.cut
+        fs = run_fasteners(dfm, seg, asm, params.unit, opts.fasteners, cut, progress, opts.cavity_scale)
+        timings.update(fs.timings_s)
+        result.fasteners = fs
+        rep["fasteners"] = report.fasteners_report(fs, params.unit)
+        if fs.skipped:
+            rep["warnings"].append(fs.skipped)
+        if fs.done is not None:
+            asm = replace(asm, solids=fs.done.solids, checks=[solid_checks(p) for p in fs.done.solids])
+            if result.channels is not None and cut is not None:  # the channels are checked on the final pieces
+                result.channels.cut = replace(cut, solids=fs.done.solids)
+            loose = [r["pieces"] for r in fs.done.walls if r["bolts"] == 0]
+            if loose and opts.fasteners.flanges:
+                rep["warnings"].append(f"{len(loose)} of {len(fs.done.walls)} pairs of neighbouring pieces have no "
+                                       "flange bolt (no room beside the pieces): hold those with clamps or straps; "
+                                       "report.json fasteners.pairs lists them")
     t = time.perf_counter()
     progress("export", 0.0, "writing the pieces")
     fr = result.facesets.facesets.frames
-    feats = report.piece_features(result.channels, len(asm.solids))
+    feats = report.piece_features(result.channels, len(asm.solids), result.fasteners)
     pour = result.channels.pour.up if result.channels is not None and result.channels.pour is not None else None
     cavity = replace(dfm, V=cavity_surface(dfm.V, opts.cavity_scale))  # the cast as the mold holds it
     artifacts = export.write_pieces(

@@ -21,6 +21,8 @@ from deform.tilt import Tilts, tilt_directions
 from mold.assembly import Assembly, AssemblyOptions, PieceKind, build_assembly
 from mold.certify import Deviation, Reason, Verdict, certify, deviation
 from mold.channels import ChannelOptions, CutChannels, cut_channels
+from mold.flanges import Flanged, FlangeOptions, add_flanges
+from mold.keys import KeyOptions
 from mold.molds import one_mold
 from mold.pieces import machine_transform
 from mold.pour import PourChoice, choose_pour
@@ -28,7 +30,7 @@ from mold.printparts import PrintPart, best_single_orientation, print_part
 from pipeline.artifacts import compact
 from pipeline.inputs import RELAX_DEPTH_SHARE, Inputs
 from pipeline.meshio import CleanMesh
-from pipeline.options import ChannelSizes, StageOptions
+from pipeline.options import ChannelSizes, FastenerSizes, StageOptions
 from pipeline.params import UNIT_TO_M
 from segment.ambient import accessibility
 from segment.buildvolume import trim_face_sets
@@ -304,6 +306,49 @@ def run_channels(dfm: DeformationStage, asm: Assembly, unit: str, channels: Chan
     return ChannelStage(pour, cut, None, {"channels": time.perf_counter() - t})
 
 
+#: Flange lugs, mm: thickness of each, reach out from the wall's rim, length
+#: along the seam, and the seam length per flange wanted.
+FLANGE_MM = {"thickness": 4.0, "width": 10.0, "length": 16.0, "spacing": 60.0}
+
+
+@dataclass
+class FastenerStage:
+    """Flanges and keys on the mold pieces (:mod:`mold.flanges`).
+
+    Attributes
+    ----------
+    done : Flanged or None
+        None when skipped.
+    skipped : str or None
+    timings_s : dict
+    """
+
+    done: Flanged | None
+    skipped: str | None
+    timings_s: dict
+
+
+def run_fasteners(dfm: DeformationStage, seg: Segmentation, asm: Assembly, unit: str, sizes: FastenerSizes,
+                  channels: CutChannels | None, progress: Progress = no_progress,
+                  cavity_scale: float = 1.0) -> FastenerStage:
+    """Flanges with bolt holes and keys between the pieces, clear of the channels."""
+    t = time.perf_counter()
+    if asm.cavity is None or asm.walls is None:
+        why = "the cast is not a closed surface: no flanges or keys were made"
+        return FastenerStage(None, why, {"fasteners": time.perf_counter() - t})
+    mm = 1.0 / (UNIT_TO_M[unit] * 1000.0)
+    progress("fasteners", 0.0, "flanges and keys")
+    flange = (FlangeOptions(bolt_diameter=sizes.bolt_diameter * mm, **{k: v * mm for k, v in FLANGE_MM.items()})
+              if sizes.flanges else None)
+    keys = KeyOptions(sizes.key_diameter * mm, sizes.key_clearance * mm) if sizes.keys else None
+    order = [r["order"] for r in asm.removal]
+    done = add_flanges(asm.solids, cavity_surface(dfm.V, cavity_scale), dfm.F, dfm.deformation.segment_of_face,
+                       seg.segment_directions, asm.walls, asm.groups or one_mold(len(dfm.F), len(asm.solids)),
+                       order, flange, keys, None if channels is None else [c.solid for c in channels.channels])
+    progress("fasteners", 1.0, f"{len(done.flanges)} flanges, {len(done.keys)} keys")
+    return FastenerStage(done, None, {"fasteners": time.perf_counter() - t})
+
+
 def run_print_parts(mesh: CleanMesh, seg: Segmentation, overhang_angle: float, seed: int,
                     progress: Progress = no_progress) -> PrintStage:
     """Close each segment with planar bases (Sec. 8.5) and orient it for least support.
@@ -333,7 +378,7 @@ def run_print_parts(mesh: CleanMesh, seg: Segmentation, overhang_angle: float, s
 
 def run_certify(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage | None, pieces: Assembly | None,
                 prints: PrintStage | None, opts: StageOptions, max_deviation: float,
-                channels: CutChannels | None = None) -> Verdict:
+                channels: CutChannels | None = None, keys: list | None = None) -> Verdict:
     """The verdict on the outputs (:func:`mold.certify.certify`); print parts are
     checked for being closed (they are the input, undeformed)."""
     if prints is not None:
@@ -350,4 +395,4 @@ def run_certify(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage | None
     return certify(mesh.V, mesh.F, dfm.V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions,
                    None if pieces is None else pieces.solids, kind, max_deviation, bool(mesh.watertight),
                    measured_deviation=dfm.deviation, channels=channels,
-                   cavity=cavity_surface(dfm.V, opts.cavity_scale))
+                   cavity=cavity_surface(dfm.V, opts.cavity_scale), keys=keys)
