@@ -84,9 +84,19 @@ def summary(rep: dict, seconds: float) -> dict:
         "overlaps": len(pieces.get("overlaps", [])),
         "cavity_relative_difference": None if cav is None else cav["relative_difference"],
         "channels": _channels(rep.get("channels")),
+        "fasteners": _fasteners(rep.get("fasteners")),
         "seconds": seconds,
         "timings_s": rep["timings_s"],
     }
+
+
+def _fasteners(fs: dict | None) -> dict | None:
+    if fs is None or not fs["made"]:
+        return None if fs is None else {"skipped": fs["skipped"]}
+    pairs = fs["pairs"]
+    return {"flanges": len(fs["flanges"]), "bolts": sum(f["bolt_hole"] is not None for f in fs["flanges"]),
+            "keys": len(fs["keys"]), "pairs": len(pairs), "pairs_with_two_keys": sum(p["keys"] >= 2 for p in pairs),
+            "pairs_with_a_bolt": sum(p["bolts"] > 0 for p in pairs), "taken_back": len(fs["taken_back"])}
 
 
 def _channels(ch: dict | None) -> dict | None:
@@ -97,6 +107,28 @@ def _channels(ch: dict | None) -> dict | None:
     kinds = [c["kind"] for c in ch["channels"]]
     return {"sprues": kinds.count("sprue"), "vents": kinds.count("vent"), "vents_missing": len(ch["vents_missing"]),
             "split_pieces": len(ch["split_pieces"]), "pour_direction": ch["pour_direction"]}
+
+
+def _exploded(fig, rows: int, res, colors, c, r) -> None:
+    """Last row: the pieces as built (channels, flanges, pins and sockets cut),
+    each moved out along its direction, from two sides."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    D = res.segmentation.segmentation.segment_directions
+    fs = res.report.get("fasteners", {})
+    for col, (elev, azim) in enumerate(((25, -60), (-25, 120))):
+        ax = fig.add_subplot(rows, 2, 2 * (rows - 1) + col + 1, projection="3d")
+        for k, s in enumerate(res.pieces.solids):
+            V = s.V + D[k] * 0.6 * r
+            N = trimesh.Trimesh(V, s.F, process=False).face_normals
+            shade = 0.45 + 0.55 * np.clip(N @ np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8]), 0, 1)
+            ax.add_collection3d(Poly3DCollection(V[s.F], facecolors=colors[k] * shade[:, None], linewidths=0))
+        ax.set_xlim(c[0] - 1.6 * r, c[0] + 1.6 * r)
+        ax.set_ylim(c[1] - 1.6 * r, c[1] + 1.6 * r)
+        ax.set_zlim(c[2] - 1.6 * r, c[2] + 1.6 * r)
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_axis_off()
+        ax.set_title(f"pieces, moved out: {len(fs.get('flanges', []))} flanges, {len(fs.get('keys', []))} keys")
 
 
 def picture(path: str, name: str, mesh, res) -> None:
@@ -115,10 +147,11 @@ def picture(path: str, name: str, mesh, res) -> None:
         surfaces.append(("cast", d.V, d.F, d.deformation.segment_of_face))
     lo, hi = mesh.V.min(0), mesh.V.max(0)
     c, r = (lo + hi) / 2, (hi - lo).max() / 2
-    fig = plt.figure(figsize=(10, 10))
+    rows = 3 if res.pieces is not None else 2
+    fig = plt.figure(figsize=(10, 5 * rows))
     for row, (elev, azim) in enumerate(((10, -60), (80, -90))):
         for col, (label, V, F, s) in enumerate(surfaces):
-            ax = fig.add_subplot(2, 2, 2 * row + col + 1, projection="3d")
+            ax = fig.add_subplot(rows, 2, 2 * row + col + 1, projection="3d")
             N = trimesh.Trimesh(V, F, process=False).face_normals
             shade = 0.55 + 0.45 * np.clip(N @ np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8]), 0, 1)
             ax.add_collection3d(Poly3DCollection(V[F], facecolors=colors[s] * shade[:, None], linewidths=0))
@@ -135,6 +168,8 @@ def picture(path: str, name: str, mesh, res) -> None:
             ax.view_init(elev=elev, azim=azim)
             ax.set_axis_off()
             ax.set_title(f"{label} ({len(F)} faces)")
+    if res.pieces is not None:
+        _exploded(fig, rows, res, colors, c, r)
     v = res.report["verdict"]
     fig.suptitle(f"{name}: {res.report['pieces']} pieces, "
                  f"{'MANUFACTURABLE' if v['manufacturable'] else 'NOT MANUFACTURABLE'}")

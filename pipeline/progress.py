@@ -15,11 +15,11 @@ Progress = Callable[[str, float, str], None]
 STAGE_WEIGHTS: dict[str, float] = {
     "load": 2.0,
     "facesets": 8.0,
-    "segment": 43.0,
+    "segment": 45.0,
     "deform": 10.0,
     "mold": 10.0,
     "print": 0.0,  # print mode: runs in mold's place and shares its weight
-    "repair": 15.0,  # removal rounds: segment, deform and mold again, reported as one stage
+    "repair": 13.0,  # removal rounds: segment, deform and mold again, reported as one stage
     "channels": 2.0,  # mold mode: sprue and vents cut into the pieces
     "fasteners": 2.0,  # mold mode: flanges and keys
     "export": 3.0,

@@ -422,8 +422,9 @@ async function loadPieces(buffer) {
     } else c3.textContent = '—';
     if (p.info.watertight === false) c3.textContent += ', not watertight';
     const c4 = document.createElement('td');
-    const feats = (p.info.features || []).map((f) => f.kind);
-    c4.textContent = feats.length ? feats.join(', ') : '—';
+    const counts = new Map();
+    for (const f of p.info.features || []) counts.set(f.kind, (counts.get(f.kind) || 0) + 1);
+    c4.textContent = counts.size ? [...counts].map(([k, n]) => (n > 1 ? `${n} ${k}s` : k)).join(', ') : '—';
     tr.append(c0, c1, c2, c3, c4);
     tbody.append(tr);
   }
@@ -437,6 +438,12 @@ async function loadPieces(buffer) {
     : `poured with up = (${ch.pour_direction.map((x) => x.toFixed(2)).join(', ')}): `
       + `${ch.channels.filter((c) => c.kind === 'sprue').length} sprue, ${ch.channels.filter((c) => c.kind === 'vent').length} vents`
       + (ch.vents_missing.length ? `, ${ch.vents_missing.length} air traps without a vent` : '');
+  const fs = state.report.fasteners;
+  $('fasteners').textContent = !fs ? ''
+    : !fs.made ? `no flanges or keys: ${fs.skipped}`
+    : `${fs.flanges.length} flanges (${fs.flanges.filter((f) => f.bolt_hole).length} with a bolt hole), `
+      + `${fs.keys.length} keys; ${fs.pairs.filter((p) => p.bolts === 0).length} of ${fs.pairs.length} `
+      + 'neighbouring pairs without a bolt (clamp or strap them)';
   $('pieces-box').hidden = false;
 }
 

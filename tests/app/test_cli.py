@@ -75,8 +75,11 @@ def test_run_cli_sphere(tmp_path):
         assert os.path.getsize(out / a["name"]) == a["size"]
     man = json.loads((out / "mill" / "manifest.json").read_text())
     assert len(man["pieces"]) == 2
+    pins = {k["pin_piece"]: k for k in rep["fasteners"]["keys"]}
     for p in man["pieces"]:  # the cavity is a hemisphere of radius 20 in a block: its depth, steep rim, base
-        assert 19.0 < p["milled_depth"] < 22.0 and p["steepest_wall_deg"] > 80.0 and p["base_thickness"] > 0
+        # a registration pin on the piece stands up to half its length above the parting plane
+        top = 22.0 + (pins[p["piece"]]["length"] / 2 if p["piece"] in pins else 0.0)
+        assert 19.0 < p["milled_depth"] < top and p["steepest_wall_deg"] > 80.0 and p["base_thickness"] > 0
         assert p["min_concave_radius"] is not None and "origin" in p
 
 

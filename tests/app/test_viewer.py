@@ -227,6 +227,11 @@ def test_viewer_shows_segments_deformation_and_pieces(live, browser):
         assert f"{kinds.count('sprue')} sprue, {kinds.count('vent')} vents" in said, said
     else:
         assert said.startswith("no sprue"), said
+    fs, said = report["fasteners"], page.inner_text("#fasteners")
+    if fs["made"]:
+        assert f"{len(fs['flanges'])} flanges" in said and f"{len(fs['keys'])} keys" in said, said
+    else:
+        assert said.startswith("no flanges"), said
     page.screenshot(path=os.path.join(shots, "pieces-exploded.png"))
     assert not errors, errors
     page.close()
