@@ -111,7 +111,8 @@ def _channels(ch: dict | None) -> dict | None:
 
 def _exploded(fig, rows: int, res, colors, c, r) -> None:
     """Last row: the pieces as built (channels, flanges, pins and sockets cut),
-    each moved out along its direction, from two sides."""
+    each moved out along its direction, from two sides; pins black, bolt
+    holes orange."""
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     D = res.segmentation.segmentation.segment_directions
@@ -123,6 +124,13 @@ def _exploded(fig, rows: int, res, colors, c, r) -> None:
             N = trimesh.Trimesh(V, s.F, process=False).face_normals
             shade = 0.45 + 0.55 * np.clip(N @ np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8]), 0, 1)
             ax.add_collection3d(Poly3DCollection(V[s.F], facecolors=colors[k] * shade[:, None], linewidths=0))
+        for k in fs.get("keys", []):  # pins (black) where they stand on their piece
+            p = np.asarray(k["start"]) + np.asarray(k["axis"]) * k["length"] / 2 + D[k["pin_piece"]] * 0.6 * r
+            ax.scatter(*p, color="black", s=30, depthshade=False)
+        for f in fs.get("flanges", []):  # bolt holes (orange), on the piece removed first
+            if f["bolt_hole"] is not None:
+                p = np.asarray(f["bolt_hole"]) + D[f["pieces"][0]] * 0.6 * r
+                ax.scatter(*p, color="orange", s=30, depthshade=False)
         ax.set_xlim(c[0] - 1.6 * r, c[0] + 1.6 * r)
         ax.set_ylim(c[1] - 1.6 * r, c[1] + 1.6 * r)
         ax.set_zlim(c[2] - 1.6 * r, c[2] + 1.6 * r)

@@ -27,7 +27,7 @@ import numpy as np
 from mold.keys import KEY_MIN_ANGLE_DEG, Key, KeyOptions, contact, cylinder, key_at, key_solids, meets, spread
 from mold.molds import MoldGroups, mold_casts
 from mold.pieces import ContactWalls, Solid, from_manifold, to_manifold
-from mold.removal import removal_table
+from mold.removal import blocked_by, frame, removal_table
 
 #: A flange's pin reaches this share of a lug's thickness into each lug.
 PIN_DEPTH = 0.75
@@ -226,13 +226,52 @@ class _Scene:
     options: FlangeOptions | None
     keys: KeyOptions | None
     tol: float
+    rank: list
+    scale: float
+    cast_solid: Solid
+    solids: dict = field(default_factory=dict)
+
+    def solid(self, q: int) -> Solid:
+        """Piece q as it is now (arrays, cached per version)."""
+        got = self.solids.get(q)
+        if got is None or got[0] is not self.cut[q]:
+            got = (self.cut[q], from_manifold(self.cut[q]))
+            self.solids[q] = got
+        return got[1]
 
 
-def _bolt(sc: _Scene, fr: _Frame, near: list):
-    """The bolt hole through both lugs, or None when a piece (``near``) or
-    the cast leaves no room for the bolt's head and nut."""
+def _may_meet(A: Solid, B: Solid, d: np.ndarray) -> bool:
+    """Whether A pulled along d can reach B at all (their boxes' shadows overlap
+    across d and B reaches past A's back along d)."""
+    R = frame(d)
+    a, b = A.V @ R.T, B.V @ R.T
+    return bool((a[:, :2].min(0) <= b[:, :2].max(0)).all() and (b[:, :2].min(0) <= a[:, :2].max(0)).all()
+                and b[:, 2].max() >= a[:, 2].min())
+
+
+def _free(sc: _Scene, part, p: int, own: list[int]) -> bool:
+    """Whether ``part`` (manifold3d), fixed to piece p, keeps the removal order:
+    every piece leaving before p misses it, and pulled along d_p it misses
+    every piece leaving after p and the cast (:func:`mold.removal.blocked_by`)."""
+    P = from_manifold(part)
+    for q in own:
+        if q == p:
+            continue
+        Q = sc.solid(q)
+        mover, still, d = (Q, P, sc.directions[q]) if sc.rank[q] < sc.rank[p] else (P, Q, sc.directions[p])
+        if _may_meet(mover, still, d) and blocked_by(mover.V, mover.F, still.V, still.F, d, sc.scale).blocked:
+            return False
+    C = sc.cast_solid
+    return not (_may_meet(P, C, sc.directions[p])
+                and blocked_by(P.V, P.F, C.V, C.F, sc.directions[p], sc.scale).blocked)
+
+
+def _bolt(sc: _Scene, fr: _Frame, near: list, reach: float):
+    """The bolt hole through both lugs (reaching ``reach`` out), near their
+    outer edge, or None when a piece (``near``) or the cast leaves no room for
+    the bolt's head and nut."""
     o, T = sc.options, sc.options.thickness
-    c, r = fr.at(-o.length / 4, o.width / 2), o.bolt_diameter / 2
+    c, r = fr.at(-o.length / 4, max(reach / 2, reach - 1.5 * o.bolt_diameter)), o.bolt_diameter / 2
     head = max(T, o.bolt_diameter)
     room = cylinder(c + T * fr.m, fr.m, head, 2 * r) + cylinder(c - (T + head) * fr.m, fr.m, head, 2 * r)
     if meets(room, [*near, sc.cast], sc.tol) is not None:
@@ -240,11 +279,26 @@ def _bolt(sc: _Scene, fr: _Frame, near: list):
     return cylinder(c - 1.5 * T * fr.m, fr.m, 3.0 * T, r), c
 
 
-def _candidate(sc: _Scene, fr: _Frame, a: int, b: int, f: int, own: list[int], placed: list) -> _Parts | str:
-    """One flange between a and b in frame fr, or why not."""
+def _flange(sc: _Scene, fr: _Frame, a: int, b: int, f: int, own: list[int], placed: list) -> _Parts | str:
+    """The flange between a and b in frame fr with a bolt, its lugs reaching
+    out ``width`` or, where a piece covers the bolt's seat, twice that; else
+    the first with a key; or why none."""
+    assert sc.options is not None
+    first = _candidate(sc, fr, a, b, f, own, placed, sc.options.width)
+    if isinstance(first, _Parts) and first.hole is not None:
+        return first
+    longer = _candidate(sc, fr, a, b, f, own, placed, 2.0 * sc.options.width)
+    if isinstance(longer, _Parts) and (longer.hole is not None or isinstance(first, str)):
+        return longer
+    return first
+
+
+def _candidate(sc: _Scene, fr: _Frame, a: int, b: int, f: int, own: list[int], placed: list,
+               reach: float) -> _Parts | str:
+    """One flange between a and b in frame fr, its lugs reaching ``reach`` out, or why not."""
     o, T = sc.options, sc.options.thickness
-    lug_a = fr.box([-o.length / 2, -fr.overlap, -T], [o.length / 2, o.width, 0.0])
-    lug_b = fr.box([-o.length / 2, -fr.overlap, 0.0], [o.length / 2, o.width, T])
+    lug_a = fr.box([-o.length / 2, -fr.overlap, -T], [o.length / 2, reach, 0.0])
+    lug_b = fr.box([-o.length / 2, -fr.overlap, 0.0], [o.length / 2, reach, T])
     others = [sc.cut[h] for h in own if h not in (a, b)]
     if meets(lug_a + lug_b, others + placed + sc.clear, sc.tol) is not None:
         return "another piece, flange or channel is in the way"
@@ -258,12 +312,16 @@ def _candidate(sc: _Scene, fr: _Frame, a: int, b: int, f: int, own: list[int], p
     m_fg = fr.m if f == a else -fr.m
     if sc.directions[f] @ m_fg > 1e-3:
         return "the wall's plane does not let the pieces slide apart here"
-    hole, centre = _bolt(sc, fr, [sc.cut[h] for h in own] + placed)
+    if not (_free(sc, lug_a, a, own) and _free(sc, lug_b, b, own)):
+        return "a lug would be in the way of a piece coming out, or it would be blocked"
+    hole, centre = _bolt(sc, fr, [sc.cut[h] for h in own] + placed, reach)
     lug_f, lug_g = (lug_a, lug_b) if f == a else (lug_b, lug_a)
-    key = None if sc.keys is None else key_at(fr.at(o.length / 4, o.width / 2), m_fg, sc.directions[f], f, g,
+    key = None if sc.keys is None else key_at(fr.at(o.length / 4, reach / 2), m_fg, sc.directions[f], f, g,
                                               (lug_f + sc.cut[f], lug_g + sc.cut[g]), sc.cast, sc.keys, sc.tol,
                                               depth=PIN_DEPTH * T)
     if key is not None and hole is not None and meets(key_solids(key)[1], [hole], sc.tol) is not None:
+        key = None
+    if key is not None and not _free(sc, key_solids(key)[0], g, own):
         key = None
     if hole is None and key is None:
         return "no room for a bolt or a key"
@@ -285,7 +343,7 @@ def _apply(cut: list, parts: _Parts) -> None:
         cut[parts.key.pin_piece] = cut[parts.key.pin_piece] + pin
 
 
-def _contact_keys(sc: _Scene, f: int, g: int, want: int, skip: set, tag: tuple) -> list[_Parts]:
+def _contact_keys(sc: _Scene, f: int, g: int, want: int, skip: set, tag: tuple, own: list[int]) -> list[_Parts]:
     """Up to ``want`` keys where f touches g, spread over the contact."""
     if sc.keys is None:
         return []
@@ -301,7 +359,8 @@ def _contact_keys(sc: _Scene, f: int, g: int, want: int, skip: set, tag: tuple) 
         if (*tag, k) in skip:
             continue
         key = key_at(C[k], N[k], d, f, g, (sc.cut[f], sc.cut[g]), sc.cast, sc.keys, sc.tol)
-        if key is not None and meets(key_solids(key)[1], sc.clear, sc.tol) is None:
+        if (key is not None and meets(key_solids(key)[1], sc.clear, sc.tol) is None
+                and _free(sc, key_solids(key)[0], g, own)):
             part = _Parts(tag[:2], None, None, None, key, (*tag, k))
             _apply(sc.cut, part)
             out.append(part)
@@ -332,7 +391,7 @@ def _pair(sc: _Scene, V: np.ndarray, sm: _Seam, walls: ContactWalls, own: list[i
         if (sm.a, sm.b, "flange", k) in skip:
             continue
         fr = _frame(V, walls, sm, k, o.length / 2, centre[sm.fa[k]])
-        res = "there is no contact wall here" if fr is None else _candidate(sc, fr, sm.a, sm.b, f, own, placed)
+        res = "there is no contact wall here" if fr is None else _flange(sc, fr, sm.a, sm.b, f, own, placed)
         if isinstance(res, str):
             why[res] = why.get(res, 0) + 1
             continue
@@ -346,22 +405,23 @@ def _pair(sc: _Scene, V: np.ndarray, sm: _Seam, walls: ContactWalls, own: list[i
 def _place(man: list, V: np.ndarray, F: np.ndarray, pairs: list[_Seam], walls: ContactWalls, groups: MoldGroups,
            casts: list, order: list[int | None], sc_base: dict, skip: set) -> tuple[list, list[_Parts], list[dict]]:
     """Flanges on every seam and keys on every contact, pair by pair (skipping
-    the candidates ``skip``): the changed pieces (manifold3d), the parts, and a
-    row per pair."""
+    the candidates ``skip``; ``casts``: per mold, (manifold3d, Solid)): the
+    changed pieces (manifold3d), the parts, and a row per pair."""
     cut, parts, rows = list(man), [], []
+    cache: dict = {}
     placed: list = []
     centre = V[F].mean(1)
     rank = [np.inf if r is None else r for r in order]
     for sm in pairs:
         g_ = int(groups.segment[sm.a])
-        sc = _Scene(cut, casts[g_], **sc_base)
+        sc = _Scene(cut, casts[g_][0], rank=rank, cast_solid=casts[g_][1], solids=cache, **sc_base)
         own = [int(s) for s in groups.pieces_of(g_)]
         f = sm.a if rank[sm.a] <= rank[sm.b] else sm.b
         g = sm.b if f == sm.a else sm.a
         got, row = _pair(sc, V, sm, walls, own, f, placed, skip, centre)
         have = sum(p.key is not None for p in got)
         if have < 2:
-            got += _contact_keys(sc, f, g, 2 - have, skip, (sm.a, sm.b, "key"))
+            got += _contact_keys(sc, f, g, 2 - have, skip, (sm.a, sm.b, "key"), own)
         parts += got
         flanges = [p for p in got if p.flange is not None]
         keys = sum(p.key is not None for p in got)
@@ -411,9 +471,9 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
     """
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     man = [to_manifold(p, precise=True) for p in pieces]
-    casts = [to_manifold(c, precise=True) for c in mold_casts(V, F, groups)]
+    casts = [(to_manifold(c, precise=True), c) for c in mold_casts(V, F, groups)]
     sc_base = {"clear": [to_manifold(c, precise=True) for c in keep_clear or []], "directions": directions,
-               "options": options, "keys": keys, "tol": 1e-9 * diag**3}
+               "options": options, "keys": keys, "tol": 1e-9 * diag**3, "scale": diag}
     pairs = seams(F, segment_of_face)
     came_out = {s for s, r in enumerate(order) if r is not None}
     skip: set = set()
