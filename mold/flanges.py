@@ -305,8 +305,8 @@ def _candidate(sc: _Scene, fr: _Frame, a: int, b: int, f: int, own: list[int], p
     # where a lug reaches the cast it lies over its own piece's patch (inside
     # that piece) or over the other's (inside the other, trimmed away)
     lug_a, lug_b = lug_a - sc.cut[b] - sc.cast, lug_b - sc.cut[a] - sc.cast
-    for lug, s in ((lug_a, a), (lug_b, b)):
-        if len(lug.decompose()) != 1 or (lug ^ sc.cut[s]).volume() < 0.01 * lug.volume():
+    for lug, s in ((lug_a, a), (lug_b, b)):  # it must run into its piece along its inner edge
+        if len(lug.decompose()) != 1 or (lug ^ sc.cut[s]).volume() < 0.25 * fr.overlap * o.length * T:
             return "a lug would not hold on to its piece"
     g = b if f == a else a
     m_fg = fr.m if f == a else -fr.m

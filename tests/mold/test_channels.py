@@ -147,6 +147,7 @@ def test_channels_are_skipped_on_a_cast_too_small_for_them(tmp_path):
     rep = run_pipeline(mesh, JobParams(), str(tmp_path / "out")).report
     assert rep["channels"]["cut"] is False and "6 mm sprue" in rep["channels"]["skipped"]
     assert any("6 mm sprue" in w for w in rep["warnings"])
+    assert rep["fasteners"]["made"] is False and "16 mm flange" in rep["fasteners"]["skipped"]
     assert rep["verdict"]["manufacturable"] is True
 
 
@@ -210,3 +211,4 @@ def test_an_open_cast_gets_no_channels_and_says_why(tmp_path):
     rep = run_pipeline(mesh, JobParams(), str(tmp_path / "out")).report
     assert rep["channels"]["cut"] is False and "not a closed surface" in rep["channels"]["skipped"]
     assert any("not a closed surface" in w for w in rep["warnings"])
+    assert rep["fasteners"]["made"] is False and "not a closed surface" in rep["fasteners"]["skipped"]
