@@ -286,3 +286,20 @@ def cut_channels(pieces: list[Solid], cast_V: np.ndarray, cast_F: np.ndarray, gr
             if len(cut[s].decompose()) > 1:
                 out.split.append(s)
     return out
+
+
+def clearance(c: Channel, reach: float) -> Solid:
+    """The channel and the space beyond its exit, ``reach`` further along its
+    axis and as wide as the channel's widest part (its funnel): where the
+    caster pours and the air leaves, kept free of anything added to the mold."""
+    import manifold3d as m3d
+
+    off = c.solid.V - c.start
+    along = off @ c.axis
+    wide = float(np.linalg.norm(off - along[:, None] * c.axis, axis=1).max())
+    top = float(along.max())
+    beyond = m3d.Manifold.cylinder(reach, wide, wide, CIRCLE_SEGMENTS)
+    M = np.zeros((3, 4))
+    M[:, :3] = _rotation_to(c.axis)
+    M[:, 3] = c.start + (top - 0.5 * c.radius) * c.axis
+    return from_manifold(to_manifold(c.solid, precise=True) + beyond.transform(M))

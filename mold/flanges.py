@@ -12,14 +12,19 @@ Removal: of the two, the piece f that comes out first (the removal order of
 wall's plane, whose normal m from f into g has ``d_f . m <= 0`` (Eq. 4), so
 f's lug slides off g's; the pin sits on g with its axis along d_f, so f's
 socket slides off the pin. A pin thus asks nothing of the order that it does
-not already give. What can still break removal is a lug in the way of a
-third piece or of the cast: the finished pieces are tested again
-(:func:`mold.removal.removal_table`) and the flanges of pieces that no longer
-come out are taken back.
+not already give. What can still break removal is a lug or pin in the way of
+a third piece, or blocked by one or by the cast: each is kept only where
+every piece leaving before its own misses it and it misses every piece
+leaving after (:func:`mold.removal.blocked_by`). The finished pieces are
+tested again (:func:`mold.removal.removal_table`); the flanges and keys of
+pieces that no longer come out are taken back.
+
+Where no flange fits, keys go where the two pieces touch (:mod:`mold.keys`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -403,7 +408,8 @@ def _pair(sc: _Scene, V: np.ndarray, sm: _Seam, walls: ContactWalls, own: list[i
 
 
 def _place(man: list, V: np.ndarray, F: np.ndarray, pairs: list[_Seam], walls: ContactWalls, groups: MoldGroups,
-           casts: list, order: list[int | None], sc_base: dict, skip: set) -> tuple[list, list[_Parts], list[dict]]:
+           casts: list, order: list[int | None], sc_base: dict, skip: set,
+           progress: Callable[[float, str], None]) -> tuple[list, list[_Parts], list[dict]]:
     """Flanges on every seam and keys on every contact, pair by pair (skipping
     the candidates ``skip``; ``casts``: per mold, (manifold3d, Solid)): the
     changed pieces (manifold3d), the parts, and a row per pair."""
@@ -412,7 +418,8 @@ def _place(man: list, V: np.ndarray, F: np.ndarray, pairs: list[_Seam], walls: C
     placed: list = []
     centre = V[F].mean(1)
     rank = [np.inf if r is None else r for r in order]
-    for sm in pairs:
+    for i, sm in enumerate(pairs):
+        progress(i / len(pairs), f"pieces {sm.a} and {sm.b} ({i + 1}/{len(pairs)})")
         g_ = int(groups.segment[sm.a])
         sc = _Scene(cut, casts[g_][0], rank=rank, cast_solid=casts[g_][1], solids=cache, **sc_base)
         own = [int(s) for s in groups.pieces_of(g_)]
@@ -437,7 +444,8 @@ def _place(man: list, V: np.ndarray, F: np.ndarray, pairs: list[_Seam], walls: C
 def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray,
                 directions: np.ndarray, walls: ContactWalls, groups: MoldGroups, order: list[int | None],
                 options: FlangeOptions | None, keys: KeyOptions | None,
-                keep_clear: list[Solid] | None = None) -> Flanged:
+                keep_clear: list[Solid] | None = None,
+                progress: Callable[[float, str], None] | None = None) -> Flanged:
     """Flanges with bolt holes, and keys, between every two neighbouring pieces.
 
     Parameters
@@ -462,6 +470,7 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
         None: no keys.
     keep_clear : list of Solid, optional
         Solids no lug or socket may meet (the channels).
+    progress : callable (fraction, message), optional
 
     Returns
     -------
@@ -478,8 +487,11 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
     came_out = {s for s, r in enumerate(order) if r is not None}
     skip: set = set()
     taken: list[dict] = []
-    for _ in range(MAX_ROUNDS):
-        cut, parts, rows = _place(man, V, F, pairs, walls, groups, casts, order, sc_base, skip)
+    for r in range(MAX_ROUNDS):
+        def step(f: float, msg: str, r: int = r) -> None:
+            if progress is not None:
+                progress(f if r == 0 else 0.9 + 0.1 * f, msg if r == 0 else f"again: {msg}")
+        cut, parts, rows = _place(man, V, F, pairs, walls, groups, casts, order, sc_base, skip, step)
         solids = [from_manifold(c) if c is not p else s for c, p, s in zip(cut, man, pieces, strict=True)]
         tab = removal_table(solids, directions, V, F, True, diag, molds=(groups.segment, groups.face))
         split = {s for s, c in enumerate(cut) if c is not man[s] and len(c.decompose()) > 1}

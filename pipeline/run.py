@@ -223,6 +223,19 @@ def run_pipeline(
     return result
 
 
+def _past_build_volume(after: Assembly, before: Assembly, result: PipelineResult, params: JobParams) -> bool:
+    """Whether a piece within the build volume before is over it after."""
+    if params.build_volume is None or result.segmentation is None:
+        return False
+    seg = result.segmentation.segmentation
+    fr = result.facesets.facesets.frames
+    frames = None if fr is None else fr[seg.seg_label]
+    diag = float(np.linalg.norm(np.ptp(result.mesh.V, axis=0)))
+    over = [set(check_build_volume(export.stock_sizes(a, seg.segment_directions, result.fabrication, frames),
+                                   params.build_volume, 1e-6 * diag)[1]["pieces_over"]) for a in (before, after)]
+    return bool(over[1] - over[0])
+
+
 def _with_build_volume(verdict: Verdict, result: PipelineResult, params: JobParams) -> Verdict:
     """The verdict plus the build volume, checked on the pieces as exported: the
     deformation moves segments after the face sets were trimmed to the box."""
@@ -414,6 +427,12 @@ def _later_stages(
         rep["fasteners"] = report.fasteners_report(fs, params.unit)
         if fs.skipped:
             rep["warnings"].append(fs.skipped)
+        if fs.done is not None and _past_build_volume(replace(asm, solids=fs.done.solids), asm, result, params):
+            why = ("flanges and keys were taken back: they made pieces larger than the build volume")
+            fs = replace(fs, done=None, skipped=why)
+            result.fasteners = fs
+            rep["fasteners"] = report.fasteners_report(fs, params.unit)
+            rep["warnings"].append(why)
         if fs.done is not None:
             asm = replace(asm, solids=fs.done.solids, checks=[solid_checks(p) for p in fs.done.solids])
             if result.channels is not None and cut is not None:  # the channels are checked on the final pieces

@@ -20,7 +20,7 @@ from deform.deformation import Deformation, deform_segments
 from deform.tilt import Tilts, tilt_directions
 from mold.assembly import Assembly, AssemblyOptions, PieceKind, build_assembly
 from mold.certify import Deviation, Reason, Verdict, certify, deviation
-from mold.channels import ChannelOptions, CutChannels, cut_channels
+from mold.channels import ChannelOptions, CutChannels, clearance, cut_channels
 from mold.flanges import Flanged, FlangeOptions, add_flanges
 from mold.keys import PIN_REACH, KeyOptions
 from mold.molds import one_mold
@@ -355,7 +355,10 @@ def run_fasteners(dfm: DeformationStage, seg: Segmentation, asm: Assembly, unit:
     order = [r["order"] for r in asm.removal]
     done = add_flanges(asm.solids, cavity_surface(dfm.V, cavity_scale), dfm.F, dfm.deformation.segment_of_face,
                        seg.segment_directions, asm.walls, asm.groups or one_mold(len(dfm.F), len(asm.solids)),
-                       order, flange, keys, None if channels is None else [c.solid for c in channels.channels])
+                       order, flange, keys,
+                       None if channels is None else [clearance(c, 2.0 * float(np.linalg.norm(np.ptp(dfm.V, axis=0))))
+                                                      for c in channels.channels],
+                       lambda f, msg: progress("fasteners", 0.95 * f, msg))
     progress("fasteners", 1.0, f"{len(done.flanges)} flanges, {len(done.keys)} keys")
     return FastenerStage(done, None, {"fasteners": time.perf_counter() - t})
 
