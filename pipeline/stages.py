@@ -311,7 +311,7 @@ def run_channels(dfm: DeformationStage, asm: Assembly, unit: str, channels: Chan
 FLANGE_MM = {"thickness": 4.0, "width": 10.0, "length": 16.0, "spacing": 60.0}
 
 
-#: Flanges and keys are skipped when a flange (or a pin) is longer than this share of the cast's smallest side.
+#: Flanges and keys are skipped when a flange (or a pin) is longer than this share of the cast's longest side.
 FASTENER_MAX_SHARE = 0.75
 
 
@@ -341,11 +341,11 @@ def run_fasteners(dfm: DeformationStage, seg: Segmentation, asm: Assembly, unit:
         why = "the cast is not a closed surface: no flanges or keys were made"
         return FastenerStage(None, why, {"fasteners": time.perf_counter() - t})
     mm = 1.0 / (UNIT_TO_M[unit] * 1000.0)
-    side = float(np.ptp(dfm.V, axis=0).min())
+    side = float(np.ptp(dfm.V, axis=0).max())  # a flat cast still takes lugs along its rim
     size, what = ((FLANGE_MM["length"], "flange") if sizes.flanges
                   else (PIN_REACH * 2 * sizes.key_diameter, "key"))
     if size * mm > FASTENER_MAX_SHARE * side:
-        why = (f"a {size:g} mm {what} is longer than 3/4 of the cast's smallest side ({side:.4g} {unit}): "
+        why = (f"a {size:g} mm {what} is longer than 3/4 of the cast's longest side ({side:.4g} {unit}): "
                "no flanges or keys were made; give the input's unit or a target_size")
         return FastenerStage(None, why, {"fasteners": time.perf_counter() - t})
     progress("fasteners", 0.0, "flanges and keys")

@@ -139,3 +139,15 @@ def test_keys_only_report_the_walls_too_narrow(tmp_path):
 def test_a_clearance_of_half_the_pin_is_refused():
     with pytest.raises(ValueError, match="key_clearance"):
         JobParams(key_diameter=2.0, key_clearance=1.0)
+
+
+def test_a_flat_torus_gets_flanges_around_its_rim(tmp_path):
+    """80 x 80 x 20 mm: only 20 mm high, yet its two pieces meet along a rim
+    of 250 mm; the 16 mm lugs fit there, bolted, and the mold still passes."""
+    m = trimesh.creation.torus(major_radius=30.0, minor_radius=10.0, major_sections=64, minor_sections=24)
+    mesh = clean_mesh(np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64))
+    rep = run_pipeline(mesh, JobParams(), str(tmp_path / "out")).report
+    fs = rep["fasteners"]
+    assert fs["made"], fs
+    assert sum(f["bolt_hole"] is not None for f in fs["flanges"]) >= 2
+    assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
