@@ -364,8 +364,8 @@ def _contact_keys(sc: _Scene, f: int, g: int, want: int, skip: set, tag: tuple, 
         if (*tag, k) in skip:
             continue
         key = key_at(C[k], N[k], d, f, g, (sc.cut[f], sc.cut[g]), sc.cast, sc.keys, sc.tol)
-        if (key is not None and meets(key_solids(key)[1], sc.clear, sc.tol) is None
-                and _free(sc, key_solids(key)[0], g, own)):
+        pin, socket = key_solids(key) if key is not None else (None, None)
+        if key is not None and meets(socket, sc.clear, sc.tol) is None and _free(sc, pin, g, own):
             part = _Parts(tag[:2], None, None, None, key, (*tag, k))
             _apply(sc.cut, part)
             out.append(part)

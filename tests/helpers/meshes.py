@@ -50,3 +50,19 @@ def height_grid(n=30, fn=None):
     X, Y = np.meshgrid(x, x, indexing="ij")
     Z = np.zeros_like(X) if fn is None else fn(X, Y)
     return np.stack([X, Y, Z], -1).reshape(-1, 3), grid_faces(n, n)
+
+
+def written_pieces(out):
+    """The mold pieces a run wrote to ``out/pieces``, each checked closed and
+    outward, as Solids (in piece order)."""
+    import trimesh
+
+    from mold.pieces import Solid
+
+    solids = []
+    for p in sorted((out / "pieces").glob("piece_*.stl")):
+        m = trimesh.load(p, process=False)
+        m.merge_vertices()
+        assert m.is_watertight and m.volume > 0
+        solids.append(Solid(np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)))
+    return solids

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 import trimesh
-from helpers.meshes import height_grid
+from helpers.meshes import height_grid, written_pieces
 
 from mold.pieces import Solid, cavity_check, signed_volume, to_manifold
 from mold.pour import _persistence, persistent_maxima
@@ -50,16 +50,6 @@ def test_the_lower_bump_is_an_air_trap_and_noise_is_not():
     assert len(persistent_maxima(V, F, np.array([0.0, 0.0, 1.0]), min_persistence=0.0).vents) > 10
 
 
-def _pieces(out):
-    solids = []
-    for p in sorted((out / "pieces").glob("piece_*.stl")):
-        m = trimesh.load(p, process=False)
-        m.merge_vertices()
-        assert m.is_watertight and m.volume > 0
-        solids.append(Solid(np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)))
-    return solids
-
-
 def _open_to_the_outside(solids, channel, reach):
     """A ray from the channel's start on the cast along its axis meets none of the
     pieces as written, and its far end is outside all of them."""
@@ -87,7 +77,7 @@ def test_a_sphere_gets_one_sprue_and_no_vent(tmp_path):
     assert ch["cut"] and [c["kind"] for c in ch["channels"]] == ["sprue"] and ch["air_traps"] == 0
     sprue = ch["channels"][0]
     assert sprue["diameter"] == pytest.approx(6.0) and sprue["pieces"]
-    solids = _pieces(out)
+    solids = written_pieces(out)
     assert _open_to_the_outside(solids, sprue, reach=100.0)
     cast = trimesh.load(out / "deformed.ply", process=False)
     sealed_before = cavity_check([to_manifold(Solid(p.V, p.F)) for p in res.pieces.solids], cast.volume)
@@ -131,7 +121,7 @@ def test_the_lower_tower_gets_a_vent_that_reaches_the_outside(tmp_path):
     assert sprue["start"][2] == pytest.approx(50.0) and sprue["start"][0] < -30
     assert vent["start"][2] == pytest.approx(34.0) and vent["start"][0] > 30
     assert vent["diameter"] == pytest.approx(1.5)
-    solids = _pieces(out)
+    solids = written_pieces(out)
     for c in (sprue, vent):
         assert _open_to_the_outside(solids, c, reach=200.0)
     assert rep["mold"]["all_removable"] is True
@@ -171,7 +161,7 @@ def test_shrinkage_scales_the_cavity_and_not_the_cast(tmp_path):
     out = tmp_path / "out"
     rep = run_pipeline(mesh, JobParams(shrinkage=2.0, channels=False), str(out)).report
     assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
-    union = m3d.Manifold.batch_boolean([to_manifold(s, precise=True) for s in _pieces(out)], m3d.OpType.Add)
+    union = m3d.Manifold.batch_boolean([to_manifold(s, precise=True) for s in written_pieces(out)], m3d.OpType.Add)
     U = union.to_mesh64()
     voids = [-v for v in shell_volumes(np.asarray(U.vert_properties)[:, :3], np.asarray(U.tri_verts, dtype=np.int64))
              if v < 0]

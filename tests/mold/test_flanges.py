@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from helpers.meshes import written_pieces
 
 from deform.deviation import distances_to_surface
 from mold.keys import KeyOptions, contact, key_at, key_solids
@@ -58,16 +59,6 @@ def test_a_key_crosses_the_contact_along_the_first_pieces_direction():
     assert key_at(np.array([0.5, 10.0, 10.0]), -up, up, 0, 1, held, cast, KeyOptions(4.0, 0.2), 1e-9) is None
 
 
-def _written(out):
-    solids = []
-    for p in sorted((out / "pieces").glob("piece_*.stl")):
-        m = trimesh.load(p, process=False)
-        m.merge_vertices()
-        assert m.is_watertight and m.volume > 0
-        solids.append(Solid(np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)))
-    return solids
-
-
 def _circle(start, axis, t, radius, n=48):
     """Points on the circle of ``radius`` about the axis at ``t`` along it."""
     side = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -98,7 +89,7 @@ def test_the_sphere_mold_gets_flanges_bolts_and_keys_and_still_comes_apart(spher
     assert fs["made"] and fs["clamping"] == "flanges"
     (pair,) = fs["pairs"]
     assert pair["flanges"] >= 2 and pair["bolts"] >= 2 and pair["keys"] >= 2 and pair["reason"] is None
-    solids = _written(out)
+    solids = written_pieces(out)
     man = [to_manifold(s, precise=True) for s in solids]
     for k in fs["keys"]:
         start, axis = np.asarray(k["start"]), np.asarray(k["axis"])
