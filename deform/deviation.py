@@ -131,34 +131,96 @@ _nearest_serial = nb.njit(cache=True)(_nearest_py)
 PARALLEL_MIN = 20_000
 
 
-def distances_to_surface(P: np.ndarray, V: np.ndarray, F: np.ndarray, levels: int = 2, k: int = 8) -> np.ndarray:
-    """Distance from each point to the surface (V, F), as an upper bound.
+class SurfaceDistance:
+    """Distances to a fixed surface (V, F), its sample tree built once.
 
-    Candidate triangles are those owning the ``k`` surface samples nearest to
-    the point (:func:`surface_samples`); the exact point-triangle distance to
-    each candidate is taken and the smallest kept. The result is never below
-    the true distance and at most the distance to the nearest sample, so a
-    deviation measured with it is never understated.
+    Candidate triangles of a query point are those owning the ``k`` surface
+    samples nearest to it (:func:`surface_samples` grid, corners included);
+    the exact point-triangle distance to each candidate is taken and the
+    smallest kept. The result is never below the true distance and at most
+    the distance to the nearest sample, so a deviation measured with it is
+    never understated.
 
     Parameters
     ----------
-    P : (p, 3) float64
     V : (n, 3) float64
     F : (m, 3) int64
+    levels : int
+        Barycentric subdivisions of the samples per face.
+    k : int
+        Nearest samples whose faces are candidates.
+    """
+
+    def __init__(self, V: np.ndarray, F: np.ndarray, levels: int = 2, k: int = 8) -> None:
+        S, self._owner = _samples_with_faces(V, F, levels)
+        self._k = min(k, len(S))
+        # sliding midpoint: builds 2x faster
+        self._tree = cKDTree(S, balanced_tree=False)
+        self._V = np.ascontiguousarray(V, dtype=np.float64)
+        self._F = np.ascontiguousarray(F, dtype=np.int64)
+
+    def __call__(self, P: np.ndarray) -> np.ndarray:
+        """(p,) float64 distance from each point of P (p, 3) to the surface (an upper bound, see above)."""
+        if len(P) == 0:
+            return np.zeros(0)
+        big = len(P) >= PARALLEL_MIN
+        _, idx = self._tree.query(P, k=self._k, workers=-1 if big else 1)
+        cand = self._owner[idx.reshape(len(P), self._k)]
+        return (_nearest if big else _nearest_serial)(np.ascontiguousarray(P, dtype=np.float64), self._V, self._F,
+                                                      cand)
+
+
+def distances_to_surface(P: np.ndarray, V: np.ndarray, F: np.ndarray, levels: int = 2, k: int = 8) -> np.ndarray:
+    """Distance from each point P (p, 3) to the surface (V, F) as an upper bound
+    (:class:`SurfaceDistance`); (p,) float64."""
+    return SurfaceDistance(V, F, levels, k)(P)
+
+
+def farthest_sample(Va: np.ndarray, Fa: np.ndarray, to: SurfaceDistance, bound: np.ndarray,
+                    levels: int = 2, first: int = 4096) -> tuple[float, np.ndarray]:
+    """The largest distance from the samples of (Va, Fa) (:func:`surface_samples`)
+    to a surface, and where it is, skipping faces that cannot hold it.
+
+    ``bound[f]`` bounds the distance of every sample of face f: for a face the
+    other surface holds with its corners moved, the largest corner move (the
+    other surface has the same sample at the moved face's same barycentric
+    point, and :class:`SurfaceDistance` is at most the distance to the
+    nearest sample); ``inf`` for faces it does not hold. Faces are measured
+    in decreasing bound, in batches that double, until every face left has
+    a bound below the largest distance found: the result is the maximum over
+    all samples, as measuring every face would give it.
+
+    Parameters
+    ----------
+    Va : (n, 3) float64
+    Fa : (m, 3) int64
+    to : SurfaceDistance
+        The other surface.
+    bound : (m,) float64
+    levels : int
+    first : int
+        Faces in the first batch (besides those of infinite bound).
 
     Returns
     -------
-    (p,) float64
+    distance : float
+    point : (3,) float64
     """
-    S, owner = _samples_with_faces(V, F, levels)
-    k = min(k, len(S))
-    big = len(P) >= PARALLEL_MIN
-    # sliding midpoint: builds 2x faster
-    _, idx = cKDTree(S, balanced_tree=False).query(P, k=k, workers=-1 if big else 1)
-    cand = owner[idx.reshape(len(P), k)]
-    return (_nearest if big else _nearest_serial)(
-        np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(V, dtype=np.float64),
-        np.ascontiguousarray(F, dtype=np.int64), cand)
+    order = np.argsort(-bound, kind="stable")
+    best, point = 0.0, Va[Fa[0, 0]] if len(Fa) else np.zeros(3)
+    start, size = 0, max(first, int(np.isinf(bound).sum()))
+    while start < len(order):
+        batch = order[start : start + size]
+        batch = batch[bound[batch] > best * (1.0 + 1e-9)]
+        if len(batch) == 0:
+            break
+        P = surface_samples(Va, Fa[batch], levels)
+        d = to(P)
+        i = int(np.argmax(d))
+        if d[i] > best:
+            best, point = float(d[i]), P[i]
+        start, size = start + size, 2 * size
+    return best, point
 
 
 def _samples_with_faces(V: np.ndarray, F: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray]:

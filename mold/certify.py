@@ -15,7 +15,7 @@ and directions, and the piece solids.
 - Deviation: the two-sided Hausdorff distance between input and cast,
   from dense samples plus vertices of each surface to the other by exact
   point-triangle distances (an upper bound within the sample spacing of
-  the distance from each sample: :func:`deform.deviation.distances_to_surface`).
+  the distance from each sample: :class:`deform.deviation.SurfaceDistance`).
 - Pieces: watertight and of positive volume; pairwise overlap volume by
   manifold3d booleans; mold with a closed cast: no piece inside the cast and
   the enclosed cavity equal to the cast's volume; every piece leaves by a
@@ -35,7 +35,7 @@ from typing import Literal
 
 import numpy as np
 
-from deform.deviation import distances_to_surface, surface_samples
+from deform.deviation import SurfaceDistance, farthest_sample
 from mold.channels import MAX_TILT_DEG, CutChannels, channel_solid
 from mold.keys import Key, key_solids
 from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, one_mold, open_casts
@@ -280,16 +280,36 @@ class Deviation:
     cast_to_input: float
 
 
-def deviation(V0: np.ndarray, F0: np.ndarray, V1: np.ndarray, F1: np.ndarray, levels: int = 2) -> Deviation:
-    """Two-sided Hausdorff distance from dense samples (vertices included) of each surface to the other."""
+def deviation(V0: np.ndarray, F0: np.ndarray, V1: np.ndarray, F1: np.ndarray, levels: int = 2,
+              moved: bool = False) -> Deviation:
+    """Two-sided Hausdorff distance from dense samples (vertices included) of each surface to the other.
+
+    ``moved``: V1 (n1 >= n, 3) holds V0's vertices where a deformation moved
+    them (vertex i of V1 is vertex i of V0), and faces of F0 and F1 with the
+    same three vertices are the same triangle moved. Faces whose corners
+    moved less than the largest distance found are then not measured
+    (:func:`deform.deviation.farthest_sample`); the result is the same.
+    """
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
-    P0, P1 = surface_samples(V0, F0, levels), surface_samples(V1, F1, levels)
-    d01 = distances_to_surface(P0, V1, F1, levels)
-    d10 = distances_to_surface(P1, V0, F0, levels)
-    i0, i1 = int(np.argmax(d01)), int(np.argmax(d10))
-    on: Literal["input", "cast"] = "input" if d01[i0] >= d10[i1] else "cast"
-    dist, point = (float(d01[i0]), P0[i0]) if on == "input" else (float(d10[i1]), P1[i1])
-    return Deviation(dist, dist / diag if diag > 0 else 0.0, point, on, float(d01[i0]), float(d10[i1]))
+    b0, b1 = _moved_bounds(V0, F0, V1, F1) if moved else (np.full(len(F0), np.inf), np.full(len(F1), np.inf))
+    d01, p01 = farthest_sample(V0, F0, SurfaceDistance(V1, F1, levels), b0, levels)
+    d10, p10 = farthest_sample(V1, F1, SurfaceDistance(V0, F0, levels), b1, levels)
+    on: Literal["input", "cast"] = "input" if d01 >= d10 else "cast"
+    dist, point = (d01, p01) if on == "input" else (d10, p10)
+    return Deviation(dist, dist / diag if diag > 0 else 0.0, point, on, d01, d10)
+
+
+def _moved_bounds(V0: np.ndarray, F0: np.ndarray, V1: np.ndarray, F1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per face of F0 and of F1: the largest move of its corners when the other
+    surface holds the same triangle, else inf; (m0,) and (m1,) float64."""
+    S = np.sort(np.concatenate([F0, F1]), axis=1)
+    _, ids = np.unique(S, axis=0, return_inverse=True)
+    i0, i1 = ids[: len(F0)], ids[len(F0):]
+    move = np.full(len(V1), np.inf)
+    move[: len(V0)] = np.linalg.norm(V1[: len(V0)] - V0, axis=1)
+    b0 = np.where(np.isin(i0, i1), move[F0].max(1, initial=0.0), np.inf)
+    b1 = np.where(np.isin(i1, i0), move[F1].max(1, initial=0.0), np.inf)
+    return b0, b1
 
 
 def check_deviation(dev: Deviation, max_deviation: float) -> tuple[list[Reason], dict]:

@@ -223,8 +223,9 @@ def run_deformation(mesh: CleanMesh, seg: Segmentation, opts: StageOptions, inpu
     dfm = deform_segments(mesh.V_unit, mesh.F, seg.segment_of_face, seg.segment_directions, opts.arap,
                           progress=progress, fixed_faces=inputs.no_deform,
                           max_fill_distance=inputs.max_deviation / mesh.scale)
-    Vc, Fc = compact(mesh.to_input(dfm.V), dfm.F)
-    dev = deviation(mesh.V, mesh.F, Vc, Fc)
+    Vd = mesh.to_input(dfm.V)
+    Vc, Fc = compact(Vd, dfm.F)
+    dev = deviation(mesh.V, mesh.F, Vd, dfm.F, moved=True)
     tilts = tilt_directions(Vc, Fc, dfm.segment_of_face, seg.segment_directions)
     return DeformationStage(dfm, Vc, Fc, dev, {"deform": time.perf_counter() - t}, tilts)
 

@@ -62,6 +62,30 @@ def test_deviation_is_exact_for_a_shifted_plane():
     assert abs(d.distance - 0.03) < 1e-12 and abs(d.input_to_cast - d.cast_to_input) < 1e-12
 
 
+def test_deviation_of_a_moved_surface_skips_nothing_it_needs():
+    """``moved=True`` skips faces whose corners moved less than the maximum
+    found; on a sphere with a bump pushed out, a hole filled differently and
+    every other vertex jittered, it gives the full measurement's numbers."""
+    V, F = _sphere(4)
+    rng = np.random.default_rng(3)
+    W = V + rng.normal(scale=1e-4, size=V.shape)
+    bump = V[:, 0] > 0.9
+    W[bump] *= 1.08
+    # refill the fan around vertex 0 (its faces swapped for a fan from a neighbour)
+    ring = F[(F == 0).any(1)]
+    keep = F[~(F == 0).any(1)]
+    nb = ring[ring != 0].reshape(-1, 2)
+    pivot = nb[0, 0]
+    fan = np.array([[pivot, a, b] for a, b in nb if pivot not in (a, b)])
+    G = np.concatenate([keep, fan])
+    full = deviation(V, F, W, G)
+    fast = deviation(V, F, W, G, moved=True)
+    assert fast.distance == full.distance and fast.on == full.on
+    assert fast.input_to_cast == full.input_to_cast and fast.cast_to_input == full.cast_to_input
+    assert np.array_equal(fast.point, full.point)
+    assert 0.07 < full.distance < 0.09  # the bump, 8% of the unit radius
+
+
 def _grid_faces(n):
     idx = np.arange(n * n).reshape(n, n)
     a, b, c, e = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
