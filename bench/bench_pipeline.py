@@ -5,7 +5,8 @@ Loop-subdivided and decimated to 50k, 100k, 200k and 400k faces (one body,
 as ``bench_facesets.py`` makes them) and on a mesh of 50 separate spheres
 (icospheres of 5,120 faces: 256,000 faces). Each case runs in a fresh
 process; a sampler thread reads the memory of that process and of every
-process it started (the restart workers) from /proc every 0.2 s and charges
+process it started (the restart workers) from /proc every ``--interval`` s
+(default 1; reading smaps_rollup of a multi-GB process often slows the run) and charges
 it to the stage running then, so numpy's and numba's allocations count
 (tracemalloc would miss them). The peak is the sum of the processes' PSS:
 the forked workers share the parent's pages, which a sum of RSS would count
@@ -13,7 +14,7 @@ once per worker (reported too, as ``peak_rss_sum_mb``). Prints JSON and
 writes ``pipeline.png`` (time and peak memory against faces) into ``--out``.
 
 Usage: python bench/bench_pipeline.py [--sizes 50000,100000] [--bodies 50] [--body-level 4] [--directions 600]
-       [--out DIR]
+       [--repeat 3] [--interval 1.0] [--out DIR]
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ def tree_memory(pid: int) -> tuple[int, int]:
     return rss, pss
 
 
-def case(kind: str, size: int, directions: int, level: int = 4) -> dict:
+def case(kind: str, size: int, directions: int, level: int = 4, interval: float = 1.0) -> dict:
     """One run in this process: per-stage seconds and peak tree RSS."""
     import numpy as np
     import trimesh
@@ -84,7 +85,7 @@ def case(kind: str, size: int, directions: int, level: int = 4) -> dict:
             rss, pss = tree_memory(os.getpid())
             peaks[s] = max(peaks.get(s, 0), pss)
             rss_peaks[s] = max(rss_peaks.get(s, 0), rss)
-            done.wait(0.2)
+            done.wait(interval)
 
     def progress(name: str, fraction: float, message: str) -> None:
         if name != stage["name"]:
@@ -145,23 +146,32 @@ def main() -> None:
     ap.add_argument("--body-level", type=int, default=4, help="icosphere subdivisions of each body (4: 5,120 faces)")
     ap.add_argument("--directions", type=int, default=600)
     ap.add_argument("--out", default=os.path.join(HERE, "out", "pipeline"))
+    ap.add_argument("--interval", type=float, default=1.0, help="memory sampling period, s")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per case (the row is the median run)")
     ap.add_argument("--case", nargs=2, metavar=("KIND", "SIZE"), help=argparse.SUPPRESS)  # the child's job
     a = ap.parse_args()
     if a.case:
-        print(json.dumps(case(a.case[0], int(a.case[1]), a.directions, a.body_level)))
+        print(json.dumps(case(a.case[0], int(a.case[1]), a.directions, a.body_level, a.interval)))
         return
     os.makedirs(a.out, exist_ok=True)
     cases = [("bunny", int(s)) for s in a.sizes.split(",") if s] + ([("bodies", a.bodies)] if a.bodies else [])
     rows = []
     for kind, size in cases:
-        out = subprocess.run([sys.executable, __file__, "--case", kind, str(size), "--directions", str(a.directions),
-                              "--body-level", str(a.body_level)],
-                             capture_output=True, text=True, env={**os.environ, "PYTHONPATH": HERE})
-        if out.returncode != 0:
-            rows.append({"case": kind, "size": size, "error": out.stderr.strip().splitlines()[-1:]})
-            continue
-        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        print(json.dumps(rows[-1]), file=sys.stderr)
+        runs = []
+        for _ in range(a.repeat):
+            out = subprocess.run([sys.executable, __file__, "--case", kind, str(size), "--directions",
+                                  str(a.directions), "--body-level", str(a.body_level), "--interval", str(a.interval)],
+                                 capture_output=True, text=True, env={**os.environ, "PYTHONPATH": HERE})
+            if out.returncode != 0:
+                runs = [{"case": kind, "size": size, "error": out.stderr.strip().splitlines()[-1:]}]
+                break
+            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+            print(json.dumps(runs[-1]), file=sys.stderr)
+        runs.sort(key=lambda r: r.get("seconds", 0.0))
+        row = runs[len(runs) // 2]
+        if len(runs) > 1:
+            row["all_seconds"] = [r["seconds"] for r in runs]
+        rows.append(row)
     ok = [r for r in rows if "error" not in r]
     if ok:
         plot(ok, os.path.join(a.out, "pipeline.png"))

@@ -45,9 +45,13 @@ def _best_tilt(N: np.ndarray, d: np.ndarray, max_angle: float) -> np.ndarray | N
     """The unit direction within ``max_angle`` (radians) of d maximising min(N @ d')."""
     R = projection_frame(d)
     u, v = R[0], R[1]
+    r = np.tan(max_angle) / np.sqrt(2.0)
+    # a tilt changes N.d by at most sqrt(2) r, so the optimum is at most min(N.d) + sqrt(2) r and
+    # faces above min(N.d) + 2 sqrt(2) r cannot bind: the LP without them has the same optimum
+    c = N @ d
+    N = N[c <= c.min() + 2.0 * np.sqrt(2.0) * r + 1e-12]
     # maximise t subject to N.d + a N.u + b N.v >= t
     A = np.column_stack([-(N @ u), -(N @ v), np.ones(len(N))])
-    r = np.tan(max_angle) / np.sqrt(2.0)
     res = linprog(np.array([0.0, 0.0, -1.0]), A_ub=A, b_ub=N @ d, bounds=[(-r, r), (-r, r), (None, None)],
                   method="highs")
     if not res.success:

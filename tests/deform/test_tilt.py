@@ -35,3 +35,29 @@ def test_no_tilt_where_none_within_the_limit_works():
     D = np.array([[0.0, 0, 1], -a])
     t = tilt_directions(V, F, seg, D)
     assert t.tilted == [] and np.array_equal(t.directions, D)
+
+
+def test_the_tilt_program_skips_only_faces_that_cannot_bind():
+    """_best_tilt drops faces whose d . n is too high to be the minimum after any
+    tilt within the limit; the best smallest d . n is the full program's."""
+    from scipy.optimize import linprog
+
+    from deform.tilt import _best_tilt
+    from segment.geometry import projection_frame
+
+    rng = np.random.default_rng(5)
+    d = np.array([0.0, 0.0, 1.0])
+    N = rng.normal(size=(5000, 3)) + [0.6, 0.2, 2.0]  # a cap leaning towards +x, some faces past vertical
+    N /= np.linalg.norm(N, axis=1)[:, None]
+    N = N[N @ d > -0.08]
+    for deg in (1.0, 5.0, 10.0):
+        R = projection_frame(d)
+        r = np.tan(np.deg2rad(deg)) / np.sqrt(2.0)
+        A = np.column_stack([-(N @ R[0]), -(N @ R[1]), np.ones(len(N))])
+        full = linprog([0.0, 0.0, -1.0], A_ub=A, b_ub=N @ d, bounds=[(-r, r), (-r, r), (None, None)], method="highs")
+        w = _best_tilt(N, d, np.deg2rad(deg))
+        a, b, _ = full.x
+        wf = d + a * R[0] + b * R[1]
+        wf /= np.linalg.norm(wf)
+        assert (N @ w).min() > (N @ d).min()  # the tilt helps
+        assert abs((N @ w).min() - (N @ wf).min()) < 1e-9
