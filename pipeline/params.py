@@ -97,11 +97,12 @@ class JobParams(BaseModel):
         "or in segments still no height field are taken out of their face sets and the labeling re-optimised, "
         "at most this many times (default 0: off; so far it trades deviation for many more pieces).")
     removal_rounds: int = Field(
-        1, ge=0, le=5, description="Mold mode: while pieces are blocked by the cast or segments are no height field "
+        2, ge=0, le=5, description="Mold mode: while pieces are blocked by the cast or segments are no height field "
         "after deformation, the faces of the blocked pieces leave every direction's face set along which their ray "
         "hits the surface, the folded segments' flipped islands leave the sets where they are flipped, and the "
         "labeling is re-optimised, deformed and built again: at most this many times, and only while each round "
-        "is better (fewer stuck, overlapping, folded or shell-violating pieces); the best result is kept. "
+        "is better (fewer stuck, overlapping, folded or shell-violating pieces); the best result is kept. The first "
+        "round re-optimises the whole labeling, later ones only near the pieces still to fix. "
         "Meshes over 100,000 faces run no round (memory).")
     target_size: float | None = Field(
         None, gt=0.0, le=1e7, allow_inf_nan=False,

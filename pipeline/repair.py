@@ -220,3 +220,31 @@ def valid_start(fs: FaceSets, labels: np.ndarray) -> np.ndarray:
     fix = ~holds & (best >= 0)
     out[fix] = best[fix]
     return out
+
+
+def frozen_outside(fs: FaceSets, F: np.ndarray, labels: np.ndarray, faces: np.ndarray, rings: int) -> np.ndarray:
+    """(nnz,) bool: the memberships that let a face farther than ``rings`` face
+    rings from ``faces`` ((m,) bool) change its label, so that the next
+    labeling can only change near those faces (a local round: a global one
+    moves seams everywhere and trades one stuck piece for others).
+
+    Parameters
+    ----------
+    fs : FaceSets
+    F : (m, 3) int64
+    labels : (m,) int64
+        The current labeling; every face keeps its own label's membership.
+    faces : (m,) bool
+        Faces the round is about.
+    rings : int
+        Face rings (across shared edges) around them that may change too.
+    """
+    g = face_graph(F)
+    near = faces.copy()
+    for _ in range(rings):
+        grow = near.copy()
+        grow[g.dual_j[near[g.dual_i]]] = True
+        grow[g.dual_i[near[g.dual_j]]] = True
+        near = grow
+    lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
+    return ~near[fs.members] & (lab != labels[fs.members])

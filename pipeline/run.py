@@ -28,6 +28,7 @@ from pipeline.params import JobParams
 from pipeline.progress import within_rounds
 from pipeline.repair import (
     find_offenders,
+    frozen_outside,
     islands,
     take_out,
     take_out_mask,
@@ -255,6 +256,8 @@ def _with_build_volume(verdict: Verdict, result: PipelineResult, params: JobPara
 #: labeling problem next to the first, which at 400k faces took the peak from
 #: 2.6 GB to 6.7 GB and the run from 205 s to 490 s (CHANGELOG).
 ROUND_MAX_FACES = 100_000
+#: Face rings around the pieces still to fix that a local removal round may relabel.
+LOCAL_ROUND_RINGS = 12
 
 
 def _segment(mesh: CleanMesh, fs, opts: StageOptions, inputs: Inputs, params: JobParams, progress: Progress,
@@ -311,7 +314,11 @@ def _removal_rounds(
     from the current labeling, deform and build again (at most
     ``params.removal_rounds`` times, and only while a round improves on the
     best so far), keeping the best result (fewest failures as
-    :func:`_round_row` counts them, then fewest pieces)."""
+    :func:`_round_row` counts them, then fewest pieces). The first round
+    re-optimises everywhere; later ones only within
+    :data:`LOCAL_ROUND_RINGS` face rings of what is left to fix
+    (:func:`pipeline.repair.frozen_outside`), so that they cannot trade the
+    pieces fixed so far for new failures elsewhere."""
     mesh, fs = result.mesh, result.facesets.facesets
     dfm = result.deformation
     assert dfm is not None
@@ -336,11 +343,18 @@ def _removal_rounds(
         fs, row["dropped"] = take_out_memberships(fs, drop)
         if row["dropped"] == 0:
             break
+        fs_round = fs
+        if len(history) > 1:  # after a global round, only near what is left to fix
+            about = np.isin(sg.segment_of_face, stuck + folded) if stuck or folded else \
+                np.isin(np.arange(len(mesh.F)), sg.violations.seam_faces.ravel())
+            if about.any():
+                fs_round, row["frozen"] = take_out_memberships(
+                    fs, frozen_outside(fs, mesh.F, sg.labels, about, LOCAL_ROUND_RINGS))
         rp = within_rounds(progress, "repair", len(history) - 1, params.removal_rounds)
         rp("segment", 0.0, f"{row['dropped']} memberships taken out")
-        segs = _segment(mesh, fs, opts, inputs, params, rp, valid_start(fs, sg.labels))
+        segs = _segment(mesh, fs_round, opts, inputs, params, rp, valid_start(fs_round, sg.labels))
         timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
-        segs, dfm = _segment_and_deform(result, fs, segs, params, opts, inputs, rp, timings)
+        segs, dfm = _segment_and_deform(result, fs_round, segs, params, opts, inputs, rp, timings)
         t = time.perf_counter()
         asm = run_pieces(mesh, segs.segmentation, dfm, opts, params.wall_thickness, params.contact_width, rp)
         timings["mold"] += time.perf_counter() - t

@@ -112,6 +112,30 @@ def test_violating_segments_take_the_smaller_side_out_of_its_own_label_only():
     assert not violating_segments(fs, labels, seg, np.zeros((0, 2), dtype=np.int64)).any()
 
 
+def test_frozen_outside_keeps_far_faces_in_their_own_label_only():
+    """On a 6x6 grid (two triangles per cell) every face in two labels: the
+    memberships dropped are exactly the other label's, for faces more than
+    one ring from the chosen face."""
+    from pipeline.repair import frozen_outside
+    from segment.geometry import face_graph
+
+    V, F = height_grid(6)
+    m = len(F)
+    every = np.arange(m)
+    fs = make_facesets([[0, 0, 1.0], [0.1, 0, 1.0]], [every, every], n_faces=m)
+    labels = (np.arange(m) % 2).astype(np.int64)
+    about = np.zeros(m, dtype=bool)
+    about[14] = True
+    g = face_graph(F)
+    ring = {14} | set(g.dual_j[g.dual_i == 14]) | set(g.dual_i[g.dual_j == 14])
+    got = frozen_outside(fs, F, labels, about, 1)
+    lab = np.repeat(np.arange(2), np.diff(fs.members_indptr))
+    far = ~np.isin(fs.members, list(ring))
+    np.testing.assert_array_equal(got, far & (lab != labels[fs.members]))
+    assert 2 <= len(ring) - 1 <= 3  # the face's edge neighbours
+    assert not frozen_outside(fs, F, labels, np.ones(m, dtype=bool), 0).any()
+
+
 def test_removal_rounds_are_skipped_above_the_size_limit_and_say_so(tmp_path, monkeypatch, sphere):
     """Above ROUND_MAX_FACES a mold run builds its pieces once and the report
     says why no round ran; below it, the rounds' history is reported."""
@@ -129,3 +153,44 @@ def test_removal_rounds_are_skipped_above_the_size_limit_and_say_so(tmp_path, mo
     rr = above.report["removal_repair"]
     assert rr["rounds"] == 0 and f"{len(F):,} faces" in rr["skipped"]
     assert above.pieces is not None and len(above.pieces.solids) == 2
+
+
+def test_a_local_round_relabels_only_near_the_faces_it_is_about():
+    """Spot's labeling re-optimised over face sets frozen beyond 4 rings of one
+    segment, after that segment's faces left its label: every face farther
+    out keeps its label (the optimizer and the fragment merge honour the
+    sets), and the faces that left their label now carry another one."""
+    from helpers.meshes import data_path
+
+    from pipeline.meshio import load_mesh
+    from pipeline.repair import frozen_outside, take_out_memberships
+    from segment.directions import DirectionOptions
+    from segment.energy import EnergyOptions
+    from segment.expansion import ExpansionOptions
+    from segment.facesets import FaceSetOptions, compute_face_sets
+    from segment.geometry import face_graph
+    from segment.segments import segment_mesh
+
+    m = load_mesh(data_path("spot.obj"))
+    V, F = m.V_unit, m.F
+    fs = compute_face_sets(V, F, FaceSetOptions(sampling=DirectionOptions(budget=60)), rng=np.random.default_rng(0))
+    opts = EnergyOptions(), ExpansionOptions(restarts=2, workers=1)
+    first = segment_mesh(V, F, fs, *opts)
+    sizes = np.bincount(first.segment_of_face)
+    s = int(np.argsort(sizes)[len(sizes) // 2])  # a middling segment
+    about = first.segment_of_face == s
+    lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
+    out, n = take_out_memberships(fs, about[fs.members] & (lab == first.labels[fs.members]))
+    assert n > 0
+    local, _ = take_out_memberships(out, frozen_outside(out, F, first.labels, about, 4))
+    again = segment_mesh(V, F, local, *opts, labels0=valid_start(local, first.labels))
+    g = face_graph(F)
+    near = about.copy()
+    for _ in range(4):
+        grow = near.copy()
+        grow[g.dual_j[near[g.dual_i]]] = True
+        grow[g.dual_i[near[g.dual_j]]] = True
+        near = grow
+    np.testing.assert_array_equal(again.labels[~near], first.labels[~near])
+    left = about & (out.incidence(len(F)).tocsr()[np.arange(len(F)), first.labels].A1 == 0)
+    assert left.any() and (again.labels[left] != first.labels[left]).all()
