@@ -1001,8 +1001,9 @@ components:
             the faces of the blocked pieces leave every direction''s face set along which their ray hits the surface, the
             folded segments'' flipped islands leave the sets where they are flipped, and the labeling is re-optimised, deformed
             and built again: at most this many times, and only while each round is better (fewer stuck, overlapping, folded
-            or shell-violating pieces); the best result is kept. Meshes over 100,000 faces run no round (memory).'
-          default: 1
+            or shell-violating pieces); the best result is kept. The first round re-optimises the whole labeling, later ones
+            only near the pieces still to fix. Meshes over 100,000 faces run no round (memory).'
+          default: 2
         target_size:
           anyOf:
           - type: number

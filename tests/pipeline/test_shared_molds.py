@@ -66,3 +66,21 @@ def test_a_removal_round_frees_the_rocker_arms_bore(tmp_path):
     assert rr["history"][rr["kept"]]["failures"] < rr["history"][0]["failures"]
     assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
     _check_outputs(mesh, out, rep)
+
+
+@pytest.mark.slow
+def test_a_local_round_frees_the_bunnys_last_stuck_piece(tmp_path):
+    """At 100 mm the bunny's first labeling leaves pieces stuck on the cast; the
+    global round frees them but one, whose faces see the ear along its
+    direction. The second round, local, relabels around that piece only:
+    the report shows both rounds, the last one is kept, and it is a mold."""
+    mesh = load_mesh(data_path("stanford-bunny.obj"))
+    out = tmp_path / "out"
+    run_pipeline(mesh, JobParams(target_size=100.0), str(out))
+    rep = json.loads((out / "report.json").read_text())
+    rr = rep["removal_repair"]
+    h = rr["history"]
+    assert len(h) == 3 and h[1]["blocked_by_cast"] and h[1]["frozen"] > 0, rr  # round 2 started from h[1]
+    assert rr["kept"] == 2 and h[2]["failures"] == 0 < h[1]["failures"] < h[0]["failures"], rr
+    assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
+    _check_outputs(load_mesh(str(out / "mesh.ply")), out, rep)
