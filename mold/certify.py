@@ -76,6 +76,10 @@ class CheckTolerances:
     removal_dot : float
         Removal: a face leads the motion when n . d > removal_dot (unitless;
         the contact walls are built to the same tolerance, Eq. 4).
+    deviation_rounding : float
+        Deviation of a moved surface: a face whose corners moved by delta is
+        measured when delta + deviation_rounding * D exceeds the largest
+        distance found (the distance to a face is computed to rounding).
     """
 
     front_dot: float = 1e-9
@@ -83,6 +87,7 @@ class CheckTolerances:
     removal_area: float = 1e-12
     removal_height: float = 1e-9
     removal_dot: float = 1e-6
+    deviation_rounding: float = 1e-12
 
 
 CHECK_TOL = CheckTolerances()
@@ -287,11 +292,13 @@ def deviation(V0: np.ndarray, F0: np.ndarray, V1: np.ndarray, F1: np.ndarray, le
     ``moved``: V1 (n1 >= n, 3) holds V0's vertices where a deformation moved
     them (vertex i of V1 is vertex i of V0), and faces of F0 and F1 with the
     same three vertices are the same triangle moved. Faces whose corners
-    moved less than the largest distance found are then not measured
+    moved less than the largest distance found (less
+    ``CHECK_TOL.deviation_rounding``) are then not measured
     (:func:`deform.deviation.farthest_sample`); the result is the same.
     """
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     b0, b1 = _moved_bounds(V0, F0, V1, F1) if moved else (np.full(len(F0), np.inf), np.full(len(F1), np.inf))
+    b0, b1 = b0 + CHECK_TOL.deviation_rounding * diag, b1 + CHECK_TOL.deviation_rounding * diag
     d01, p01 = farthest_sample(V0, F0, SurfaceDistance(V1, F1, levels), b0, levels)
     d10, p10 = farthest_sample(V1, F1, SurfaceDistance(V0, F0, levels), b1, levels)
     on: Literal["input", "cast"] = "input" if d01 >= d10 else "cast"
