@@ -24,7 +24,7 @@ from deform.deviation import distances_to_surface
 from pipeline.meshio import CleanMesh
 from pipeline.stages import DeformationStage
 from segment.facesets import FaceSets, drop_memberships
-from segment.geometry import connected_components, face_graph
+from segment.geometry import FaceGraph, connected_components, face_graph, grow_rings
 from segment.segments import Segmentation
 from segment.visibility import blocked_memberships
 
@@ -222,7 +222,7 @@ def valid_start(fs: FaceSets, labels: np.ndarray) -> np.ndarray:
     return out
 
 
-def frozen_outside(fs: FaceSets, F: np.ndarray, labels: np.ndarray, faces: np.ndarray, rings: int) -> np.ndarray:
+def frozen_outside(fs: FaceSets, g: FaceGraph, labels: np.ndarray, faces: np.ndarray, rings: int) -> np.ndarray:
     """(nnz,) bool: the memberships that let a face farther than ``rings`` face
     rings from ``faces`` ((m,) bool) change its label, so that the next
     labeling can only change near those faces (a local round: a global one
@@ -231,7 +231,8 @@ def frozen_outside(fs: FaceSets, F: np.ndarray, labels: np.ndarray, faces: np.nd
     Parameters
     ----------
     fs : FaceSets
-    F : (m, 3) int64
+    g : FaceGraph
+        The mesh's dual graph.
     labels : (m,) int64
         The current labeling; every face keeps its own label's membership.
     faces : (m,) bool
@@ -239,12 +240,6 @@ def frozen_outside(fs: FaceSets, F: np.ndarray, labels: np.ndarray, faces: np.nd
     rings : int
         Face rings (across shared edges) around them that may change too.
     """
-    g = face_graph(F)
-    near = faces.copy()
-    for _ in range(rings):
-        grow = near.copy()
-        grow[g.dual_j[near[g.dual_i]]] = True
-        grow[g.dual_i[near[g.dual_j]]] = True
-        near = grow
+    near = grow_rings(faces, g.dual_i, g.dual_j, rings)
     lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
     return ~near[fs.members] & (lab != labels[fs.members])

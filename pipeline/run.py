@@ -345,11 +345,12 @@ def _removal_rounds(
             break
         fs_round = fs
         if len(history) > 1:  # after a global round, only near what is left to fix
-            about = np.isin(sg.segment_of_face, stuck + folded) if stuck or folded else \
-                np.isin(np.arange(len(mesh.F)), sg.violations.seam_faces.ravel())
+            about = np.isin(sg.segment_of_face, stuck + folded)
+            if not (stuck or folded):
+                about[sg.violations.seam_faces.ravel()] = True
             if about.any():
                 fs_round, row["frozen"] = take_out_memberships(
-                    fs, frozen_outside(fs, mesh.F, sg.labels, about, LOCAL_ROUND_RINGS))
+                    fs, frozen_outside(fs, segs.graph, sg.labels, about, LOCAL_ROUND_RINGS))
         rp = within_rounds(progress, "repair", len(history) - 1, params.removal_rounds)
         rp("segment", 0.0, f"{row['dropped']} memberships taken out")
         segs = _segment(mesh, fs_round, opts, inputs, params, rp, valid_start(fs_round, sg.labels))

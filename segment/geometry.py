@@ -279,6 +279,24 @@ def projection_frame(d: np.ndarray) -> np.ndarray:
     return np.stack([u, v])
 
 
+def grow_rings(mask: np.ndarray, i: np.ndarray, j: np.ndarray, rings: int) -> np.ndarray:
+    """(m,) bool: ``mask`` grown by ``rings`` rings of the graph with edges (i[k], j[k]).
+
+    Parameters
+    ----------
+    mask : (m,) bool
+    i, j : (k,) int64
+        Edge ends (e.g. a face graph's ``dual_i``, ``dual_j``).
+    rings : int
+    """
+    for _ in range(rings):
+        grow = mask.copy()
+        grow[j[mask[i]]] = True
+        grow[i[mask[j]]] = True
+        mask = grow
+    return mask
+
+
 def connected_components(m: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:
     """Connected components of an undirected graph given by edge index arrays.
 

@@ -10,7 +10,7 @@ import numpy as np
 from segment.energy import SegmentationProblem
 from segment.expansion.kernels import takeover_pairs
 from segment.expansion.state import State
-from segment.geometry import group_by_key
+from segment.geometry import group_by_key, grow_rings
 
 
 def _gather(indptr: np.ndarray, data: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -23,15 +23,6 @@ def _gather(indptr: np.ndarray, data: np.ndarray, rows: np.ndarray) -> np.ndarra
     return data[np.arange(lens.sum()) + offs]
 
 
-def _grow_band(problem, band: np.ndarray, rings: int) -> np.ndarray:
-    for _ in range(rings):
-        grow = band.copy()
-        grow[problem.ej[band[problem.ei]]] = True
-        grow[problem.ei[band[problem.ej]]] = True
-        band = grow
-    return band
-
-
 def seam_band(problem: SegmentationProblem, labels: np.ndarray, rings: int) -> np.ndarray:
     """(m,) bool: faces within ``rings`` dual-graph rings of a seam edge, and
     within ``16 * rings`` rings of a seam edge that violates a hard term (fixing
@@ -40,13 +31,13 @@ def seam_band(problem: SegmentationProblem, labels: np.ndarray, rings: int) -> n
     band = np.zeros(problem.m, dtype=bool)
     band[problem.ei[seam]] = True
     band[problem.ej[seam]] = True
-    band = _grow_band(problem, band, rings)
+    band = grow_rings(band, problem.ei, problem.ej, rings)
     hard = seam[problem.pairwise_hard(seam, labels[problem.ei[seam]], labels[problem.ej[seam]])]
     if len(hard):
         hb = np.zeros(problem.m, dtype=bool)
         hb[problem.ei[hard]] = True
         hb[problem.ej[hard]] = True
-        band |= _grow_band(problem, hb, 16 * rings)
+        band |= grow_rings(hb, problem.ei, problem.ej, 16 * rings)
     return band
 
 

@@ -84,9 +84,9 @@ def test_deviation_of_a_moved_surface_skips_nothing_it_needs():
     assert fast.input_to_cast == full.input_to_cast and fast.cast_to_input == full.cast_to_input
     assert np.array_equal(fast.point, full.point)
     assert 0.07 < full.distance < 0.09  # the bump, 8% of the unit radius
-    # moved only by rounding (a unit-cube round trip): the distances are rounding, and both agree on them
-    R = (V * 100.0 + 7.0 - 7.0) / 100.0
-    full, fast = deviation(V, F, R, F), deviation(V, F, R, F, moved=True)
+    # not moved at all: the distances are rounding, not 0, and both agree on them (a bound of
+    # exactly 0 would skip every face and measure 0)
+    full, fast = deviation(V, F, V.copy(), F), deviation(V, F, V.copy(), F, moved=True)
     assert fast.distance == full.distance > 0.0
 
 

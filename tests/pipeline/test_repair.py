@@ -128,12 +128,12 @@ def test_frozen_outside_keeps_far_faces_in_their_own_label_only():
     about[14] = True
     g = face_graph(F)
     ring = {14} | set(g.dual_j[g.dual_i == 14]) | set(g.dual_i[g.dual_j == 14])
-    got = frozen_outside(fs, F, labels, about, 1)
+    got = frozen_outside(fs, g, labels, about, 1)
     lab = np.repeat(np.arange(2), np.diff(fs.members_indptr))
     far = ~np.isin(fs.members, list(ring))
     np.testing.assert_array_equal(got, far & (lab != labels[fs.members]))
     assert 2 <= len(ring) - 1 <= 3  # the face's edge neighbours
-    assert not frozen_outside(fs, F, labels, np.ones(m, dtype=bool), 0).any()
+    assert not frozen_outside(fs, g, labels, np.ones(m, dtype=bool), 0).any()
 
 
 def test_removal_rounds_are_skipped_above_the_size_limit_and_say_so(tmp_path, monkeypatch, sphere):
@@ -182,7 +182,7 @@ def test_a_local_round_relabels_only_near_the_faces_it_is_about():
     lab = np.repeat(np.arange(fs.n_labels), np.diff(fs.members_indptr))
     out, n = take_out_memberships(fs, about[fs.members] & (lab == first.labels[fs.members]))
     assert n > 0
-    local, _ = take_out_memberships(out, frozen_outside(out, F, first.labels, about, 4))
+    local, _ = take_out_memberships(out, frozen_outside(out, face_graph(F), first.labels, about, 4))
     again = segment_mesh(V, F, local, *opts, labels0=valid_start(local, first.labels))
     g = face_graph(F)
     near = about.copy()

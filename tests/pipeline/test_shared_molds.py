@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 import trimesh
-from helpers.meshes import data_path
+from helpers.meshes import data_path, written_pieces
 
-from mold.pieces import Solid, to_manifold
+from mold.pieces import to_manifold
 from pipeline.meshio import load_mesh
 from pipeline.params import JobParams
 from pipeline.run import run_pipeline
@@ -17,13 +17,8 @@ from pipeline.run import run_pipeline
 def _check_outputs(mesh, out, rep):
     """The verdict's claims, checked from the files: every piece closed, no two
     overlapping, the cast within 1% of the input both ways."""
-    pieces = [trimesh.load(p, process=False) for p in sorted((out / "pieces").glob("piece_*.stl"))]
-    assert len(pieces) == rep["pieces"] >= 2
-    man = []
-    for p in pieces:
-        p.merge_vertices()
-        assert p.is_watertight and p.volume > 0
-        man.append(to_manifold(Solid(np.asarray(p.vertices), np.asarray(p.faces, dtype=np.int64))))
+    man = [to_manifold(p) for p in written_pieces(out)]  # each checked closed and outward
+    assert len(man) == rep["pieces"] >= 2
     diag = float(np.linalg.norm(np.ptp(mesh.V, axis=0)))
     for i in range(len(man)):
         for j in range(i + 1, len(man)):
