@@ -33,7 +33,7 @@ def _flat_restart(problem, options, r, progress=None, labels0=None) -> RunResult
     init = labels0 if labels0 is not None else greedy_labels(problem, rng if r > 0 else None, 0.3 if r > 0 else 0.0)
     init = seed_no_seam(problem, init)
     return run_expansion(problem, init, rng, options.max_sweeps, progress, restart=r, screen=options.screen,
-                         heal_limit=options.heal_limit)
+                         heal_limit=options.heals(problem))
 
 
 def _job_span(job) -> tuple[int, float, float]:

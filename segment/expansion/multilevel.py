@@ -107,7 +107,7 @@ def multilevel_refine(
     :data:`BAND_RINGS` rings of a seam, with local moves for labels not in use
     (``options.local_rings``, :data:`LOCAL_MIN`, :data:`LOCAL_HEAL`)."""
     rf = run_expansion(problem, start.labels, start.rng, options.max_sweeps, progress, start.restart,
-                       band_rings=BAND_RINGS, screen=options.screen, heal_limit=options.heal_limit,
+                       band_rings=BAND_RINGS, screen=options.screen, heal_limit=options.heals(problem),
                        local_rings=options.local_rings, local_min=LOCAL_MIN, local_heal=LOCAL_HEAL)
     hist = start.history + list(rf.history)
     sweeps, accepted = start.sweeps + rf.sweeps, start.accepted + rf.accepted

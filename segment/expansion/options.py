@@ -11,6 +11,10 @@ from segment.energy import Energy, SegmentationProblem
 
 #: ``strategy="auto"`` runs flat while faces x labels is at most this.
 AUTO_THRESHOLD = 3e7
+#: ``heal_limit="auto"`` tries every healer on meshes of at most this many faces ...
+HEAL_ALL_FACES = 150_000
+#: ... and at most this many per screen on larger ones.
+AUTO_HEAL_LIMIT = 256
 
 
 @dataclass(frozen=True)
@@ -46,10 +50,14 @@ class ExpansionOptions:
     screen : bool
         Skip expansion moves that cannot be accepted (default True); the
         result is the same either way, off only to check that.
-    heal_limit : int or None
-        Per sweep, try at most this many labels not in use among those that
-        could heal a violated edge, the ones healing most first (default
-        None: all of them).
+    heal_limit : int, None or "auto"
+        Per screen, try at most this many labels not in use among those that
+        could heal a violated edge, the ones healing most first (None: all
+        of them). "auto" (default): all on meshes of at most
+        :data:`HEAL_ALL_FACES` faces, :data:`AUTO_HEAL_LIMIT` on larger ones,
+        where the refinement's time goes to healing moves that are rarely
+        accepted (2-3% at 400k faces) and the limit reached the same or a
+        lower energy in the measurements (CHANGELOG).
     coarse_heal_limit : int or None
         The same on the coarse cluster graph (default 0: none): clusters
         cannot follow the narrow valid seams that heal a violation, and such
@@ -69,7 +77,7 @@ class ExpansionOptions:
     strategy: Literal["auto", "multilevel", "flat"] = "auto"
     refine: int | None = 2
     screen: bool = True
-    heal_limit: int | None = None
+    heal_limit: int | None | Literal["auto"] = "auto"
     coarse_heal_limit: int | None = 0
     local_rings: int | None = 16
 
@@ -78,6 +86,12 @@ class ExpansionOptions:
         if self.strategy != "auto":
             return self.strategy
         return "flat" if problem.m * problem.L <= AUTO_THRESHOLD else "multilevel"
+
+    def heals(self, problem: SegmentationProblem) -> int | None:
+        """The heal limit used on ``problem``."""
+        if self.heal_limit != "auto":
+            return self.heal_limit
+        return None if problem.m <= HEAL_ALL_FACES else AUTO_HEAL_LIMIT
 
 
 @dataclass

@@ -90,6 +90,27 @@ def test_heal_limit_caps_the_new_labels_tried():
     assert member.all()
 
 
+def test_auto_heal_limit_binds_only_on_large_meshes():
+    """heal_limit="auto" tries every healer up to HEAL_ALL_FACES faces and
+    AUTO_HEAL_LIMIT per screen beyond; a set limit is used as given. A spot
+    problem solved with "auto" is the one solved with None."""
+    from types import SimpleNamespace
+
+    from segment.expansion import minimize
+    from segment.expansion.options import AUTO_HEAL_LIMIT, HEAL_ALL_FACES
+
+    auto = ExpansionOptions()
+    assert auto.heal_limit == "auto"
+    assert auto.heals(SimpleNamespace(m=HEAL_ALL_FACES)) is None
+    assert auto.heals(SimpleNamespace(m=HEAL_ALL_FACES + 1)) == AUTO_HEAL_LIMIT
+    assert ExpansionOptions(heal_limit=5).heals(SimpleNamespace(m=10 * HEAL_ALL_FACES)) == 5
+    assert ExpansionOptions(heal_limit=None).heals(SimpleNamespace(m=10 * HEAL_ALL_FACES)) is None
+    _, p = spot_problem(60, 2)
+    a = minimize(p, ExpansionOptions(restarts=1, workers=1, max_sweeps=3))
+    b = minimize(p, ExpansionOptions(restarts=1, workers=1, max_sweeps=3, heal_limit=None))
+    np.testing.assert_array_equal(a.best.labels, b.best.labels)
+
+
 @pytest.mark.parametrize("level", ["fine", "coarse"])
 def test_move_caches_stay_exact(level):
     """The per-edge mark codes, hard count and seam cost that expansion moves
