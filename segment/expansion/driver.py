@@ -165,7 +165,11 @@ def _staged(options, multilevel, run_jobs, frac, timings, sync=None, given=None)
         runs = run_jobs([("flat", r, options) for r in range(R)], "restarts")
         timings["restarts"] = time.perf_counter() - t
         return runs
-    starts = given if given is not None else run_jobs([("start", r, options) for r in range(R)], "starts")
+    if given is None:  # the coarse starts first: restart 0's greedy cover is quick and fills a worker's tail
+        jobs = [("start", r, options) for r in [*range(1, R), 0]]
+        starts = sorted(run_jobs(jobs, "starts"), key=lambda s: s.restart)
+    else:
+        starts = given
     timings["starts"] = time.perf_counter() - t
     t = time.perf_counter()
     order = sorted(range(R), key=lambda r: (starts[r].energy.key(), r))

@@ -407,7 +407,9 @@ def test_multilevel_refines_the_best_starts_only():
         assert run.energy.key()[0] == p.energy(run.labels).key()[0]
     assert res.best.energy.key() == min(r.energy.key() for r in res.runs)
     two = minimize(p, ExpansionOptions(restarts=3, workers=2, seed=5, strategy="multilevel", refine=1))
-    for a, b in zip(res.runs, two.runs, strict=False):
+    # the starts run coarse ones first; the runs still come in restart order
+    assert [r.restart for r in res.runs] == [r.restart for r in two.runs] == [0, 1, 2]
+    for a, b in zip(res.runs, two.runs, strict=True):
         np.testing.assert_array_equal(a.labels, b.labels)
 
 
