@@ -56,8 +56,7 @@ class ExpansionOptions:
         of them). "auto" (default): all on meshes of at most
         :data:`HEAL_ALL_FACES` faces, :data:`AUTO_HEAL_LIMIT` on larger ones,
         where the refinement's time goes to healing moves that are rarely
-        accepted (2-3% at 400k faces) and the limit reached the same or a
-        lower energy in the measurements (CHANGELOG).
+        accepted.
     coarse_heal_limit : int or None
         The same on the coarse cluster graph (default 0: none): clusters
         cannot follow the narrow valid seams that heal a violation, and such
