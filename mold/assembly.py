@@ -19,7 +19,10 @@ get separate molds (:mod:`mold.molds`): every check runs within a mold.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Generator
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -66,12 +69,17 @@ class AssemblyOptions:
         mold: the piece is its patch swept to a plane ``wall`` beyond its
         highest point (plane, default: a block, Sec. 8.1), or swept ``wall``
         along +d (shell). Milled parts always get a flat base.
+    workers : int
+        mold: contact widths tried at a time, each in a forked process
+        (default 1: one after the other, in this process). The result does
+        not depend on it.
     """
 
     kind: PieceKind
     wall: float
     contact_width: float | None = None
     back: PieceBack = "plane"
+    workers: int = 1
 
 
 @dataclass
@@ -150,6 +158,44 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
     else:
         solids = [sweep_solid(V, F[segment_of_face == s], -D[s], options.wall) for s in range(S)]
     return {"width": width, "walls": walls, **_checked(solids, D, options, diag, cast, cast_closed, groups)}
+
+
+_TRIAL_ARGS: tuple | None = None  # _pieces' arguments but the width, inherited by forked trial workers
+
+
+def _trial(width: float) -> dict:
+    """:func:`_pieces` at ``width`` in a trial worker, without the manifolds (they do not pickle)."""
+    assert _TRIAL_ARGS is not None
+    V, F, sof, D, options, rest = _TRIAL_ARGS
+    b = _pieces(V, F, sof, D, options, width, *rest)
+    b.pop("man")
+    return b
+
+
+def _width_trials(widths: list[float], V, F, segment_of_face, D, options: AssemblyOptions,
+                  *rest) -> Generator[dict, None, None]:
+    """:func:`_pieces` at each width in turn. With ``options.workers`` > 1 that many
+    widths are built at a time in forked processes, so a caller that stops at
+    the first good width gets the same result, sooner; their dicts lack
+    ``"man"`` (see :func:`_with_manifolds`)."""
+    global _TRIAL_ARGS
+    n = min(options.workers, len(widths))
+    if n <= 1 or os.name != "posix":
+        for w in widths:
+            yield _pieces(V, F, segment_of_face, D, options, w, *rest)
+        return
+    _TRIAL_ARGS = (V, F, segment_of_face, D, options, rest)
+    try:
+        with ProcessPoolExecutor(n, mp_context=mp.get_context("fork")) as ex:
+            for k in range(0, len(widths), n):
+                yield from [f.result() for f in [ex.submit(_trial, w) for w in widths[k:k + n]]]
+    finally:
+        _TRIAL_ARGS = None
+
+
+def _with_manifolds(b: dict) -> dict:
+    """``b`` with the manifolds of its solids (built here when a trial worker made it)."""
+    return b if "man" in b else {**b, "man": [to_manifold(p) for p in b["solids"]]}
 
 
 def _checked(solids: list[Solid], D, options: AssemblyOptions, diag: float, cast: Solid, cast_closed: bool,
@@ -241,8 +287,8 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
                   else [CONTACT_FRACTION * options.wall * 0.5**k for k in range(CONTACT_HALVINGS)])
         best: dict | None = None
         best_rank: tuple[int, int] = (0, 0)
-        for k, w in enumerate(widths):
-            b = _pieces(V, F, segment_of_face, directions, options, w, diag, cast, cast_closed, groups)
+        trials = _width_trials(widths, V, F, segment_of_face, directions, options, diag, cast, cast_closed, groups)
+        for k, (w, b) in enumerate(zip(widths, trials, strict=False)):
             n_rem = sum(r["removable"] for r in b["rem"])
             tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
             rank = (len(b["overlaps"]), -n_rem)  # ties keep the wider walls
@@ -252,9 +298,11 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
                 progress("mold", 0.5 * (k + 1) / len(widths), f"contact walls {w:.3g}")
             if not b["overlaps"] and n_rem == S:
                 break
+        trials.close()  # no more widths: the trial workers stop
     else:
         best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast, cast_closed, groups)
     assert best is not None
+    best = _with_manifolds(best)
     carved: list[dict] = []
     if options.kind == "mold" and (best["overlaps"] or not all(r["removable"] for r in best["rem"])):
         best, carved = _carved(best, directions, options, diag, cast, cast_closed, groups, casts)

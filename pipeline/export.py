@@ -21,6 +21,7 @@ from pipeline.fabrication import Fabrication
 from pipeline.meshio import CleanMesh, write_json, write_ply
 from pipeline.params import UNIT_TO_M
 from pipeline.stages import DeformationStage, PrintStage, SegmentationStage
+from pipeline.threemf import Item3mf, Object3mf, write_3mf
 from pipeline.viewerdata import write_viewer_data
 from segment.facesets import FaceSets
 
@@ -93,7 +94,7 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
     os.makedirs(pieces_dir, exist_ok=True)
     os.makedirs(mill_dir, exist_ok=True)
     colors = segment_colors(len(asm.solids))
-    scene, preview, manifest = trimesh.Scene(), trimesh.Scene(), []
+    objects, preview, manifest = [], trimesh.Scene(), []
     for s, p in enumerate(asm.solids):
         tm = _as_file_mesh(p.V, p.F)
         name = f"piece_{s:02d}.stl"
@@ -115,21 +116,20 @@ def write_pieces(out_dir: str, asm: Assembly, dfm: DeformationStage, segment_dir
             "direction_world": D[s].tolist(), "tool_axis_world": tool.tolist(), "transform": T.tolist(), "unit": unit,
             "features": features[s] if features is not None else [],
         })
-        scene.add_geometry(tm, node_name=f"piece_{s:02d}", geom_name=f"piece_{s:02d}")
+        objects.append(Object3mf(f"piece_{s:02d}", tm.vertices, tm.faces))
         pv = tm.copy()
         pv.apply_scale(UNIT_TO_M[unit])
         pv.apply_transform(_YUP)
         pv.visual.face_colors = np.r_[colors[s], 255]
         preview.add_geometry(pv, node_name=f"piece_{s:02d}", geom_name=f"piece_{s:02d}")
-    scene.add_geometry(trimesh.Trimesh(dfm.V, dfm.F, process=False), node_name="cast", geom_name="cast")
+    objects.append(Object3mf("cast", dfm.V, dfm.F))
     with open(os.path.join(mill_dir, "manifest.json"), "w") as fh:
         json.dump({"unit": unit, "pieces": manifest}, fh, indent=1)
-    write_3mf(os.path.join(out_dir, "assembly.3mf"), scene, unit)
+    write_3mf(os.path.join(out_dir, "assembly.3mf"), objects, _placed(objects, np.eye(4)), unit)
     extra = []
     if pour_up is not None:
-        poured = scene.copy()
-        poured.apply_transform(machine_transform(pour_up, np.concatenate([p.V for p in asm.solids])))
-        write_3mf(os.path.join(out_dir, "assembly_pour.3mf"), poured, unit)
+        T = machine_transform(pour_up, np.concatenate([p.V for p in asm.solids]))
+        write_3mf(os.path.join(out_dir, "assembly_pour.3mf"), objects, _placed(objects, T), unit)
         extra.append("assembly_pour.3mf")
     preview.export(os.path.join(out_dir, "preview.glb"))
     molds = write_molds(out_dir, asm, dfm, unit)
@@ -152,40 +152,22 @@ def write_molds(out_dir: str, asm: Assembly, dfm: DeformationStage, unit: str) -
     os.makedirs(os.path.join(out_dir, "molds"), exist_ok=True)
     names = []
     for k in range(g.count):
-        scene = trimesh.Scene()
+        objects = []
         for s in g.pieces_of(k):
             p = asm.solids[s]
-            scene.add_geometry(_as_file_mesh(p.V, p.F), node_name=f"piece_{s:02d}", geom_name=f"piece_{s:02d}")
+            tm = _as_file_mesh(p.V, p.F)
+            objects.append(Object3mf(f"piece_{s:02d}", tm.vertices, tm.faces))
         cast = trimesh.Trimesh(dfm.V, dfm.F[g.faces_of(k)], process=False)
         cast.remove_unreferenced_vertices()
-        scene.add_geometry(cast, node_name="cast", geom_name="cast")
+        objects.append(Object3mf("cast", cast.vertices, cast.faces))
         names.append(f"molds/mold_{k:02d}.3mf")
-        write_3mf(os.path.join(out_dir, names[-1]), scene, unit)
+        write_3mf(os.path.join(out_dir, names[-1]), objects, _placed(objects, np.eye(4)), unit)
     return names
 
 
-#: 3MF's names of the input units (3MF Core Specification, model element).
-UNIT_3MF = {"mm": "millimeter", "cm": "centimeter", "m": "meter", "in": "inch"}
-
-
-def write_3mf(path: str, scene: trimesh.Scene, unit: str) -> None:
-    """``scene`` as a 3MF that declares ``unit`` (trimesh always says millimeter),
-    so that a slicer reads the coordinates at their true size. trimesh writes
-    the package uncompressed and it is compressed once, here."""
-    import io
-    import zipfile
-
-    from trimesh.exchange.threemf import export_3MF
-
-    raw = export_3MF(scene, compression=zipfile.ZIP_STORED)
-    with zipfile.ZipFile(io.BytesIO(raw)) as src, zipfile.ZipFile(f"{path}.tmp", "w", zipfile.ZIP_DEFLATED) as z:
-        for info in src.infolist():
-            data = src.read(info.filename)
-            if info.filename.endswith(".model"):
-                data = data.replace(b'unit="millimeter"', f'unit="{UNIT_3MF[unit]}"'.encode(), 1)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            z.writestr(info, data)
-    os.replace(f"{path}.tmp", path)
+def _placed(objects: list[Object3mf], T: np.ndarray) -> list[Item3mf]:
+    """A build item per object, each placed by the 4x4 transform ``T``."""
+    return [Item3mf(k, o.name, T) for k, o in enumerate(objects)]
 
 
 def piece_transform(solid, tool: np.ndarray, frames: np.ndarray | None, s: int) -> np.ndarray:

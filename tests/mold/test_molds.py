@@ -4,27 +4,15 @@ bodies whose boxes intersect stay one mold, and then the same pieces fail."""
 
 import numpy as np
 import trimesh
+from helpers.molds import stacked_spheres
 
 from mold.assembly import AssemblyOptions, build_assembly
 from mold.certify import certify
 from mold.molds import mold_groups
 
 
-def _stacked(gap_z: float, shift_x: float = 0.0):
-    """Two unit icospheres, the second ``gap_z`` above the first (centres), each
-    split into an upper (+z) and a lower (-z) half: segments 0, 1 and 2, 3."""
-    parts = [trimesh.creation.icosphere(3, radius=1.0),
-             trimesh.creation.icosphere(3, radius=1.0).apply_translation([shift_x, 0, gap_z])]
-    V = np.concatenate([p.vertices for p in parts])
-    F = np.concatenate([parts[0].faces, parts[1].faces + len(parts[0].vertices)]).astype(np.int64)
-    nz = trimesh.Trimesh(V, F, process=False).face_normals[:, 2]
-    seg = (nz < 0).astype(np.int64) + 2 * (np.arange(len(F)) >= len(parts[0].faces))
-    D = np.array([[0, 0, 1.0], [0, 0, -1.0], [0, 0, 1.0], [0, 0, -1.0]])
-    return V, F, seg, D
-
-
 def test_bodies_with_disjoint_boxes_are_separate_molds():
-    V, F, seg, D = _stacked(2.6)
+    V, F, seg, D = stacked_spheres(2.6)
     g = mold_groups(V, F, seg, 4)
     assert g.count == 2
     assert g.segment.tolist() == [0, 0, 1, 1]
@@ -39,14 +27,14 @@ def test_nested_and_intersecting_boxes_share_a_mold():
     F = np.concatenate([outer.faces, inner.faces[:, ::-1] + len(outer.vertices)]).astype(np.int64)
     g = mold_groups(V, F, np.zeros(len(F), dtype=np.int64), 1)
     assert g.count == 1 and g.bodies.tolist() == [2]
-    V, F, seg, D = _stacked(1.9)  # boxes overlap by 0.1 along z
+    V, F, seg, D = stacked_spheres(1.9)  # boxes overlap by 0.1 along z
     assert mold_groups(V, F, seg, 4).count == 1
 
 
 def test_each_body_gets_a_mold_that_comes_apart():
     # the upper piece of the lower sphere reaches 1 + wall = 2 above its centre,
     # into the upper sphere (from 1.6): as one mold it could not be made
-    V, F, seg, D = _stacked(2.6)
+    V, F, seg, D = stacked_spheres(2.6)
     asm = build_assembly(V, F, seg, D, AssemblyOptions("mold", wall=1.0), cast_closed=True)
     assert asm.groups is not None and asm.groups.count == 2
     v = certify(V, F, V, F, seg, D, asm.solids, "mold", 0.01, cast_closed=True)
@@ -61,7 +49,7 @@ def test_each_body_gets_a_mold_that_comes_apart():
 def test_the_same_pieces_as_one_mold_fail():
     # shifted sideways, the spheres apart but their boxes overlapping: one mold, and the
     # lower sphere's upper piece runs into the upper sphere and its lower piece
-    V, F, seg, D = _stacked(1.95, shift_x=1.0)  # centres 2.19 apart: no contact
+    V, F, seg, D = stacked_spheres(1.95, shift_x=1.0)  # centres 2.19 apart: no contact
     asm = build_assembly(V, F, seg, D, AssemblyOptions("mold", wall=1.0), cast_closed=True)
     assert asm.groups is not None and asm.groups.count == 1
     v = certify(V, F, V, F, seg, D, asm.solids, "mold", 0.01, cast_closed=True)
