@@ -19,16 +19,14 @@ get separate molds (:mod:`mold.molds`): every check runs within a mold.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
-from collections.abc import Callable, Generator
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
 from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, open_casts
+from mold.parallel import fork_map
 from mold.pieces import (
     CAVITY_TOLERANCE,
     OVERLAP_TOLERANCE,
@@ -160,37 +158,25 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
     return {"width": width, "walls": walls, **_checked(solids, D, options, diag, cast, cast_closed, groups)}
 
 
-_TRIAL_ARGS: tuple | None = None  # _pieces' arguments but the width, inherited by forked trial workers
-
-
-def _trial(width: float) -> dict:
-    """:func:`_pieces` at ``width`` in a trial worker, without the manifolds (they do not pickle)."""
-    assert _TRIAL_ARGS is not None
-    V, F, sof, D, options, rest = _TRIAL_ARGS
-    b = _pieces(V, F, sof, D, options, width, *rest)
-    b.pop("man")
-    return b
-
-
 def _width_trials(widths: list[float], V, F, segment_of_face, D, options: AssemblyOptions,
-                  *rest) -> Generator[dict, None, None]:
+                  *rest) -> Iterator[dict]:
     """:func:`_pieces` at each width in turn. With ``options.workers`` > 1 that many
     widths are built at a time in forked processes, so a caller that stops at
     the first good width gets the same result, sooner; their dicts lack
-    ``"man"`` (see :func:`_with_manifolds`)."""
-    global _TRIAL_ARGS
-    n = min(options.workers, len(widths))
-    if n <= 1 or os.name != "posix":
+    ``"man"`` (manifolds do not pickle; see :func:`_with_manifolds`)."""
+    n = max(1, options.workers)
+    if n == 1:
         for w in widths:
             yield _pieces(V, F, segment_of_face, D, options, w, *rest)
         return
-    _TRIAL_ARGS = (V, F, segment_of_face, D, options, rest)
-    try:
-        with ProcessPoolExecutor(n, mp_context=mp.get_context("fork")) as ex:
-            for k in range(0, len(widths), n):
-                yield from [f.result() for f in [ex.submit(_trial, w) for w in widths[k:k + n]]]
-    finally:
-        _TRIAL_ARGS = None
+
+    def trial(w: float) -> dict:
+        b = _pieces(V, F, segment_of_face, D, options, w, *rest)
+        b.pop("man")
+        return b
+
+    for k in range(0, len(widths), n):
+        yield from fork_map(trial, widths[k:k + n], n)
 
 
 def _with_manifolds(b: dict) -> dict:
@@ -298,7 +284,6 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
                 progress("mold", 0.5 * (k + 1) / len(widths), f"contact walls {w:.3g}")
             if not b["overlaps"] and n_rem == S:
                 break
-        trials.close()  # no more widths: the trial workers stop
     else:
         best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast, cast_closed, groups)
     assert best is not None

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from mold.assembly import Assembly
 from mold.certify import Verdict, check_build_volume, check_height_fields, check_shell
+from mold.parallel import fork_submit
 from mold.pieces import solid_checks
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
@@ -206,7 +208,7 @@ def run_pipeline(
     export.write_segmentation(out_dir, mesh, segs, labels)
     rep.update(report.segmentation_report(mesh, segs, labels))
     if until != "segment":
-        _later_stages(result, params, opts, inputs, out_dir, until, progress, timings, asm)
+        finish = _later_stages(result, params, opts, inputs, out_dir, until, progress, timings, asm)
         t = time.perf_counter()
         progress("certify", 0.0, "checking the result")
         result.verdict = _with_build_volume(
@@ -215,6 +217,8 @@ def run_pipeline(
                         None if result.fasteners is None or result.fasteners.done is None
                         else result.fasteners.done.keys),
             result, params)
+        if finish is not None:  # the pieces' files, written meanwhile
+            finish()
         progress("certify", 1.0, "manufacturable" if result.verdict.manufacturable else "not manufacturable")
         timings["certify"] = time.perf_counter() - t
     export.write_viewer(out_dir, mesh, segs, result.deformation, params.unit, inputs.no_seam, inputs.no_deform)
@@ -401,9 +405,11 @@ def _later_stages(
     progress: Progress,
     timings: dict,
     asm: Assembly | None = None,
-) -> None:
+) -> Callable[[], None] | None:
     """Deformation and pieces (or printed parts) with their artifacts and report sections
-    (``asm``: the pieces, when already built)."""
+    (``asm``: the pieces, when already built). The pieces' files are written in a
+    forked process while the caller certifies them; the returned callable
+    waits for them and adds the report's ``mold`` section (None: no pieces)."""
     mesh, segs, rep, fab = result.mesh, result.segmentation, result.report, result.fabrication
     assert segs is not None
     seg = segs.segmentation
@@ -414,13 +420,13 @@ def _later_stages(
         write_json(os.path.join(out_dir, "print", "manifest.json"), rep["print"])
         timings["print"] = pp.timings_s["print"]
         result.print_parts = pp
-        return
+        return None
     dfm = result.deformation
     assert dfm is not None
     export.write_deformation(out_dir, dfm, report.deformed_labels(segs, dfm))
     rep["deformation"] = report.deformation_report(dfm)
     if until == "deform":
-        return
+        return None
     t = time.perf_counter()
     if asm is None:
         asm = run_pieces(mesh, seg, dfm, opts, params.wall_thickness, params.contact_width, progress)
@@ -457,18 +463,25 @@ def _later_stages(
                 rep["warnings"].append(f"{len(loose)} of {len(fs.done.walls)} pairs of neighbouring pieces have no "
                                        "flange bolt (no room beside the pieces): hold those with clamps or straps; "
                                        "report.json fasteners.pairs lists them")
-    t = time.perf_counter()
     progress("export", 0.0, "writing the pieces")
     fr = result.facesets.facesets.frames
     feats = report.piece_features(result.channels, len(asm.solids), result.fasteners)
     pour = result.channels.pour.up if result.channels is not None and result.channels.pour is not None else None
     cavity = replace(dfm, V=cavity_surface(dfm.V, opts.cavity_scale))  # the cast as the mold holds it
-    artifacts = export.write_pieces(
-        out_dir, asm, cavity, seg.segment_directions, fab, params.unit, None if fr is None else fr[seg.seg_label],
-        features=feats, pour_up=pour,
-    )
-    progress("export", 1.0, "written")
-    rep["mold"] = report.mold_report(asm, params.unit, artifacts, feats)
-    rep["mold"]["cavity_scale"] = opts.cavity_scale
+    build_frames = None if fr is None else fr[seg.seg_label]
     result.pieces = asm
-    timings["export"] = time.perf_counter() - t
+
+    def write() -> tuple[list[dict], float]:
+        t = time.perf_counter()
+        files = export.write_pieces(out_dir, asm, cavity, seg.segment_directions, fab, params.unit, build_frames,
+                                    features=feats, pour_up=pour)
+        return files, time.perf_counter() - t
+
+    writing = fork_submit(write, fork=opts.expansion.workers > 1)  # beside the certification
+
+    def finish() -> None:
+        artifacts, timings["export"] = writing.result()
+        rep["mold"] = report.mold_report(asm, params.unit, artifacts, feats)
+        rep["mold"]["cavity_scale"] = opts.cavity_scale
+
+    return finish

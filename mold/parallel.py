@@ -1,0 +1,66 @@
+"""Work spread over forked processes that inherit its inputs.
+
+The mold checks are manifold3d booleans and numpy on large arrays, which
+hold the GIL; forked processes run them side by side and inherit the
+solids and manifolds instead of pickling them (only the results come back).
+Elsewhere than on POSIX the work runs in this process.
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from typing import Any
+
+_TASKS: dict[int, Callable[[int], Any]] = {}  # inherited by the forked workers
+_KEYS = itertools.count()
+
+
+def _run(key: int, i: int) -> Any:
+    return _TASKS[key](i)
+
+
+def _forks() -> bool:
+    return os.name == "posix"
+
+
+def fork_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> list:
+    """``[fn(x) for x in items]`` on up to ``workers`` forked processes, in order.
+
+    ``fn`` may be a closure: the workers inherit it. Its results must pickle.
+    """
+    n = min(workers, len(items))
+    if n <= 1 or not _forks():
+        return [fn(x) for x in items]
+    key = next(_KEYS)
+    _TASKS[key] = lambda i: fn(items[i])
+    try:
+        with ProcessPoolExecutor(n, mp_context=mp.get_context("fork")) as ex:
+            return list(ex.map(_run, [key] * len(items), range(len(items))))
+    finally:
+        del _TASKS[key]
+
+
+def fork_submit(fn: Callable[..., Any], *args: Any, fork: bool = True) -> Future:
+    """``fn(*args)`` started in a forked process; the future holds its result
+    (or its exception). With ``fork`` False, or off POSIX, it runs here and
+    the future is done on return."""
+    if not fork or not _forks():
+        done: Future = Future()
+        try:
+            done.set_result(fn(*args))
+        except Exception as exc:
+            done.set_exception(exc)
+        return done
+    key = next(_KEYS)
+    _TASKS[key] = lambda _i: fn(*args)
+    ex = ProcessPoolExecutor(1, mp_context=mp.get_context("fork"))
+    try:
+        fut = ex.submit(_run, key, 0)  # with fork, the worker starts here and holds the task
+    finally:
+        del _TASKS[key]
+    ex.shutdown(wait=False)  # the worker finishes the task, then exits
+    return fut
