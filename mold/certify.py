@@ -30,6 +30,7 @@ box diagonal (:data:`CHECK_TOL`).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -299,18 +300,28 @@ def deviation(V0: np.ndarray, F0: np.ndarray, V1: np.ndarray, F1: np.ndarray, le
     diag = float(np.linalg.norm(V0.max(0) - V0.min(0)))
     b0, b1 = _moved_bounds(V0, F0, V1, F1) if moved else (np.full(len(F0), np.inf), np.full(len(F1), np.inf))
     b0, b1 = b0 + CHECK_TOL.deviation_rounding * diag, b1 + CHECK_TOL.deviation_rounding * diag
-    d01, p01 = farthest_sample(V0, F0, SurfaceDistance(V1, F1, levels), b0, levels)
-    d10, p10 = farthest_sample(V1, F1, SurfaceDistance(V0, F0, levels), b1, levels)
+    with ThreadPoolExecutor(2) as ex:  # the sample trees build without the GIL
+        to1, to0 = ex.map(lambda VF: SurfaceDistance(*VF, levels), [(V1, F1), (V0, F0)])
+    d01, p01 = farthest_sample(V0, F0, to1, b0, levels)
+    d10, p10 = farthest_sample(V1, F1, to0, b1, levels)
     on: Literal["input", "cast"] = "input" if d01 >= d10 else "cast"
     dist, point = (d01, p01) if on == "input" else (d10, p10)
     return Deviation(dist, dist / diag if diag > 0 else 0.0, point, on, d01, d10)
+
+
+#: Surfaces of fewer vertices name a triangle by one int64 key (n**3 < 2**63).
+_KEY_VERTICES = 2**21
 
 
 def _moved_bounds(V0: np.ndarray, F0: np.ndarray, V1: np.ndarray, F1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per face of F0 and of F1: the largest move of its corners when the other
     surface holds the same triangle, else inf; (m0,) and (m1,) float64."""
     S = np.sort(np.concatenate([F0, F1]), axis=1)
-    _, ids = np.unique(S, axis=0, return_inverse=True)
+    n = len(V1)
+    if n < _KEY_VERTICES:  # a triangle's sorted corners as one int64 key (an axis-0 unique sorts rows)
+        ids = (S[:, 0] * n + S[:, 1]) * n + S[:, 2]
+    else:
+        _, ids = np.unique(S, axis=0, return_inverse=True)
     i0, i1 = ids[: len(F0)], ids[len(F0):]
     move = np.full(len(V1), np.inf)
     move[: len(V0)] = np.linalg.norm(V1[: len(V0)] - V0, axis=1)

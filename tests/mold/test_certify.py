@@ -2,6 +2,7 @@
 fails each kind of unusable one with the right reason."""
 
 import numpy as np
+import pytest
 import trimesh
 from helpers.meshes import fold_surface
 
@@ -62,10 +63,16 @@ def test_deviation_is_exact_for_a_shifted_plane():
     assert abs(d.distance - 0.03) < 1e-12 and abs(d.input_to_cast - d.cast_to_input) < 1e-12
 
 
-def test_deviation_of_a_moved_surface_skips_nothing_it_needs():
+@pytest.mark.parametrize("keyed", [True, False])
+def test_deviation_of_a_moved_surface_skips_nothing_it_needs(monkeypatch, keyed):
     """``moved=True`` skips faces whose corners moved less than the maximum
     found; on a sphere with a bump pushed out, a hole filled differently and
-    every other vertex jittered, it gives the full measurement's numbers."""
+    every other vertex jittered, it gives the full measurement's numbers
+    (triangles matched by one integer key, and by rows as on huge meshes)."""
+    import mold.certify
+
+    if not keyed:
+        monkeypatch.setattr(mold.certify, "_KEY_VERTICES", 0)
     V, F = _sphere(4)
     rng = np.random.default_rng(3)
     W = V + rng.normal(scale=1e-4, size=V.shape)
