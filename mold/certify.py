@@ -301,7 +301,8 @@ def deviation(V0: np.ndarray, F0: np.ndarray, V1: np.ndarray, F1: np.ndarray, le
     b0, b1 = _moved_bounds(V0, F0, V1, F1) if moved else (np.full(len(F0), np.inf), np.full(len(F1), np.inf))
     b0, b1 = b0 + CHECK_TOL.deviation_rounding * diag, b1 + CHECK_TOL.deviation_rounding * diag
     with ThreadPoolExecutor(2) as ex:  # the sample trees build without the GIL
-        to1, to0 = ex.map(lambda VF: SurfaceDistance(*VF, levels), [(V1, F1), (V0, F0)])
+        build1 = ex.submit(SurfaceDistance, V1, F1, levels)
+        to0, to1 = SurfaceDistance(V0, F0, levels), build1.result()
     d01, p01 = farthest_sample(V0, F0, to1, b0, levels)
     d10, p10 = farthest_sample(V1, F1, to0, b1, levels)
     on: Literal["input", "cast"] = "input" if d01 >= d10 else "cast"
