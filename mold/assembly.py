@@ -26,7 +26,6 @@ from typing import Literal
 import numpy as np
 
 from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, open_casts
-from mold.parallel import fork_map
 from mold.pieces import (
     CAVITY_TOLERANCE,
     OVERLAP_TOLERANCE,
@@ -41,6 +40,7 @@ from mold.pieces import (
 )
 from mold.removal import removal_table
 from mold.sequence import carve_sequence
+from segment.parallel import fork_map
 
 PieceKind = Literal["mold", "mill"]
 Progress = Callable[[str, float, str], None]
@@ -262,6 +262,8 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
     Assembly
     """
     S = len(directions)
+    if progress is not None:
+        progress("mold", 0.0, "building the pieces")
     diag = float(np.linalg.norm(V.max(0) - V.min(0)))
     cast = Solid(V, F)
     groups = mold_groups(V, F, segment_of_face, S)
@@ -290,6 +292,8 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
     best = _with_manifolds(best)
     carved: list[dict] = []
     if options.kind == "mold" and (best["overlaps"] or not all(r["removable"] for r in best["rem"])):
+        if progress is not None:
+            progress("mold", 0.5, "carving the pieces along a removal order")
         best, carved = _carved(best, directions, options, diag, cast, cast_closed, groups, casts)
     man = best["man"]
     return Assembly(

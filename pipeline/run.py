@@ -18,7 +18,6 @@ import numpy as np
 
 from mold.assembly import Assembly
 from mold.certify import Verdict, check_build_volume, check_height_fields, check_shell
-from mold.parallel import fork_submit
 from mold.pieces import solid_checks
 from pipeline import export, report
 from pipeline.fabrication import Fabrication
@@ -59,6 +58,7 @@ from pipeline.stages import (
     run_segmentation,
 )
 from segment.facesets import FaceSets
+from segment.parallel import fork_submit
 
 #: Version of report.json's layout: raised when a key changes meaning or goes.
 REPORT_SCHEMA_VERSION = 2

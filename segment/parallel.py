@@ -1,9 +1,14 @@
 """Work spread over forked processes that inherit its inputs.
 
-The mold checks are manifold3d booleans and numpy on large arrays, which
-hold the GIL; forked processes run them side by side and inherit the
-solids and manifolds instead of pickling them (only the results come back).
-Elsewhere than on POSIX the work runs in this process.
+The mold's contact widths and the export are numpy and manifold3d work on
+large arrays that holds the GIL; forked processes run it side by side and
+inherit the arrays and manifolds instead of pickling them (only the results
+come back). Elsewhere than on POSIX the work runs in this process. (The
+segmentation's restarts keep their own pool, :mod:`segment.expansion.driver`.)
+
+Forked work must not run numba ``parallel=True`` kernels: once this
+process has used numba's OpenMP threading layer, a forked child that
+starts a parallel region is terminated (GNU OpenMP is not fork-safe).
 """
 
 from __future__ import annotations
@@ -11,7 +16,7 @@ from __future__ import annotations
 import itertools
 import multiprocessing as mp
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
@@ -27,21 +32,28 @@ def _forks() -> bool:
     return os.name == "posix"
 
 
-def fork_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> list:
-    """``[fn(x) for x in items]`` on up to ``workers`` forked processes, in order.
+def fork_imap(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> Iterator[Any]:
+    """``fn(x)`` for each of ``items`` on up to ``workers`` forked processes,
+    yielded in order as they are done (items are started in order).
 
     ``fn`` may be a closure: the workers inherit it. Its results must pickle.
     """
     n = min(workers, len(items))
     if n <= 1 or not _forks():
-        return [fn(x) for x in items]
+        yield from (fn(x) for x in items)
+        return
     key = next(_KEYS)
     _TASKS[key] = lambda i: fn(items[i])
     try:
         with ProcessPoolExecutor(n, mp_context=mp.get_context("fork")) as ex:
-            return list(ex.map(_run, [key] * len(items), range(len(items))))
+            yield from ex.map(_run, [key] * len(items), range(len(items)))
     finally:
-        del _TASKS[key]
+        _TASKS.pop(key, None)
+
+
+def fork_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> list:
+    """``[fn(x) for x in items]`` on up to ``workers`` forked processes (:func:`fork_imap`)."""
+    return list(fork_imap(fn, items, workers))
 
 
 def fork_submit(fn: Callable[..., Any], *args: Any, fork: bool = True) -> Future:

@@ -1,9 +1,9 @@
-"""Forked workers (mold.parallel): same results, in order, as a loop."""
+"""Forked workers (segment.parallel): same results, in order, as a loop."""
 
 import numpy as np
 import pytest
 
-from mold.parallel import fork_map
+from segment.parallel import fork_map
 
 
 def test_fork_map_returns_what_a_loop_returns_in_order():
@@ -29,7 +29,7 @@ def test_fork_map_passes_a_worker_error_on():
 def test_fork_submit_runs_beside_the_caller_and_returns_or_raises():
     import os
 
-    from mold.parallel import fork_submit
+    from segment.parallel import fork_submit
 
     big = np.ones(1_000_000)
     fut = fork_submit(lambda a, b: (float(big.sum()) + a + b, os.getpid()), 1.0, 2.0)
@@ -43,3 +43,19 @@ def test_fork_submit_runs_beside_the_caller_and_returns_or_raises():
     for fork in (True, False):
         with pytest.raises(OSError, match="disk full"):
             fork_submit(fail, fork=fork).result(timeout=60)
+
+
+def test_fork_map_works_after_numba_used_its_threads_here():
+    """Once this process has run a numba parallel kernel (its OpenMP threads), forked
+    workers still run numpy work (the mold's width trials, the export)."""
+    import numba
+
+    @numba.njit(parallel=True)
+    def total(x):
+        s = 0.0
+        for i in numba.prange(len(x)):
+            s += x[i]
+        return s
+
+    assert total(np.ones(10_000)) == 10_000.0
+    assert fork_map(lambda k: float(np.arange(k).sum()), [10, 20, 30], 2) == [45.0, 190.0, 435.0]
