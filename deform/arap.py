@@ -32,6 +32,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from segment.geometry import face_normals_areas
+from segment.parallel import in_worker, serial_twin
 
 
 @dataclass(frozen=True)
@@ -369,7 +370,11 @@ def _energy_kernel(Vd, J, K, W, Erest, R):
                     r -= R[t, a, b] * Erest[t, i, b]
                 acc += W[t, i] * r * r
         out[t] = acc
-    return out.sum()
+    return out
+
+
+_local_kernel_serial = serial_twin(_local_kernel)
+_energy_kernel_serial = serial_twin(_energy_kernel)
 
 
 @nb.njit(cache=True)
@@ -522,8 +527,10 @@ class ArapSolver:
         dd = np.zeros(3) if d is None else d
         fixed_term = self.L_fc @ targets[self.fixed_idx] if self._lu is not None else None
         it = 0
+        serial = in_worker()  # a forked worker: numba's OpenMP threads are not fork-safe
+        local, energy = (_local_kernel_serial, _energy_kernel_serial) if serial else (_local_kernel, _energy_kernel)
         for it in range(1, options.max_iter + 1):  # noqa: B007 (the count is reported after the loop)
-            _local_kernel(
+            local(
                 Vd,
                 self.J,
                 self.K,
@@ -540,7 +547,7 @@ class ArapSolver:
             )
             Vd = self.global_step_fast(R, targets, fixed_term)
             # energy at the new vertices with the rotations that produced them
-            e = float(_energy_kernel(Vd, self.J, self.K, self.W, self.Erest, R))
+            e = float(energy(Vd, self.J, self.K, self.W, self.Erest, R).sum())  # numpy's sum: the same either way
             hist.append(e)
             if len(hist) > 1 and abs(hist[-2] - e) <= options.tol * max(hist[-2], 1e-30):
                 break

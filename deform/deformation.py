@@ -17,6 +17,7 @@ from deform.arap import ArapOptions, ArapSolver
 from deform.remesh import remesh_violations
 from deform.validate import check_height_field
 from segment.geometry import face_graph, face_normals_areas
+from segment.parallel import fork_imap
 
 
 @dataclass
@@ -71,6 +72,7 @@ def deform_segments(
     fixed_faces: np.ndarray | None = None,
     progress: Callable[[str, float, str], None] | None = None,
     max_fill_distance: float | None = None,
+    workers: int = 1,
 ) -> Deformation:
     """Constrained ARAP + remeshing per segment.
 
@@ -90,6 +92,10 @@ def deform_segments(
         to the input faces it replaces (unit-cube units; see
         :func:`deform.remesh.remesh_violations`). Default: no limit.
     progress : callable, optional
+    workers : int
+        Segments deformed at a time, each in a forked process (largest
+        first, :func:`segment.parallel.fork_imap`); the result does not
+        depend on it.
 
     Returns
     -------
@@ -106,51 +112,71 @@ def deform_segments(
     if fixed_faces is not None:
         fixed[F[fixed_faces].ravel()] = True
     diag = float(np.linalg.norm(V.max(0) - V.min(0)))
-    Vd = V.copy()
-    out_F, out_seg, reports = [], [], []
-    for s in range(S):
-        fs = np.flatnonzero(segment_of_face == s)
-        Fs = F[fs]
-        d = directions[s]
-        N, _ = face_normals_areas(V, Fs)
-        before = int((N @ d < 0).sum())
-        verts = np.unique(Fs)
-        local = np.full(len(V), -1, dtype=np.int64)
-        local[verts] = np.arange(len(verts))
-        Fl = local[Fs]
-        Vl = V[verts]
-        if before > 0 and options.max_iter > 0:
-            solver = ArapSolver(Vl, Fl, fixed[verts])
-            res = solver.solve(direction=d, options=options)
-            Vl2, resid, iters = res.V, res.energy[-1] if res.energy else 0.0, res.iterations
-        else:
-            Vl2, resid, iters = Vl.copy(), 0.0, 0
-        N2, _ = face_normals_areas(Vl2, Fl)
-        after = int((N2 @ d < 0).sum())
-        rm = remesh_violations(Vl2, Fl, d, rest=Vl, max_fill_distance=max_fill_distance)
-        N3, _ = face_normals_areas(Vl2, rm.F)
-        after_rm = int((N3 @ d < 0).sum())
-        chk = check_height_field(Vl2, rm.F, d)
-        disp = np.linalg.norm(Vl2 - Vl, axis=1) / diag
-        Vd[verts] = Vl2
-        out_F.append(verts[rm.F])
-        out_seg.append(np.full(len(rm.F), s, dtype=np.int64))
-        reports.append(
-            SegmentDeformation(
-                id=s,
-                flipped_before=before,
-                flipped_after_deformation=after,
-                flipped_after_remeshing=after_rm,
-                overlapping_after=chk.overlapping,
-                max_displacement=float(disp.max()),
-                mean_displacement=float(disp.mean()),
-                arap_residual=float(resid),
-                arap_iterations=int(iters),
-                holes_remeshed=rm.holes,
-                failed_regions=rm.failed_regions,
-                height_field=chk.ok,
-            )
-        )
+
+    def one(s: int) -> _Deformed:
+        return _deform_segment(V, F, np.flatnonzero(segment_of_face == s), s, directions[s], fixed, options,
+                               diag, max_fill_distance)
+
+    sizes = np.bincount(segment_of_face, minlength=S)
+    order = [int(s) for s in np.argsort(-sizes, kind="stable")]  # largest first: the workers finish together
+    done: dict[int, _Deformed] = {}
+    for s, res in zip(order, fork_imap(one, order, workers), strict=True):
+        done[s] = res
         if progress is not None:
-            progress("deform", (s + 1) / S, f"segment {s + 1}/{S}")
-    return Deformation(Vd, np.concatenate(out_F), np.concatenate(out_seg), reports)
+            progress("deform", len(done) / S, f"segment {len(done)}/{S}")
+    parts = [done[s] for s in range(S)]
+    Vd = V.copy()
+    for res in parts:  # shared (seam) vertices are fixed: every segment leaves them in place
+        Vd[res.verts] = res.V
+    return Deformation(Vd, np.concatenate([r.verts[r.F] for r in parts]).reshape(-1, 3),
+                       np.concatenate([np.full(len(r.F), s, dtype=np.int64) for s, r in enumerate(parts)]),
+                       [r.report for r in parts])
+
+
+@dataclass
+class _Deformed:
+    """One segment deformed: its vertices (global ids and new positions), its faces after remeshing (local ids)."""
+
+    verts: np.ndarray
+    V: np.ndarray
+    F: np.ndarray
+    report: SegmentDeformation
+
+
+def _deform_segment(V: np.ndarray, F: np.ndarray, fs: np.ndarray, s: int, d: np.ndarray, fixed: np.ndarray,
+                    options: ArapOptions, diag: float, max_fill_distance: float | None) -> _Deformed:
+    """Constrained ARAP, residual remeshing and the height-field check of segment ``s`` (faces ``fs``)."""
+    Fs = F[fs]
+    N, _ = face_normals_areas(V, Fs)
+    before = int((N @ d < 0).sum())
+    verts = np.unique(Fs)
+    local = np.full(len(V), -1, dtype=np.int64)
+    local[verts] = np.arange(len(verts))
+    Fl = local[Fs]
+    Vl = V[verts]
+    if before > 0 and options.max_iter > 0:
+        res = ArapSolver(Vl, Fl, fixed[verts]).solve(direction=d, options=options)
+        Vl2, resid, iters = res.V, res.energy[-1] if res.energy else 0.0, res.iterations
+    else:
+        Vl2, resid, iters = Vl.copy(), 0.0, 0
+    N2, _ = face_normals_areas(Vl2, Fl)
+    after = int((N2 @ d < 0).sum())
+    rm = remesh_violations(Vl2, Fl, d, rest=Vl, max_fill_distance=max_fill_distance)
+    N3, _ = face_normals_areas(Vl2, rm.F)
+    chk = check_height_field(Vl2, rm.F, d)
+    disp = np.linalg.norm(Vl2 - Vl, axis=1) / diag
+    report = SegmentDeformation(
+        id=s,
+        flipped_before=before,
+        flipped_after_deformation=after,
+        flipped_after_remeshing=int((N3 @ d < 0).sum()),
+        overlapping_after=chk.overlapping,
+        max_displacement=float(disp.max()),
+        mean_displacement=float(disp.mean()),
+        arap_residual=float(resid),
+        arap_iterations=int(iters),
+        holes_remeshed=rm.holes,
+        failed_regions=rm.failed_regions,
+        height_field=chk.ok,
+    )
+    return _Deformed(verts, Vl2, rm.F, report)

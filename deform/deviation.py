@@ -6,6 +6,8 @@ import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
+from segment.parallel import in_worker, serial_twin
+
 
 def surface_samples(V: np.ndarray, F: np.ndarray, levels: int = 2) -> np.ndarray:
     """Deterministic surface samples: every vertex plus a regular barycentric
@@ -124,7 +126,7 @@ def _nearest_py(P, V, F, cand):
 
 
 _nearest = nb.njit(cache=True, parallel=True)(_nearest_py)
-_nearest_serial = nb.njit(cache=True)(_nearest_py)
+_nearest_serial = serial_twin(_nearest)
 
 #: Below this many query points, threads cost more than they save (the
 #: residual remeshing checks every small fill this way).
@@ -163,7 +165,7 @@ class SurfaceDistance:
         """(p,) float64 distance from each point of P (p, 3) to the surface (an upper bound, see above)."""
         if len(P) == 0:
             return np.zeros(0)
-        big = len(P) >= PARALLEL_MIN
+        big = len(P) >= PARALLEL_MIN and not in_worker()
         _, idx = self._tree.query(P, k=self._k, workers=-1 if big else 1)
         cand = self._owner[idx.reshape(len(P), self._k)]
         return (_nearest if big else _nearest_serial)(np.ascontiguousarray(P, dtype=np.float64), self._V, self._F,

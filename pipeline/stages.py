@@ -222,7 +222,7 @@ def run_deformation(mesh: CleanMesh, seg: Segmentation, opts: StageOptions, inpu
     t = time.perf_counter()
     dfm = deform_segments(mesh.V_unit, mesh.F, seg.segment_of_face, seg.segment_directions, opts.arap,
                           progress=progress, fixed_faces=inputs.no_deform,
-                          max_fill_distance=inputs.max_deviation / mesh.scale)
+                          max_fill_distance=inputs.max_deviation / mesh.scale, workers=opts.expansion.workers)
     Vd = mesh.to_input(dfm.V)
     Vc, Fc = compact(Vd, dfm.F)
     dev = deviation(mesh.V, mesh.F, Vd, dfm.F, moved=True)

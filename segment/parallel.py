@@ -1,7 +1,7 @@
 """Work spread over forked processes that inherit its inputs.
 
-The mold's contact widths and the export are numpy and manifold3d work on
-large arrays that holds the GIL; forked processes run it side by side and
+The deformation's segments, the mold's contact widths and the export are
+numpy, numba and manifold3d work on large arrays that mostly holds the GIL; forked processes run it side by side and
 inherit the arrays and manifolds instead of pickling them (only the results
 come back). Elsewhere than on POSIX the work runs in this process. (The
 segmentation's restarts keep their own pool, :mod:`segment.expansion.driver`.)
@@ -9,6 +9,7 @@ segmentation's restarts keep their own pool, :mod:`segment.expansion.driver`.)
 Forked work must not run numba ``parallel=True`` kernels: once this
 process has used numba's OpenMP threading layer, a forked child that
 starts a parallel region is terminated (GNU OpenMP is not fork-safe).
+Kernels that have both pick the serial one where :func:`in_worker`.
 """
 
 from __future__ import annotations
@@ -16,15 +17,37 @@ from __future__ import annotations
 import itertools
 import multiprocessing as mp
 import os
+import types
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
 _TASKS: dict[int, Callable[[int], Any]] = {}  # inherited by the forked workers
 _KEYS = itertools.count()
+_IN_WORKER = False
+
+
+def in_worker() -> bool:
+    """Whether this code runs in a forked worker of this module (its kernels
+    must then be numba's serial ones, see the module docstring)."""
+    return _IN_WORKER
+
+
+def serial_twin(kernel: Any) -> Any:
+    """The serial numba twin of a ``parallel=True`` kernel: the same code (``prange``
+    runs as ``range``), compiled and cached under its own name (numba's cache
+    names a kernel by its function, and the twin would load the parallel code)."""
+    import numba as nb
+
+    f = kernel.py_func
+    twin = types.FunctionType(f.__code__, f.__globals__, f"{f.__name__}_serial", f.__defaults__, f.__closure__)
+    twin.__qualname__ = f"{f.__qualname__}_serial"
+    return nb.njit(cache=True)(twin)
 
 
 def _run(key: int, i: int) -> Any:
+    global _IN_WORKER
+    _IN_WORKER = True
     return _TASKS[key](i)
 
 

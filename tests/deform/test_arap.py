@@ -221,3 +221,24 @@ def test_a_non_convex_hole_keeps_its_boundary_and_every_envelope_vertex():
     assert (a2 > 0).all()
     assert abs(0.5 * a2.sum() - poly.area) < 1e-12
     assert set(np.unique(T)) == set(range(11))
+
+
+def test_segments_deformed_in_workers_give_the_same_result():
+    """Three segments of a sphere, pulled along tilted directions so that each has
+    flipped faces to fix: two forked workers (numba's serial kernels) give the
+    one-process result (its parallel kernels), also after those kernels ran here."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(3)
+    V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    c = V[F].mean(1)
+    seg = np.where(c[:, 2] > 0.3, 0, np.where(c[:, 0] > 0, 1, 2)).astype(np.int64)
+    Dn = np.array([[0.5, 0.0, 1.0], [1.0, 0.4, -0.3], [-1.0, -0.2, -0.5]])
+    Dn /= np.linalg.norm(Dn, axis=1, keepdims=True)
+    one = deform_segments(V, F, seg, Dn, ArapOptions(max_iter=10))
+    two = deform_segments(V, F, seg, Dn, ArapOptions(max_iter=10), workers=2)
+    assert all(s.flipped_before for s in one.segments) and any(s.arap_iterations > 1 for s in one.segments)
+    np.testing.assert_array_equal(two.V, one.V)
+    np.testing.assert_array_equal(two.F, one.F)
+    np.testing.assert_array_equal(two.segment_of_face, one.segment_of_face)
+    assert two.segments == one.segments and [s.id for s in two.segments] == [0, 1, 2]

@@ -59,3 +59,27 @@ def test_fork_map_works_after_numba_used_its_threads_here():
 
     assert total(np.ones(10_000)) == 10_000.0
     assert fork_map(lambda k: float(np.arange(k).sum()), [10, 20, 30], 2) == [45.0, 190.0, 435.0]
+
+
+def test_a_serial_twin_runs_in_a_worker_after_the_parallel_kernel_ran_here():
+    """The parallel kernel would terminate a forked worker (numba's OpenMP threads
+    are not fork-safe); its serial twin gives the same numbers there."""
+    import numba
+
+    from segment.parallel import in_worker, serial_twin
+
+    @numba.njit(parallel=True)
+    def squares(x):
+        out = np.empty_like(x)
+        for i in numba.prange(len(x)):
+            out[i] = x[i] * x[i]
+        return out
+
+    twin = serial_twin(squares)
+    x = np.linspace(0.0, 1.0, 1001)
+    want = squares(x)
+    assert not in_worker()
+    got = fork_map(lambda k: (in_worker(), twin(x * k)), [1, 2], 2)
+    assert got[0][0] and got[1][0]
+    np.testing.assert_array_equal(got[0][1], want)
+    np.testing.assert_array_equal(got[1][1], squares(2 * x))
