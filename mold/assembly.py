@@ -40,7 +40,6 @@ from mold.pieces import (
 )
 from mold.removal import removal_table
 from mold.sequence import carve_sequence
-from segment.parallel import fork_map
 
 PieceKind = Literal["mold", "mill"]
 Progress = Callable[[str, float, str], None]
@@ -67,17 +66,12 @@ class AssemblyOptions:
         mold: the piece is its patch swept to a plane ``wall`` beyond its
         highest point (plane, default: a block, Sec. 8.1), or swept ``wall``
         along +d (shell). Milled parts always get a flat base.
-    workers : int
-        mold: contact widths tried at a time, each in a forked process
-        (default 1: one after the other, in this process). The result does
-        not depend on it.
     """
 
     kind: PieceKind
     wall: float
     contact_width: float | None = None
     back: PieceBack = "plane"
-    workers: int = 1
 
 
 @dataclass
@@ -160,23 +154,11 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
 
 def _width_trials(widths: list[float], V, F, segment_of_face, D, options: AssemblyOptions,
                   *rest) -> Iterator[dict]:
-    """:func:`_pieces` at each width in turn. With ``options.workers`` > 1 that many
-    widths are built at a time in forked processes, so a caller that stops at
-    the first good width gets the same result, sooner; their dicts lack
-    ``"man"`` (manifolds do not pickle; see :func:`_with_manifolds`)."""
-    n = max(1, options.workers)
-    if n == 1:
-        for w in widths:
-            yield _pieces(V, F, segment_of_face, D, options, w, *rest)
-        return
-
-    def trial(w: float) -> dict:
-        b = _pieces(V, F, segment_of_face, D, options, w, *rest)
-        b.pop("man")
-        return b
-
-    for k in range(0, len(widths), n):
-        yield from fork_map(trial, widths[k:k + n], n)
+    """:func:`_pieces` at each width in turn, in this process: manifold3d's thread
+    pool does not survive a fork (a forked worker that used it after this
+    process had hung in a futex wait)."""
+    for w in widths:
+        yield _pieces(V, F, segment_of_face, D, options, w, *rest)
 
 
 def _with_manifolds(b: dict) -> dict:

@@ -1,15 +1,16 @@
 """Work spread over forked processes that inherit its inputs.
 
-The deformation's segments, the mold's contact widths and the export are
-numpy, numba and manifold3d work on large arrays that mostly holds the GIL; forked processes run it side by side and
-inherit the arrays and manifolds instead of pickling them (only the results
+The deformation's segments and the export are numpy and numba work on
+large arrays that mostly holds the GIL; forked processes run it side by side and
+inherit the arrays instead of pickling them (only the results
 come back). Elsewhere than on POSIX the work runs in this process. (The
 segmentation's restarts keep their own pool, :mod:`segment.expansion.driver`.)
 
-Forked work must not run numba ``parallel=True`` kernels: once this
-process has used numba's OpenMP threading layer, a forked child that
-starts a parallel region is terminated (GNU OpenMP is not fork-safe).
-Kernels that have both pick the serial one where :func:`in_worker`.
+Forked work must not use a library's thread pool that this process may
+have used: numba's OpenMP threads (a forked child that starts a parallel
+region is terminated; kernels that have both pick the serial one where
+:func:`in_worker`) and manifold3d's (a forked child hangs), so mold
+booleans stay in this process.
 """
 
 from __future__ import annotations
