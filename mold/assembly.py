@@ -19,7 +19,7 @@ get separate molds (:mod:`mold.molds`): every check runs within a mold.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -152,20 +152,6 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
     return {"width": width, "walls": walls, **_checked(solids, D, options, diag, cast, cast_closed, groups)}
 
 
-def _width_trials(widths: list[float], V, F, segment_of_face, D, options: AssemblyOptions,
-                  *rest) -> Iterator[dict]:
-    """:func:`_pieces` at each width in turn, in this process: manifold3d's thread
-    pool does not survive a fork (a forked worker that used it after this
-    process had hung in a futex wait)."""
-    for w in widths:
-        yield _pieces(V, F, segment_of_face, D, options, w, *rest)
-
-
-def _with_manifolds(b: dict) -> dict:
-    """``b`` with the manifolds of its solids (built here when a trial worker made it)."""
-    return b if "man" in b else {**b, "man": [to_manifold(p) for p in b["solids"]]}
-
-
 def _checked(solids: list[Solid], D, options: AssemblyOptions, diag: float, cast: Solid, cast_closed: bool,
              groups: MoldGroups) -> dict:
     """Overlaps and removal of a set of solids, within each mold."""
@@ -257,8 +243,8 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
                   else [CONTACT_FRACTION * options.wall * 0.5**k for k in range(CONTACT_HALVINGS)])
         best: dict | None = None
         best_rank: tuple[int, int] = (0, 0)
-        trials = _width_trials(widths, V, F, segment_of_face, directions, options, diag, cast, cast_closed, groups)
-        for k, (w, b) in enumerate(zip(widths, trials, strict=False)):
+        for k, w in enumerate(widths):
+            b = _pieces(V, F, segment_of_face, directions, options, w, diag, cast, cast_closed, groups)
             n_rem = sum(r["removable"] for r in b["rem"])
             tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
             rank = (len(b["overlaps"]), -n_rem)  # ties keep the wider walls
@@ -271,7 +257,6 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
     else:
         best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast, cast_closed, groups)
     assert best is not None
-    best = _with_manifolds(best)
     carved: list[dict] = []
     if options.kind == "mold" and (best["overlaps"] or not all(r["removable"] for r in best["rem"])):
         if progress is not None:
