@@ -32,13 +32,15 @@ from mold.pieces import (
     ContactWalls,
     PieceBack,
     Solid,
+    WallPlan,
     contact_walls,
     overlap_volumes,
     solid_checks,
     sweep_solid,
     to_manifold,
+    wall_plan,
 )
-from mold.removal import removal_table
+from mold.removal import cast_faces, removal_table
 from mold.sequence import carve_sequence
 
 PieceKind = Literal["mold", "mill"]
@@ -66,12 +68,15 @@ class AssemblyOptions:
         mold: the piece is its patch swept to a plane ``wall`` beyond its
         highest point (plane, default: a block, Sec. 8.1), or swept ``wall``
         along +d (shell). Milled parts always get a flat base.
+    workers : int
+        Threads of the removal test (default 2); the pieces do not depend on it.
     """
 
     kind: PieceKind
     wall: float
     contact_width: float | None = None
     back: PieceBack = "plane"
+    workers: int = 2
 
 
 @dataclass
@@ -129,50 +134,65 @@ class Assembly:
     groups: MoldGroups | None = None
 
 
-def _removal(solids, D, cast: Solid, diag: float, overlapping: list, cast_closed: bool,
-             groups: MoldGroups) -> list[dict]:
+@dataclass(frozen=True)
+class _Scene:
+    """What every set of pieces is checked against: the cast (``casts``: per
+    mold, :func:`mold.molds.mold_casts`; ``targets``: its faces prepared for
+    the removal test once), its molds, the scene's scale and the threads."""
+
+    diag: float
+    cast: Solid
+    cast_closed: bool
+    groups: MoldGroups
+    casts: list
+    targets: dict
+    workers: int
+
+
+def _removal(solids, D, scene: _Scene, overlapping: list) -> list[dict]:
     """Per piece: ``removable``, ``order``, ``blocked_by_cast``, ``blocked_by``
     from the exact test (:func:`mold.removal.removal_table`), each piece in its own mold."""
-    t = removal_table(solids, D, cast.V, cast.F, cast_closed, diag, overlapping, molds=(groups.segment, groups.face))
+    g = scene.groups
+    t = removal_table(solids, D, scene.cast.V, scene.cast.F, scene.cast_closed, scene.diag, overlapping,
+                      molds=(g.segment, g.face), workers=scene.workers, casts=scene.targets)
     return [{"piece": i, "removable": i in t.order, "order": t.order.index(i) if i in t.order else None,
              "blocked_by_cast": bool(t.by_cast[i]), "blocked_by": np.flatnonzero(t.blocked[i]).tolist()}
             for i in range(len(solids))]
 
 
-def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | None, diag: float, cast: Solid,
-            cast_closed: bool, groups: MoldGroups) -> dict:
+def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | None, scene: _Scene,
+            plan: WallPlan | None = None) -> dict:
     """Solids, overlaps and removal for one contact width (None: milled parts)."""
     S = len(D)
-    walls = None if width is None else contact_walls(V, F, segment_of_face, D, width)
+    walls = None if width is None else contact_walls(V, F, segment_of_face, D, width, plan=plan)
     if walls is not None:
         solids = [sweep_solid(walls.patch_V[s], walls.patch_faces[s], D[s], options.wall, options.back)
                   for s in range(S)]
     else:
         solids = [sweep_solid(V, F[segment_of_face == s], -D[s], options.wall) for s in range(S)]
-    return {"width": width, "walls": walls, **_checked(solids, D, options, diag, cast, cast_closed, groups)}
+    return {"width": width, "walls": walls, **_checked(solids, D, options, scene)}
 
 
-def _checked(solids: list[Solid], D, options: AssemblyOptions, diag: float, cast: Solid, cast_closed: bool,
-             groups: MoldGroups) -> dict:
+def _checked(solids: list[Solid], D, options: AssemblyOptions, scene: _Scene) -> dict:
     """Overlaps and removal of a set of solids, within each mold."""
     S = len(solids)
     man = [to_manifold(p) for p in solids]
-    overlaps = overlap_volumes(man, OVERLAP_TOLERANCE * diag**3, groups.segment)
+    overlaps = overlap_volumes(man, OVERLAP_TOLERANCE * scene.diag**3, scene.groups.segment)
     if options.kind == "mold":
-        rem = _removal(solids, D, cast, diag, [o["pieces"] for o in overlaps], cast_closed, groups)
+        rem = _removal(solids, D, scene, [o["pieces"] for o in overlaps])
     else:
         rem = [{"piece": i, "removable": None, "order": None, "blocked_by_cast": None, "blocked_by": []}
                for i in range(S)]
     return {"solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
 
 
-def _carved(best: dict, directions, options: AssemblyOptions, diag: float, cast: Solid, cast_closed: bool,
-            groups: MoldGroups, casts) -> tuple[dict, list[dict]]:
+def _carved(best: dict, directions, options: AssemblyOptions, scene: _Scene) -> tuple[dict, list[dict]]:
     """Pieces carved along a removal order (:func:`mold.sequence.carve_sequence`),
     checked again; kept when they rank no worse (overlaps, then blocked pieces).
     A carve must keep a mold that enclosed its cast enclosing it."""
     S = len(directions)
     walls = best["walls"]
+    diag, groups, casts = scene.diag, scene.groups, scene.casts
     far = 2.0 * diag + options.wall
     paths = [sweep_solid(walls.patch_V[s], walls.patch_faces[s], directions[s], far, "plane") for s in range(S)]
     patches = [Solid(walls.patch_V[s], walls.patch_faces[s]) for s in range(S)]
@@ -181,7 +201,7 @@ def _carved(best: dict, directions, options: AssemblyOptions, diag: float, cast:
         blocked[r["piece"], r["blocked_by"]] = True
     by_cast = np.array([bool(r["blocked_by_cast"]) for r in best["rem"]])
     accept: Callable[[list[Solid]], bool] | None = None
-    if cast_closed:
+    if scene.cast_closed:
 
         def sealed(man: list) -> bool:
             rel = cavity_by_mold(man, casts, groups)["relative_difference"]
@@ -194,7 +214,7 @@ def _carved(best: dict, directions, options: AssemblyOptions, diag: float, cast:
     seq = carve_sequence(best["solids"], paths, patches, blocked, by_cast, diag, accept)
     if not seq.carved:
         return best, []
-    trial = {**best, **_checked(seq.solids, directions, options, diag, cast, cast_closed, groups)}
+    trial = {**best, **_checked(seq.solids, directions, options, scene)}
 
     def rank(b: dict) -> tuple[int, int]:
         return len(b["overlaps"]), -sum(r["removable"] for r in b["rem"])
@@ -233,18 +253,20 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
     if progress is not None:
         progress("mold", 0.0, "building the pieces")
     diag = float(np.linalg.norm(V.max(0) - V.min(0)))
-    cast = Solid(V, F)
     groups = mold_groups(V, F, segment_of_face, S)
     casts = mold_casts(V, F, groups)
     cast_closed = cast_closed and not open_casts(casts)
+    scene = _Scene(diag, Solid(V, F), cast_closed, groups, casts,
+                   cast_faces(V, F, cast_closed, groups.face) if options.kind == "mold" else {}, options.workers)
     tried: list[dict] = []
     if options.kind == "mold":
         widths = ([options.contact_width] if options.contact_width is not None
                   else [CONTACT_FRACTION * options.wall * 0.5**k for k in range(CONTACT_HALVINGS)])
         best: dict | None = None
         best_rank: tuple[int, int] = (0, 0)
+        plan = wall_plan(V, F, segment_of_face, directions)
         for k, w in enumerate(widths):
-            b = _pieces(V, F, segment_of_face, directions, options, w, diag, cast, cast_closed, groups)
+            b = _pieces(V, F, segment_of_face, directions, options, w, scene, plan)
             n_rem = sum(r["removable"] for r in b["rem"])
             tried.append({"width": w, "overlaps": len(b["overlaps"]), "removable": n_rem})
             rank = (len(b["overlaps"]), -n_rem)  # ties keep the wider walls
@@ -255,13 +277,13 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
             if not b["overlaps"] and n_rem == S:
                 break
     else:
-        best = _pieces(V, F, segment_of_face, directions, options, None, diag, cast, cast_closed, groups)
+        best = _pieces(V, F, segment_of_face, directions, options, None, scene)
     assert best is not None
     carved: list[dict] = []
     if options.kind == "mold" and (best["overlaps"] or not all(r["removable"] for r in best["rem"])):
         if progress is not None:
             progress("mold", 0.5, "carving the pieces along a removal order")
-        best, carved = _carved(best, directions, options, diag, cast, cast_closed, groups, casts)
+        best, carved = _carved(best, directions, options, scene)
     man = best["man"]
     return Assembly(
         options=options,

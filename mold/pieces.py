@@ -99,7 +99,9 @@ def sweep_solid(V: np.ndarray, F: np.ndarray, u: np.ndarray, offset: float,
     Solid
         Outward oriented (flipped if the construction came out inside-out).
     """
-    used = np.unique(F)
+    mask = np.zeros(len(V), dtype=bool)
+    mask[F.ravel()] = True
+    used = np.flatnonzero(mask)
     remap = np.full(len(V), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     P = V[used]
@@ -114,7 +116,7 @@ def sweep_solid(V: np.ndarray, F: np.ndarray, u: np.ndarray, offset: float,
     he = np.concatenate([Fl[:, [0, 1]], Fl[:, [1, 2]], Fl[:, [2, 0]]])
     key = he[:, 0] * n + he[:, 1]
     rev = he[:, 1] * n + he[:, 0]
-    bnd = he[~np.isin(key, rev)]
+    bnd = he[~_contains(rev, key)]
     a, b = bnd[:, 0], bnd[:, 1]
     walls = np.concatenate([np.stack([a, b, b + n], 1), np.stack([a, b + n, a + n], 1)])
     Fs = np.concatenate([Fl[:, ::-1], Fl + n, walls])
@@ -180,42 +182,59 @@ class ContactWalls:
     rim: np.ndarray
 
 
-def contact_walls(
-    V: np.ndarray,
-    F: np.ndarray,
-    segment_of_face: np.ndarray,
-    directions: np.ndarray,
-    width: float,
-    tol: float = 1e-6,
-    where_blocking: Literal["line", "wall"] = "line",
-) -> ContactWalls:
-    """Build the shared contact walls of a segmented closed (or open) surface.
+@dataclass(frozen=True)
+class WallPlan:
+    """What :func:`contact_walls` computes before it knows the width: the
+    seams, the wall directions, the width caps and every piece's fans and wall
+    quads, shared by all widths tried on one segmentation.
 
-    Parameters
+    Attributes
     ----------
-    V : (n, 3) float64
-        Cast vertices (the deformed surface), input units.
-    F : (m, 3) int64
-        Outward-wound faces.
-    segment_of_face : (m,) int64
-    directions : (S, 3) float64
-        Unit direction of each segment (its piece is pulled along +d).
-    width : float
-        Wall width along the vertex normal, input units.
-    tol : float
-        Slack of the separation test ``d_a . m <= tol`` (a unit-vector dot).
-    where_blocking : {"line", "wall"}
-        At seam edges whose wall, as built, would keep a piece from sliding
-        off (Eq. 4 fails for every wall direction there, or the wall
-        directions of the edge's two ends twist it): "line" (default) builds
-        no wall at that edge's ends (width 0), so the pieces meet along the
-        seam line only and still come apart (expect flash there); "wall"
-        keeps the full wall, sealing the cavity but interlocking the pieces.
-
-    Returns
-    -------
-    ContactWalls
+    n : int
+        Cast vertices.
+    S : int
+        Segments.
+    sv : (r,) int64
+        Seam vertices, increasing; the rim point of ``sv[i]`` is ``n + i``.
+    wv : (r, 3) float64
+        Unit wall direction at each seam vertex.
+    cap : (r,) float64
+        Largest width at each seam vertex that keeps every rim edge's
+        orientation (inf: no limit).
+    p, q : (h,) int64
+        Seam half-edges (p -> q), each in its own segment's winding.
+    seg_of, nb_of : (h,) int64
+        Segment of each half-edge's face and of its twin's.
+    rim : (n,) int64
+        Index of each cast vertex's rim point, -1 off the seams.
+    seam_edges : int
+    fan_vertex, faces, rim_fans, quads : list
+        Per segment: the cast vertex of each fan (its patch's first
+        vertices, ``(f_s,)`` int64), its faces on them (``(k_s, 3)``), the
+        fans that get a rim point (``(g_s,)``, increasing; the rim copy of
+        ``rim_fans[j]`` is patch vertex ``f_s + j``) and the wall triangles
+        on those indices (``(2 e_s, 3)``), before degenerate ones go.
     """
+
+    n: int
+    S: int
+    sv: np.ndarray
+    wv: np.ndarray
+    cap: np.ndarray
+    p: np.ndarray
+    q: np.ndarray
+    seg_of: np.ndarray
+    nb_of: np.ndarray
+    rim: np.ndarray
+    seam_edges: int
+    fan_vertex: list
+    faces: list
+    rim_fans: list
+    quads: list
+
+
+def wall_plan(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray) -> WallPlan:
+    """The width-independent part of :func:`contact_walls` (same parameters, no width)."""
     n, m = len(V), len(F)
     S = len(directions)
     N, A = face_normals_areas(V, F)
@@ -246,36 +265,19 @@ def contact_walls(
     np.add.at(acc, he[one, 1], we)
     nrm = np.linalg.norm(acc[sv], axis=1)
     mean = np.where(nrm[:, None] > 1e-9, acc[sv] / np.maximum(nrm, 1e-300)[:, None], vn[sv])
-    wv = vn.copy()
-    wv[sv] = _vertex_wall_directions(V, F, N, fa, fb, he[one], da, db, we, sv, mean)
-    p, q = he[seam, 0], he[seam, 1]
-    seg_of = segment_of_face[hf[seam]]
-    nb_of = segment_of_face[hf[twin[seam]]]
-    # width per seam vertex: at most ``width``, and small enough that the rim of
-    # every wall keeps its edge's orientation (rim points of an edge whose ends
-    # have different wall directions approach each other by width * |w_p - w_q|)
-    wd0 = np.full(n, float(width))
+    wv = _vertex_wall_directions(V, F, N, fa, fb, he[one], da, db, we, sv, mean)
+    wv_all = vn.copy()
+    wv_all[sv] = wv
+    # width cap per seam vertex, so that the rim of every wall keeps its edge's
+    # orientation (rim points of an edge whose ends have different wall
+    # directions approach each other by width * |w_p - w_q|)
+    cap = np.full(n, np.inf)
     el = np.linalg.norm(V[he[one, 1]] - V[he[one, 0]], axis=1)
-    lim = 0.5 * el / np.maximum(np.linalg.norm(wv[he[one, 0]] - wv[he[one, 1]], axis=1), 1e-12)
-    np.minimum.at(wd0, he[one, 0], lim)
-    np.minimum.at(wd0, he[one, 1], lim)
+    lim = 0.5 * el / np.maximum(np.linalg.norm(wv_all[he[one, 0]] - wv_all[he[one, 1]], axis=1), 1e-12)
+    np.minimum.at(cap, he[one, 0], lim)
+    np.minimum.at(cap, he[one, 1], lim)
     rim = np.full(n, -1, dtype=np.int64)
     rim[sv] = n + np.arange(len(sv))
-    # The walls as built (both triangles of every quad, with the widths of both
-    # ends) must let each piece slide off: where one leads its piece's motion,
-    # that edge's ends get no wall ("line") and the test runs again.
-    blocking = np.zeros(len(p), dtype=bool)
-    line = np.zeros(len(p), dtype=bool)
-    for _ in range(MAX_WALL_ROUNDS):
-        wd = wd0.copy()
-        wd[np.r_[p[line], q[line]]] = 0.0
-        Vall = np.concatenate([V, V[sv] + wd[sv, None] * wv[sv]])
-        blocking = _wall_leads(Vall, p, q, rim, directions[seg_of], tol)
-        if where_blocking == "wall" or not (blocking & ~line).any():
-            break
-        line |= blocking
-    hard_block = blocking & (where_blocking == "wall")
-    pairs = np.unique(np.stack([seg_of[hard_block], nb_of[hard_block]], 1), axis=0).reshape(-1, 2)
     # Wall quads: two triangles continuing the face's winding across (p, q),
     # split along the diagonal from the smaller vertex id to the other's rim
     # point, so that the pieces on both sides triangulate a (non-planar) quad
@@ -292,8 +294,9 @@ def contact_walls(
     tw = twin_same[inner]
     _, fan = connected_components(3 * m, np.r_[start[inner], end[inner]], np.r_[end[tw], start[tw]])
     corner_vertex = F.ravel()
-    patch_V, patch, patch_global = [], [], []
     hs = np.flatnonzero(seam)
+    seg_of = segment_of_face[hf[seam]]
+    fan_vertices, patch_faces, rim_fan_list, quads = [], [], [], []
     for s_ in range(S):
         faces = np.flatnonzero(segment_of_face == s_)
         corners = (3 * faces[:, None] + np.arange(3)).ravel()
@@ -306,7 +309,6 @@ def contact_walls(
         rim_fans = np.unique(np.r_[fp, fq])
         rim_local = np.full(len(fans), -1, dtype=np.int64)
         rim_local[rim_fans] = len(fans) + np.arange(len(rim_fans))
-        Vs = np.concatenate([V[fan_vertex], Vall[rim[fan_vertex[rim_fans]]]])
         # same split as _wall_triangles, on this piece's (fan) vertices
         lo_ = he[mine, 0] < he[mine, 1]
         a1 = np.where(lo_[:, None], np.stack([fq, fp, rim_local[fq]], 1), np.stack([fq, fp, rim_local[fp]], 1))
@@ -315,15 +317,87 @@ def contact_walls(
             np.stack([rim_local[fq], fp, rim_local[fp]], 1),
             np.stack([fq, rim_local[fp], rim_local[fq]], 1),
         )
+        fan_vertices.append(fan_vertex)
+        patch_faces.append(local.reshape(-1, 3))
+        rim_fan_list.append(rim_fans)
+        quads.append(np.concatenate([a1, a2]))
+    return WallPlan(n=n, S=S, sv=sv, wv=wv, cap=cap[sv], p=he[seam, 0], q=he[seam, 1], seg_of=seg_of,
+                    nb_of=segment_of_face[hf[twin[seam]]], rim=rim, seam_edges=int(seam.sum() // 2),
+                    fan_vertex=fan_vertices, faces=patch_faces, rim_fans=rim_fan_list, quads=quads)
+
+
+def contact_walls(
+    V: np.ndarray,
+    F: np.ndarray,
+    segment_of_face: np.ndarray,
+    directions: np.ndarray,
+    width: float,
+    tol: float = 1e-6,
+    where_blocking: Literal["line", "wall"] = "line",
+    plan: WallPlan | None = None,
+) -> ContactWalls:
+    """Build the shared contact walls of a segmented closed (or open) surface.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Cast vertices (the deformed surface), input units.
+    F : (m, 3) int64
+        Outward-wound faces.
+    segment_of_face : (m,) int64
+    directions : (S, 3) float64
+        Unit direction of each segment (its piece is pulled along +d).
+    width : float
+        Wall width along the vertex normal, input units.
+    tol : float
+        Slack of the separation test ``d_a . m <= tol`` (a unit-vector dot).
+    where_blocking : {"line", "wall"}
+        At seam edges whose wall, as built, would keep a piece from sliding
+        off (Eq. 4 fails for every wall direction there, or the wall
+        directions of the edge's two ends twist it): "line" (default) builds
+        no wall at that edge's ends (width 0), so the pieces meet along the
+        seam line only and still come apart (expect flash there); "wall"
+        keeps the full wall, sealing the cavity but interlocking the pieces.
+    plan : WallPlan, optional
+        :func:`wall_plan` of the same surface, segments and directions,
+        when several widths are tried (made here when None).
+
+    Returns
+    -------
+    ContactWalls
+    """
+    pl = wall_plan(V, F, segment_of_face, directions) if plan is None else plan
+    n, S, sv, rim, p, q, seg_of = pl.n, pl.S, pl.sv, pl.rim, pl.p, pl.q, pl.seg_of
+    wd0 = np.zeros(n)
+    wd0[sv] = np.minimum(float(width), pl.cap)
+    # The walls as built (both triangles of every quad, with the widths of both
+    # ends) must let each piece slide off: where one leads its piece's motion,
+    # that edge's ends get no wall ("line") and the test runs again.
+    blocking = np.zeros(len(p), dtype=bool)
+    line = np.zeros(len(p), dtype=bool)
+    for _ in range(MAX_WALL_ROUNDS):
+        wd = wd0.copy()
+        wd[np.r_[p[line], q[line]]] = 0.0
+        Vall = np.concatenate([V, V[sv] + wd[sv, None] * pl.wv])
+        blocking = _wall_leads(Vall, p, q, rim, directions[seg_of], tol)
+        if where_blocking == "wall" or not (blocking & ~line).any():
+            break
+        line |= blocking
+    hard_block = blocking & (where_blocking == "wall")
+    pairs = np.unique(np.stack([seg_of[hard_block], pl.nb_of[hard_block]], 1), axis=0).reshape(-1, 2)
+    patch_V, patch, patch_global = [], [], []
+    for s_ in range(S):
+        fan_vertex, rim_fans = pl.fan_vertex[s_], pl.rim_fans[s_]
+        Vs = np.concatenate([V[fan_vertex], Vall[rim[fan_vertex[rim_fans]]]])
         # no wall (width 0): the rim point is the cast vertex itself, and the
         # wall's triangles, now degenerate, go, so the piece stays watertight
         flat = rim_fans[wd[fan_vertex[rim_fans]] == 0.0]
         rim_self = np.arange(len(Vs))
-        rim_self[rim_local[flat]] = flat
-        walls = rim_self[np.concatenate([a1, a2])]
+        rim_self[len(fan_vertex) + np.searchsorted(rim_fans, flat)] = flat
+        walls = rim_self[pl.quads[s_]]
         walls = walls[(walls[:, 0] != walls[:, 1]) & (walls[:, 1] != walls[:, 2]) & (walls[:, 0] != walls[:, 2])]
         patch_V.append(Vs)
-        patch.append(np.concatenate([local.reshape(-1, 3), walls]))
+        patch.append(np.concatenate([pl.faces[s_], walls]))
         patch_global.append(np.r_[fan_vertex, rim[fan_vertex[rim_fans]]])
     return ContactWalls(
         V=Vall,
@@ -333,7 +407,7 @@ def contact_walls(
         blocking_edges=np.bincount(seg_of[blocking & ~line], minlength=S).astype(np.int64),
         blocking_pairs=pairs,
         line_edges=np.bincount(seg_of[line], minlength=S).astype(np.int64),
-        seam_edges=int(seam.sum() // 2),
+        seam_edges=pl.seam_edges,
         widths=wd[sv],
         rim=rim,
     )
@@ -363,6 +437,15 @@ def _wall_leads(Vall: np.ndarray, p: np.ndarray, q: np.ndarray, rim: np.ndarray,
         real = area2 > 1e-12 * ref
         out |= real & (np.einsum("ij,ij->i", d, m) > tol * np.maximum(area2, 1e-300))
     return out
+
+
+def _contains(keys: np.ndarray, queries: np.ndarray, sorted_keys: np.ndarray | None = None) -> np.ndarray:
+    """(q,) bool: whether each query is among ``keys`` (``np.isin``, by one sort
+    and a binary search: several times faster on int64 keys)."""
+    sk = np.sort(keys) if sorted_keys is None else sorted_keys
+    if len(sk) == 0:
+        return np.zeros(len(queries), dtype=bool)
+    return sk[np.searchsorted(sk, queries).clip(0, len(sk) - 1)] == queries
 
 
 def _find(keys: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -575,8 +658,8 @@ def solid_checks(s: Solid) -> dict:
     n = len(s.V)
     key = he[:, 0] * n + he[:, 1]
     rev = he[:, 1] * n + he[:, 0]
-    uniq, cnt = np.unique(key, return_counts=True)
-    watertight = bool(np.all(cnt == 1) and np.all(np.isin(rev, key)))
+    sk = np.sort(key)
+    watertight = bool(np.all(sk[1:] != sk[:-1]) and np.all(_contains(key, rev, sk)))
     return {"watertight": watertight, "volume": signed_volume(s.V, s.F)}
 
 

@@ -18,6 +18,7 @@ Unlike sampled rays it cannot miss a thin blocker.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numba as nb
@@ -77,7 +78,7 @@ def _cell(x, lo, cell, n):
     return min(max(int((x - lo) / cell), 0), n - 1)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _first_block(TA, HA, TB, HB, cell, area_tol, h_tol):
     """Index (a, b, vertex x, vertex y) of a blocking face pair, or a < 0.
 
@@ -203,7 +204,7 @@ class Projected:
         object.__setattr__(self, "high", -np.inf if empty else float(self.H.max()))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _select(Q, F, N, d, sign, dot_tol, lo0, lo1, hi0, hi1, hlo, hhi):
     """Faces with sign * (n . d) > dot_tol whose projected box meets [lo, hi] and
     whose height range meets [hlo, hhi]; Q (n, 3) are the vertices in the frame."""
@@ -353,9 +354,29 @@ def removal_order(blocked: np.ndarray, by_cast: np.ndarray) -> list[int]:
     return removed
 
 
+def cast_faces(cast_V: np.ndarray, cast_F: np.ndarray, cast_closed: bool,
+               face_mold: np.ndarray | None = None) -> dict[int, Faces]:
+    """The cast's :class:`Faces` per mold, as :func:`removal_table` tests pieces
+    against them: an open cast with both sides of its faces.
+
+    Parameters
+    ----------
+    cast_V : (n, 3) float64
+    cast_F : (m, 3) int64
+    cast_closed : bool
+    face_mold : (m,) int64, optional
+        Mold of each face (:mod:`mold.molds`; None: one mold, 0).
+    """
+    face_mold = np.zeros(len(cast_F), np.int64) if face_mold is None else face_mold
+    faces = cast_F if cast_closed else np.concatenate([cast_F, cast_F[:, ::-1]])
+    mold = face_mold if cast_closed else np.concatenate([face_mold, face_mold])
+    return {int(g): prepared(cast_V, faces[mold == g]) for g in np.unique(mold)}
+
+
 def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast_F: np.ndarray, cast_closed: bool,
                   scale: float, overlapping: list[list[int]] | None = None,
-                  molds: tuple[np.ndarray, np.ndarray] | None = None, **tol) -> RemovalTable:
+                  molds: tuple[np.ndarray, np.ndarray] | None = None, workers: int = 2,
+                  casts: dict[int, Faces] | None = None, **tol) -> RemovalTable:
     """Exact blocking between every ordered pair of pieces and with the cast, and a removal order.
 
     Parameters
@@ -374,6 +395,11 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
     molds : ((k,) int64, (m,) int64), optional
         Mold of each piece and of each cast face (:mod:`mold.molds`): a piece
         is tested only against the pieces and the cast faces of its own mold.
+    workers : int
+        Threads testing the pieces (default 2); the table does not depend on it.
+    casts : dict, optional
+        :func:`cast_faces` of ``cast_V, cast_F, cast_closed`` and the faces'
+        molds, when already made (several tables of one cast).
     **tol
         ``dot_tol``, ``area_rel``, ``h_rel`` of :func:`blocked_by`.
     """
@@ -381,27 +407,39 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
     blocked = np.zeros((k, k), dtype=bool)
     for a, b in overlapping or []:
         blocked[a, b] = blocked[b, a] = True
-    by_cast = np.zeros(k, dtype=bool)
-    contacts: dict[int, list] = {}
     dot_tol = tol.pop("dot_tol", 1e-6)
     h_tol = tol.get("h_rel", 1e-9) * scale
     mold, face_mold = molds if molds is not None else (np.zeros(k, dtype=np.int64), np.zeros(len(cast_F), np.int64))
     faces = [prepared(p.V, p.F) for p in solids]
-    cast_faces = cast_F if cast_closed else np.concatenate([cast_F, cast_F[:, ::-1]])
-    cast_mold = face_mold if cast_closed else np.concatenate([face_mold, face_mold])
-    casts = {g: prepared(cast_V, cast_faces[cast_mold == g]) for g in np.unique(mold)}
-    for a in range(k):
+    if casts is None:
+        casts = cast_faces(cast_V, cast_F, cast_closed, face_mold)
+
+    def row(a: int) -> tuple[np.ndarray, bool, list]:
+        """Piece a's blockers (its row of ``blocked``), the cast's verdict, contacts."""
         R = frame(directions[a])
         A = project(faces[a], R, 1.0, dot_tol)
-        cast = casts[mold[a]]
+        out, contact = blocked[a].copy(), []
         for b in range(k):
-            if a != b and mold[a] == mold[b] and not blocked[a, b]:
+            if a != b and mold[a] == mold[b] and not out[b]:
                 r = blocked_projected(A, _facing(A, faces[b], R, dot_tol, h_tol), R, scale, **tol)
-                blocked[a, b] = r.blocked
+                out[b] = r.blocked
                 if r.blocked:
-                    contacts.setdefault(a, []).append({"by": f"piece {b}", "point": r.point.tolist()})
+                    contact.append({"by": f"piece {b}", "point": r.point.tolist()})
+        cast = casts.get(int(mold[a]))
+        if cast is None:  # a mold without cast faces: nothing of the cast in the way
+            return out, False, contact
         r = blocked_projected(A, _facing(A, cast, R, dot_tol, h_tol), R, scale, **tol)
-        by_cast[a] = r.blocked
         if r.blocked:
-            contacts.setdefault(a, []).append({"by": "cast", "point": r.point.tolist()})
+            contact.append({"by": "cast", "point": r.point.tolist()})
+        return out, r.blocked, contact
+
+    # the rows are independent, and their kernels and products release the GIL
+    with ThreadPoolExecutor(max(1, min(workers, k))) as ex:
+        rows = list(ex.map(row, range(k)))
+    by_cast = np.zeros(k, dtype=bool)
+    contacts: dict[int, list] = {}
+    for a, (out, cast_blocks, contact) in enumerate(rows):
+        blocked[a], by_cast[a] = out, cast_blocks
+        if contact:
+            contacts[a] = contact
     return RemovalTable(blocked, by_cast, removal_order(blocked, by_cast), contacts)

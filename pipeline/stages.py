@@ -240,7 +240,7 @@ def run_pieces(mesh: CleanMesh, seg: Segmentation, dfm: DeformationStage, opts: 
     diag = float(np.linalg.norm(V.max(0) - V.min(0)))
     kind: PieceKind = "mold" if fab.pieces == "mold" else "mill"
     aopts = AssemblyOptions(kind=kind, wall=fab.extent(wall_thickness, diag), contact_width=contact_width,
-                            back=opts.piece_back)
+                            back=opts.piece_back, workers=opts.expansion.workers)
     return build_assembly(V, dfm.F, dfm.deformation.segment_of_face, seg.segment_directions, aopts,
                           cast_closed=bool(mesh.watertight), progress=progress)
 

@@ -255,3 +255,37 @@ def test_mill_mode_reports_no_removal(tmp_path):
     assert all(q["removable"] is None and q["blocked_by"] == [] for q in mold["pieces"])
     assert mold["contact_walls"] is None and mold["cavity"] is None
     assert mold["valid_pieces"] == rep["pieces"]
+
+
+def test_contact_walls_from_one_plan_match_fresh_builds():
+    """Six pieces of a sphere along the axes: walls built at several widths
+    from one wall plan equal walls built from scratch at each width, so the
+    plan holds nothing that depends on the width (the widths tried share it)."""
+    from mold.pieces import contact_walls, wall_plan
+
+    m = trimesh.creation.icosphere(3, radius=1.0)
+    V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    D = np.vstack([np.eye(3), -np.eye(3)])
+    seg = np.argmax(np.asarray(m.face_normals) @ D.T, axis=1).astype(np.int64)
+    plan = wall_plan(V, F, seg, D)
+    widths = set()
+    for w in (0.4, 0.1, 0.01):
+        a, b = contact_walls(V, F, seg, D, w), contact_walls(V, F, seg, D, w, plan=plan)
+        for x, y in [(a.V, b.V), (a.widths, b.widths), (a.rim, b.rim), (a.line_edges, b.line_edges),
+                     (a.blocking_edges, b.blocking_edges), *zip(a.patch_V, b.patch_V, strict=True),
+                     *zip(a.patch_faces, b.patch_faces, strict=True),
+                     *zip(a.patch_global, b.patch_global, strict=True)]:
+            np.testing.assert_array_equal(x, y)
+        widths.add(float(b.widths.max()))
+        assert all(solid_checks(sweep_solid(b.patch_V[s], b.patch_faces[s], D[s], 0.5))["watertight"]
+                   for s in range(6))
+    assert len(widths) == 3  # the widths took effect
+
+
+def test_contains_is_isin():
+    from mold.pieces import _contains
+
+    rng = np.random.default_rng(3)
+    keys, queries = rng.integers(0, 50, 40), rng.integers(-5, 60, 100)
+    np.testing.assert_array_equal(_contains(keys, queries), np.isin(queries, keys))
+    assert not _contains(np.zeros(0, np.int64), queries).any()

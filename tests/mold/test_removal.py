@@ -59,3 +59,24 @@ def test_spheres_far_apart_and_stacked():
     assert blocked_by(V, F, V + [0, 0, 3], F, UP, 5.0).blocked
     assert not blocked_by(V, F, V + [0, 0, -3], F, UP, 5.0).blocked
     assert not blocked_by(V, F, V + [3, 0, 0], F, UP, 5.0).blocked
+
+
+def test_table_does_not_depend_on_threads_or_prepared_cast():
+    """A column of three boxes pulled up, one beside it pulled sideways into
+    the column, over a slab of cast: each box is held by those above, the
+    side box by the column's middle box; the table is the same on one thread or three and
+    with the cast's faces prepared beforehand."""
+    from mold.removal import cast_faces, removal_table
+
+    solids = [Solid(*_box([0, 0, z], [1, 1, z + 1])) for z in (0, 2, 4)] + [Solid(*_box([2, 0, 2], [3, 1, 3]))]
+    D = np.array([UP, UP, UP, [-1.0, 0, 0]])
+    cV, cF = _box([-1, -1, -2], [4, 2, -1])
+    tabs = [removal_table(solids, D, cV, cF, True, 10.0, workers=w) for w in (1, 3)]
+    tabs.append(removal_table(solids, D, cV, cF, True, 10.0, casts=cast_faces(cV, cF, True)))
+    for t in tabs:
+        np.testing.assert_array_equal(t.blocked, tabs[0].blocked)
+        np.testing.assert_array_equal(t.by_cast, tabs[0].by_cast)
+        assert t.order == tabs[0].order and t.contacts == tabs[0].contacts
+    b = tabs[0].blocked
+    assert b[0, 1] and b[0, 2] and b[1, 2] and not b[2].any() and b[3, 1] and b.sum() == 4
+    assert tabs[0].order == [2, 1, 3, 0] and not tabs[0].by_cast.any()
