@@ -173,11 +173,18 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
     return {"width": width, "walls": walls, **_checked(solids, D, options, scene)}
 
 
-def _checked(solids: list[Solid], D, options: AssemblyOptions, scene: _Scene) -> dict:
-    """Overlaps and removal of a set of solids, within each mold."""
+def _checked(solids: list[Solid], D, options: AssemblyOptions, scene: _Scene, before: dict | None = None) -> dict:
+    """Overlaps and removal of a set of solids, within each mold; the manifolds
+    and overlaps of the pieces that are the same objects as in ``before``
+    (a result of this function) are taken from there."""
     S = len(solids)
-    man = [to_manifold(p) for p in solids]
-    overlaps = overlap_volumes(man, OVERLAP_TOLERANCE * scene.diag**3, scene.groups.segment)
+    same = np.array([before is not None and p is before["solids"][i] for i, p in enumerate(solids)], dtype=bool)
+    man = [before["man"][i] if same[i] else to_manifold(p) for i, p in enumerate(solids)]
+    overlaps = overlap_volumes(man, OVERLAP_TOLERANCE * scene.diag**3, scene.groups.segment,
+                               only=None if before is None else ~same)
+    if before is not None:  # pairs of unchanged pieces overlap as before
+        overlaps = sorted(overlaps + [o for o in before["overlaps"] if same[o["pieces"]].all()],
+                          key=lambda o: tuple(o["pieces"]))
     if options.kind == "mold":
         rem = _removal(solids, D, scene, [o["pieces"] for o in overlaps])
     else:
@@ -214,7 +221,7 @@ def _carved(best: dict, directions, options: AssemblyOptions, scene: _Scene) -> 
     seq = carve_sequence(best["solids"], paths, patches, blocked, by_cast, diag, accept)
     if not seq.carved:
         return best, []
-    trial = {**best, **_checked(seq.solids, directions, options, scene)}
+    trial = {**best, **_checked(seq.solids, directions, options, scene, best)}
 
     def rank(b: dict) -> tuple[int, int]:
         return len(b["overlaps"]), -sum(r["removable"] for r in b["rem"])

@@ -634,17 +634,21 @@ def from_manifold(m) -> Solid:
                  np.asarray(mesh.tri_verts, dtype=np.int64).copy())
 
 
-def overlap_volumes(man: list, min_volume: float, mold: np.ndarray | None = None) -> list[dict]:
+def overlap_volumes(man: list, min_volume: float, mold: np.ndarray | None = None,
+                    only: np.ndarray | None = None) -> list[dict]:
     """``{"pieces": [i, j], "volume": v}`` for every pair of manifolds whose
     intersection exceeds ``min_volume``; pairs with disjoint bounding boxes
     are skipped (their intersection is empty), and so are pairs of different
-    molds when ``mold`` ((k,) int64, :mod:`mold.molds`) is given."""
+    molds when ``mold`` ((k,) int64, :mod:`mold.molds`) is given, and pairs
+    of which neither piece is in ``only`` ((k,) bool) when given."""
     box = np.array([m.bounding_box() for m in man]).reshape(-1, 6)
     mold = np.zeros(len(man), dtype=np.int64) if mold is None else mold
     out = []
     for i in range(len(man)):
         for j in range(i + 1, len(man)):
             if mold[i] != mold[j] or (box[i, :3] > box[j, 3:]).any() or (box[j, :3] > box[i, 3:]).any():
+                continue
+            if only is not None and not (only[i] or only[j]):
                 continue
             v = float((man[i] ^ man[j]).volume())
             if v > min_volume:

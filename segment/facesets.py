@@ -720,6 +720,41 @@ def _antipodal_pairs(D: np.ndarray) -> list[tuple[int, int | None]]:
     return out
 
 
+@nb.njit(cache=True)
+def _add_cover(cover, indptr, members, keep):
+    """Add one to ``cover`` at every face of each set j with ``keep[j]``."""
+    for j in range(len(indptr) - 1):
+        if keep[j]:
+            for p in range(indptr[j], indptr[j + 1]):
+                cover[members[p]] += 1
+
+
+@nb.njit(cache=True)
+def _bare_sets(cover, indptr, members):
+    """(k,) bool: the sets holding a face with ``cover`` 0."""
+    k = len(indptr) - 1
+    out = np.zeros(k, dtype=np.bool_)
+    for j in range(k):
+        for p in range(indptr[j], indptr[j + 1]):
+            if cover[members[p]] == 0:
+                out[j] = True
+                break
+    return out
+
+
+@nb.njit(cache=True)
+def _copy_kept(indptr, members, marked, flipped, keep, out_members, out_marked, out_flipped, pos):
+    """Append the sets j with ``keep[j]`` to the ``out_`` arrays from ``pos``; the new end."""
+    for j in range(len(indptr) - 1):
+        if keep[j]:
+            for p in range(indptr[j], indptr[j + 1]):
+                out_members[pos] = members[p]
+                out_marked[pos] = marked[p]
+                out_flipped[pos] = flipped[p]
+                pos += 1
+    return pos
+
+
 def compute_face_sets(
     V: np.ndarray,
     F: np.ndarray,
@@ -812,12 +847,12 @@ def compute_face_sets(
     keep = big.copy()
     cover = np.zeros(len(F), dtype=np.int64)
     for i, r in enumerate(results):
-        cover += np.bincount(r.members[np.repeat(big[first[i] : first[i + 1]], np.diff(r.indptr))], minlength=len(F))
+        _add_cover(cover, r.indptr, r.members, big[first[i] : first[i + 1]])
     orphans = []  # small sets holding a face no big set covers
     for i, r in enumerate(results):
         if r.n_sets == 0:
             continue
-        bare = np.logical_or.reduceat(cover[r.members] == 0, r.indptr[:-1])
+        bare = _bare_sets(cover, r.indptr, r.members)
         orphans += [(i, int(j)) for j in np.flatnonzero(bare & ~big[first[i] : first[i + 1]])]
     for i, j in sorted(orphans, key=lambda ij: -area[first[ij[0]] + ij[1]]):
         fs = results[i].members[results[i].indptr[j] : results[i].indptr[j + 1]]
@@ -834,12 +869,8 @@ def compute_face_sets(
     pos = 0
     for i in range(len(results)):
         r = results[i]
-        sel = np.repeat(keep[first[i] : first[i + 1]], np.diff(r.indptr))
-        n = int(sel.sum())
-        members[pos : pos + n] = r.members[sel]
-        marked[pos : pos + n] = r.marked[sel]
-        flipped[pos : pos + n] = r.flipped[sel]
-        pos += n
+        pos = _copy_kept(r.indptr, r.members, r.marked, r.flipped, keep[first[i] : first[i + 1]], members, marked,
+                         flipped, pos)
         results[i] = None  # free as we go
     indptr = np.zeros(int(keep.sum()) + 1, dtype=np.int64)
     np.cumsum(sizes[keep], out=indptr[1:])

@@ -289,3 +289,18 @@ def test_contains_is_isin():
     keys, queries = rng.integers(0, 50, 40), rng.integers(-5, 60, 100)
     np.testing.assert_array_equal(_contains(keys, queries), np.isin(queries, keys))
     assert not _contains(np.zeros(0, np.int64), queries).any()
+
+
+def test_overlap_volumes_of_boxes_and_of_the_changed_pieces_only():
+    """Unit boxes shifted by 0.5 along x overlap their neighbours by half a box
+    (0.5) and the boxes two apart not at all; ``only`` keeps the pairs of the
+    pieces given."""
+    from mold.pieces import overlap_volumes
+
+    boxes = [trimesh.creation.box(bounds=[[0.5 * i, 0, 0], [0.5 * i + 1, 1, 1]]) for i in range(3)]
+    man = [to_manifold(Solid(np.asarray(b.vertices), np.asarray(b.faces, dtype=np.int64))) for b in boxes]
+    ov = overlap_volumes(man, 1e-9)
+    assert [o["pieces"] for o in ov] == [[0, 1], [1, 2]]
+    np.testing.assert_allclose([o["volume"] for o in ov], 0.5, rtol=1e-6)
+    assert [o["pieces"] for o in overlap_volumes(man, 1e-9, only=np.array([False, False, True]))] == [[1, 2]]
+    assert overlap_volumes(man, 1e-9, mold=np.array([0, 1, 2])) == []
