@@ -95,7 +95,7 @@ def estimate_before_facesets(n_faces: int, directions: int, workers: int,
     directions : int
         Direction budget (Sec. 4.3).
     workers : int
-        Restart worker processes.
+        Restart worker processes (:func:`segment.expansion.driver.restart_processes`).
     facesets_only : bool
         The run stops after the face sets.
     """

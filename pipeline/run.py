@@ -57,6 +57,7 @@ from pipeline.stages import (
     run_print_parts,
     run_segmentation,
 )
+from segment.expansion.driver import restart_processes
 from segment.facesets import FaceSets
 from segment.parallel import fork_submit
 
@@ -157,7 +158,8 @@ def run_pipeline(
         factor = params.target_size / max(float(np.ptp(mesh.V, axis=0).max()), 1e-300)
         mesh = mesh.scaled(factor)
     inputs = resolve_inputs(mesh, params, fab, previous_dir)
-    check_budget(estimate_before_facesets(len(mesh.F), params.direction_budget, workers, until == "facesets"),
+    processes = restart_processes(params.restarts, workers)
+    check_budget(estimate_before_facesets(len(mesh.F), params.direction_budget, processes, until == "facesets"),
                  memory_budget)
     os.makedirs(out_dir, exist_ok=True)
     write_ply(os.path.join(out_dir, "mesh.ply"), mesh.V, mesh.F)
@@ -165,7 +167,7 @@ def run_pipeline(
     fss = run_facesets(mesh, opts, inputs, params.seed, progress)
     fs = fss.facesets
     release_freed()
-    need = estimate_after_facesets(len(mesh.F), len(fs.members), workers)
+    need = estimate_after_facesets(len(mesh.F), len(fs.members), processes)
     timings = dict(fss.timings_s)
     result = PipelineResult(mesh=mesh, fabrication=fab, facesets=fss)
     rep: dict = {

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import time
@@ -26,6 +27,26 @@ def _init_worker(shared, problem, coarse, labels0) -> None:
     global _SHARED_PROGRESS, _WORKER_DATA
     _SHARED_PROGRESS = shared
     _WORKER_DATA = (problem, coarse, labels0)
+
+
+def pool_size(jobs: int, workers: int) -> int:
+    """Processes for ``jobs`` restarts of about equal length on ``workers``
+    cores: ``workers``, or more when the jobs side by side finish sooner than
+    queued (three on two cores: 1.5 rounds of work instead of two), at most
+    twice ``workers``; ties take fewer processes (each holds its own state)."""
+    if workers <= 1:
+        return 1
+
+    def makespan(p: int) -> tuple[float, int]:
+        return math.ceil(jobs / p) * max(1.0, p / workers), p
+
+    return min(range(workers, max(workers, min(jobs, 2 * workers)) + 1), key=makespan)
+
+
+def restart_processes(restarts: int, workers: int) -> int:
+    """The most worker processes :func:`minimize` runs for ``restarts`` restarts
+    (multilevel: restart 0's greedy cover is quick and does not count)."""
+    return max(pool_size(restarts, workers), pool_size(restarts - 1, workers))
 
 
 def _flat_restart(problem, options, r, progress=None, labels0=None) -> RunResult:
@@ -81,7 +102,8 @@ def minimize(
     lowest exact energy are refined (:func:`multilevel_refine`), the others
     are returned as they are (``refined=False``). With ``labels0``, only
     ``options.refine`` restarts run (either strategy), each refining it with
-    its own label orders. Restarts run in ``options.workers`` processes
+    its own label orders. Restarts run in ``options.workers`` processes, or
+    a few more when that finishes the first phase sooner (:func:`pool_size`)
     (forked: the problem is inherited, not copied); the result does not
     depend on their number.
 
@@ -135,7 +157,10 @@ def minimize(
     else:
         ctx = mp.get_context("fork" if os.name == "posix" else "spawn")
         shared = ctx.Array("d", R, lock=False)
-        with ProcessPoolExecutor(max_workers=options.workers, mp_context=ctx, initializer=_init_worker,
+        # the first phase's jobs: flat runs, coarse starts (restart 0 is quick) or given starts' refinements
+        jobs = R - 1 if multilevel and given is None else R
+        with ProcessPoolExecutor(max_workers=pool_size(jobs, options.workers), mp_context=ctx,
+                                 initializer=_init_worker,
                                  initargs=(shared, problem, coarse, labels0)) as ex:
 
             def run_jobs(jobs, what):

@@ -429,3 +429,27 @@ def test_a_flat_warm_start_runs_the_refined_restarts_on_the_pool():
     for a, b in zip(one.runs, two.runs, strict=True):
         np.testing.assert_array_equal(a.labels, b.labels)
     assert one.best.energy.key() <= p.energy(start).key()
+
+
+def test_pool_size_runs_three_starts_side_by_side_on_two_cores():
+    from segment.expansion.driver import pool_size, restart_processes
+
+    assert pool_size(3, 2) == 3  # 1.5 rounds of work instead of 2
+    assert pool_size(2, 2) == pool_size(4, 2) == pool_size(7, 2) == 2  # even rounds, or no faster
+    assert pool_size(1, 2) == 2 and pool_size(5, 1) == 1
+    assert pool_size(5, 4) == 5 and pool_size(9, 4) == 5  # 2.5 rounds of work, not 3
+    assert restart_processes(4, 2) == 3 and restart_processes(2, 2) == 2
+
+
+def test_four_multilevel_restarts_on_three_processes_match_one():
+    """Restarts 1-3 start side by side in three processes on two workers
+    (:func:`pool_size`); every run is the one a single process makes."""
+    from segment.expansion import minimize
+
+    fs, p = spot_problem(40, 2)
+    opts = ExpansionOptions(restarts=4, refine=2, seed=2, strategy="multilevel", max_sweeps=3)
+    one, two = minimize(p, replace(opts, workers=1)), minimize(p, replace(opts, workers=2))
+    assert [r.refined for r in one.runs] == [r.refined for r in two.runs] and sum(r.refined for r in one.runs) == 2
+    for a, b in zip(one.runs, two.runs, strict=True):
+        np.testing.assert_array_equal(a.labels, b.labels)
+        assert a.energy == b.energy
