@@ -279,6 +279,11 @@ def projection_frame(d: np.ndarray) -> np.ndarray:
     return np.stack([u, v])
 
 
+#: :func:`grow_rings` beyond this many rings searches a CSR of the edges built
+#: once (building it costs about as much as this many passes over the edges).
+BFS_RINGS = 8
+
+
 def grow_rings(mask: np.ndarray, i: np.ndarray, j: np.ndarray, rings: int) -> np.ndarray:
     """(m,) bool: ``mask`` grown by ``rings`` rings of the graph with edges (i[k], j[k]).
 
@@ -289,12 +294,53 @@ def grow_rings(mask: np.ndarray, i: np.ndarray, j: np.ndarray, rings: int) -> np
         Edge ends (e.g. a face graph's ``dual_i``, ``dual_j``).
     rings : int
     """
+    if rings <= BFS_RINGS:  # a pass over the edges per ring
+        for _ in range(rings):
+            grow = mask.copy()
+            grow[j[mask[i]]] = True
+            grow[i[mask[j]]] = True
+            mask = grow
+        return mask
+    return _grow_rings(np.asarray(mask, dtype=np.bool_), np.asarray(i, dtype=np.int64),
+                       np.asarray(j, dtype=np.int64), int(rings))
+
+
+@nb.njit(cache=True)
+def _grow_rings(mask, i, j, rings):
+    """Breadth-first search from ``mask`` to depth ``rings`` over a CSR of the edges
+    (a pass per reached face, not per ring over every edge)."""
+    m = mask.shape[0]
+    out = mask.copy()
+    if rings <= 0:
+        return out
+    ptr = np.zeros(m + 1, dtype=np.int64)
+    for k in range(i.shape[0]):
+        ptr[i[k] + 1] += 1
+        ptr[j[k] + 1] += 1
+    for f in range(m):
+        ptr[f + 1] += ptr[f]
+    adj = np.empty(ptr[m], dtype=np.int64)
+    fill = ptr[:-1].copy()
+    for k in range(i.shape[0]):
+        adj[fill[i[k]]] = j[k]
+        fill[i[k]] += 1
+        adj[fill[j[k]]] = i[k]
+        fill[j[k]] += 1
+    front = np.flatnonzero(mask)
+    nxt = np.empty(m, dtype=np.int64)
     for _ in range(rings):
-        grow = mask.copy()
-        grow[j[mask[i]]] = True
-        grow[i[mask[j]]] = True
-        mask = grow
-    return mask
+        n = 0
+        for f in front:
+            for q in range(ptr[f], ptr[f + 1]):
+                g = adj[q]
+                if not out[g]:
+                    out[g] = True
+                    nxt[n] = g
+                    n += 1
+        if n == 0:
+            break
+        front = nxt[:n].copy()
+    return out
 
 
 def connected_components(m: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:

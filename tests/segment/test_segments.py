@@ -111,3 +111,17 @@ def test_same_seed_same_result_and_energy_recomputes():
     assert fresh.key()[1] == pytest.approx(run.energy.key()[1], rel=1e-9)
     assert_valid(F, fs, a)
     assert a.violations.count == a.energy.hard_violations
+
+
+def test_grow_rings_is_the_graph_distance():
+    """On a path graph 0-1-...-29 seeded at 3 and 20, ``rings`` rings reach the
+    nodes within that many steps, by ring passes (few rings) and by the
+    breadth-first search (many); a mask never shrinks."""
+    from segment.geometry import BFS_RINGS, grow_rings
+
+    i, j = np.arange(29), np.arange(1, 30)
+    seed = np.zeros(30, dtype=bool)
+    seed[[3, 20]] = True
+    dist = np.minimum(np.abs(np.arange(30) - 3), np.abs(np.arange(30) - 20))
+    for rings in (0, 1, BFS_RINGS, BFS_RINGS + 1, 12, 40):
+        np.testing.assert_array_equal(grow_rings(seed, j, i, rings), dist <= rings)
