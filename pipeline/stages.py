@@ -209,7 +209,7 @@ def run_segmentation(mesh: CleanMesh, fs: FaceSets, opts: StageOptions, inputs: 
         timings["ambient_occlusion"] = time.perf_counter() - t
     seg = segment_mesh(V, F, fs, opts.energy, opts.expansion, progress=progress, no_seam=inputs.no_seam,
                        previous=inputs.previous if labels0 is None else None, labels0=labels0,
-                       edge_weight=edge_weight)
+                       edge_weight=edge_weight, graph=g)
     timings["segment"] = time.perf_counter() - t
     return SegmentationStage(seg, g, acc, timings)
 

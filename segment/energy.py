@@ -42,6 +42,7 @@ both cases on a two-piece configuration.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Literal
 
@@ -66,40 +67,94 @@ _EMPTY_F64 = np.zeros(0, dtype=np.float64)
 _SHELL_CODE = {"none": 0, "eq4": 1, "c3": 2, "wall": 3}
 
 
-@nb.njit(cache=True)
-def transpose_sets(indptr, members, marked, m):
+def transpose_sets(indptr: np.ndarray, members: np.ndarray, marked: np.ndarray, m: int,
+                   workers: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Face-major CSR of a label-major incidence (labels increasing per face).
 
-    A counting sort, blocked by face range so that the scattered writes stay
-    in cache: each label's (increasing) members are consumed block by block
-    through a cursor. At 400k faces x 4,200 sets (127 M incidences) this is
-    several times faster than one pass of random writes.
+    Parameters
+    ----------
+    indptr : (L + 1,) int64
+        Label-major row pointers.
+    members : (nnz,) int32 or int64
+        Faces of each label, increasing within a label.
+    marked : (nnz,) bool
+    m : int
+        Faces.
+    workers : int
+        Threads, each over its own range of faces of about equal nnz.
+
+    Returns
+    -------
+    fptr : (m + 1,) int64
+    labels : (nnz,) int32
+        The labels of each face, increasing.
+    marked : (nnz,) bool
+        Aligned with ``labels``.
     """
-    L = indptr.shape[0] - 1
+    fptr = _face_counts(members, m)
     nnz = members.shape[0]
+    lab = np.empty(nnz, dtype=np.int32)  # labels < 2^31; halves the problem's largest array
+    mk = np.empty(nnz, dtype=np.bool_)
+    cuts = np.unique(np.searchsorted(fptr, np.linspace(0, nnz, max(1, workers) + 1), side="left").clip(0, m))
+    cuts[0], cuts[-1] = 0, m
+    spans = [(int(lo), int(hi)) for lo, hi in zip(cuts[:-1], cuts[1:], strict=True) if hi > lo]
+
+    def part(span: tuple[int, int]) -> None:
+        _transpose_range(indptr, members, marked, fptr, span[0], span[1], lab, mk)
+
+    if len(spans) > 1:
+        with ThreadPoolExecutor(len(spans)) as ex:
+            list(ex.map(part, spans))
+    else:
+        for sp_ in spans:
+            part(sp_)
+    return fptr, lab, mk
+
+
+@nb.njit(cache=True, nogil=True)
+def _face_counts(members, m):
+    """(m + 1,) int64 row pointers of the face-major transpose."""
     fptr = np.zeros(m + 1, dtype=np.int64)
-    for p in range(nnz):
+    for p in range(members.shape[0]):
         fptr[members[p] + 1] += 1
     for f in range(m):
         fptr[f + 1] += fptr[f]
-    lab = np.empty(nnz, dtype=np.int32)  # labels < 2^31; halves the problem's largest array
-    mk = np.empty(nnz, dtype=np.bool_)
-    fill = fptr[:-1].copy()
-    cur = indptr[:-1].copy()
-    block = max(64, (1 << 18) // max(1, nnz // max(1, m)))  # about 2 MB of output per block
-    for lo in range(0, m, block):
-        hi = min(m, lo + block)
+    return fptr
+
+
+@nb.njit(cache=True, nogil=True)
+def _transpose_range(indptr, members, marked, fptr, f0, f1, lab, mk):
+    """The transpose's rows of faces [f0, f1): a counting sort, blocked by face
+    range so that the scattered writes stay in cache; each label's
+    (increasing) members are consumed block by block through a cursor that
+    starts at its first member >= f0. At 400k faces x 4,200 sets (127 M
+    incidences) this is several times faster than one pass of random writes."""
+    L = indptr.shape[0] - 1
+    nnz = members.shape[0]
+    fill = fptr[f0:f1].copy()
+    cur = np.empty(L, dtype=np.int64)
+    for lb in range(L):
+        lo, hi = indptr[lb], indptr[lb + 1]
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if members[mid] < f0:
+                lo = mid + 1
+            else:
+                hi = mid
+        cur[lb] = lo
+    block = max(64, (1 << 18) // max(1, nnz // max(1, fptr.shape[0] - 1)))  # about 2 MB of output per block
+    for lo in range(f0, f1, block):
+        hi = min(f1, lo + block)
         for lb in range(L):
             p, end = cur[lb], indptr[lb + 1]
             while p < end and members[p] < hi:
                 f = members[p]
-                q = fill[f]
+                q = fill[f - f0]
                 lab[q] = lb
                 mk[q] = marked[p]
-                fill[f] = q + 1
+                fill[f - f0] = q + 1
                 p += 1
             cur[lb] = p
-    return fptr, lab, mk
 
 
 def _marked_rows(indptr: np.ndarray, members: np.ndarray, marked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -200,6 +200,7 @@ def segment_mesh(
     previous: tuple[np.ndarray, np.ndarray] | None = None,
     merge_area: float = 0.01,
     edge_weight: np.ndarray | None = None,
+    graph: FaceGraph | None = None,
 ) -> Segmentation:
     """Label faces by alpha-expansion and split labels into segments.
 
@@ -218,6 +219,8 @@ def segment_mesh(
         by restricting ``facesets`` first (:func:`segment.constraints.restrict_facesets`).
     edge_weight : (e,) float64, optional
         Factor on each dual edge's seam cost (hidden seams, :mod:`segment.ambient`).
+    graph : FaceGraph, optional
+        ``face_graph(F)``, when the caller has it.
     merge_area : float
         Print mode: pieces up to this fraction of the total area may join a
         neighbouring label that does not hold all their faces (default 0.01).
@@ -230,7 +233,7 @@ def segment_mesh(
     Segmentation
     """
     t0 = time.perf_counter()
-    g = face_graph(F)
+    g = face_graph(F) if graph is None else graph
     bodies = mesh_bodies(g, len(F), facesets, GROUP_FACES)
     problem: SegmentationProblem | None = None
     if previous is not None and labels0 is None:

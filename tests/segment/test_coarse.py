@@ -44,9 +44,10 @@ def test_transpose_matches_sorted_pairs():
     indptr = np.r_[0, np.cumsum([len(r) for r in rows])].astype(np.int64)
     members = np.concatenate(rows).astype(np.int64)
     marked = rng.random(len(members)) < 0.3
-    fptr, labs, mk = transpose_sets(indptr, members, marked, m)
     lab_of = np.repeat(np.arange(L), np.diff(indptr))
     order = np.lexsort((lab_of, members))
-    np.testing.assert_array_equal(fptr, np.r_[0, np.cumsum(np.bincount(members, minlength=m))])
-    np.testing.assert_array_equal(labs, lab_of[order])
-    np.testing.assert_array_equal(mk, marked[order])
+    for workers in (1, 2, 3, 7):  # threads over face ranges of equal nnz
+        fptr, labs, mk = transpose_sets(indptr, members, marked, m, workers)
+        np.testing.assert_array_equal(fptr, np.r_[0, np.cumsum(np.bincount(members, minlength=m))])
+        np.testing.assert_array_equal(labs, lab_of[order])
+        np.testing.assert_array_equal(mk, marked[order])
