@@ -207,7 +207,8 @@ def run_pipeline(
                                          f"{ROUND_MAX_FACES:,} (a round holds a second labeling in memory)"}
     result.segmentation = segs
     labels = report.segmentation_labels(mesh, segs)
-    export.write_segmentation(out_dir, mesh, segs, labels)
+    seg_files = fork_submit(export.write_segmentation, out_dir, mesh, segs, labels,  # beside the later stages
+                            fork=workers > 1 and until != "segment")
     rep.update(report.segmentation_report(mesh, segs, labels))
     if until != "segment":
         finish = _later_stages(result, params, opts, inputs, out_dir, until, progress, timings, asm)
@@ -224,6 +225,7 @@ def run_pipeline(
         progress("certify", 1.0, "manufacturable" if result.verdict.manufacturable else "not manufacturable")
         timings["certify"] = time.perf_counter() - t
     export.write_viewer(out_dir, mesh, segs, result.deformation, params.unit, inputs.no_seam, inputs.no_deform)
+    seg_files.result()
     rep["timings_s"] = timings
     result.report = {"verdict": report.verdict_json(result.verdict, until), **rep}
     write_json(os.path.join(out_dir, "report.json"), result.report)
