@@ -742,7 +742,7 @@ def _bare_sets(cover, indptr, members):
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _copy_kept(indptr, members, marked, flipped, keep, out_members, out_marked, out_flipped, pos):
     """Append the sets j with ``keep[j]`` to the ``out_`` arrays from ``pos``; the new end."""
     for j in range(len(indptr) - 1):
@@ -862,16 +862,26 @@ def compute_face_sets(
             if not results[i].has_marks[j]:
                 r = results[i]
                 r.marked[r.indptr[j] : r.indptr[j + 1]] = subset_marks(V, F, N, nbr.consistent, dirs[i], fs)
-    total = int(sizes[keep].sum())
+    # each direction's kept sets go to their place in the joined arrays, on two
+    # threads (the copy is bound by memory and first-touch page faults)
+    kept_nnz = np.bincount(didx, weights=sizes * keep, minlength=len(results)).astype(np.int64)
+    at = np.concatenate([[0], np.cumsum(kept_nnz)])
+    total = int(at[-1])
     members = np.empty(total, dtype=np.int32)
     marked = np.empty(total, dtype=bool)
     flipped = np.empty(total, dtype=bool)
-    pos = 0
-    for i in range(len(results)):
-        r = results[i]
-        pos = _copy_kept(r.indptr, r.members, r.marked, r.flipped, keep[first[i] : first[i + 1]], members, marked,
-                         flipped, pos)
-        results[i] = None  # free as we go
+
+    def copy(span: tuple[int, int]) -> None:
+        for i in range(*span):
+            r = results[i]
+            _copy_kept(r.indptr, r.members, r.marked, r.flipped, keep[first[i] : first[i + 1]], members, marked,
+                       flipped, at[i])
+            results[i] = None  # free as we go
+
+    half = int(np.searchsorted(at, total / 2))
+    spans = [(0, half), (half, len(results))] if options.workers > 1 else [(0, len(results))]
+    with ThreadPoolExecutor(len(spans)) as ex:
+        list(ex.map(copy, spans))
     indptr = np.zeros(int(keep.sum()) + 1, dtype=np.int64)
     np.cumsum(sizes[keep], out=indptr[1:])
     sampled = np.array(dirs)
