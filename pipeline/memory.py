@@ -40,6 +40,10 @@ SEGMENT_BYTES_PER_MEMBERSHIP = 12.0
 MAIN_BYTES_PER_FACE = 1500.0
 #: Bytes per face a restart worker allocates of its own (labels, move state, max-flow graph).
 WORKER_BYTES_PER_FACE = 700.0
+#: Bytes per membership a removal round adds: its own labeling problem and
+#: restart workers beside the first result, which is kept (peak PSS 0.94 ->
+#: 1.81 GB for a round at 100k faces, 2.6 -> 6.7 GB at 400k; CHANGELOG).
+ROUND_BYTES_PER_MEMBERSHIP = 30.0
 
 
 @dataclass(frozen=True)
@@ -78,14 +82,15 @@ def describe(n_bytes: int) -> str:
     return f"{n_bytes} bytes"
 
 
-def _later_stages(n_faces: int, memberships: int, workers: int) -> float:
-    """Peak from the segmentation on: memberships, mesh-sized arrays, restart workers."""
-    return (BASE_BYTES + SEGMENT_BYTES_PER_MEMBERSHIP * memberships + MAIN_BYTES_PER_FACE * n_faces
-            + max(1, workers) * WORKER_BYTES_PER_FACE * n_faces)
+def _later_stages(n_faces: int, memberships: int, workers: int, rounds: bool) -> float:
+    """Peak from the segmentation on: memberships, mesh-sized arrays, restart
+    workers, and a removal round's second labeling when ``rounds``."""
+    return (BASE_BYTES + (SEGMENT_BYTES_PER_MEMBERSHIP + rounds * ROUND_BYTES_PER_MEMBERSHIP) * memberships
+            + MAIN_BYTES_PER_FACE * n_faces + max(1, workers) * WORKER_BYTES_PER_FACE * n_faces)
 
 
 def estimate_before_facesets(n_faces: int, directions: int, workers: int,
-                             facesets_only: bool = False) -> MemoryEstimate:
+                             facesets_only: bool = False, rounds: bool = False) -> MemoryEstimate:
     """The peak of the run, from the faces and the direction budget.
 
     Parameters
@@ -98,15 +103,17 @@ def estimate_before_facesets(n_faces: int, directions: int, workers: int,
         Restart worker processes (:func:`segment.expansion.driver.restart_processes`).
     facesets_only : bool
         The run stops after the face sets.
+    rounds : bool
+        The run has removal rounds (:func:`pipeline.run.runs_removal_rounds`).
     """
     memberships = n_faces * directions // 2
     need = BASE_BYTES + FACESET_BYTES_PER_MEMBERSHIP * memberships + MAIN_BYTES_PER_FACE * n_faces
     if not facesets_only:
-        need = max(need, _later_stages(n_faces, memberships, workers))
+        need = max(need, _later_stages(n_faces, memberships, workers, rounds))
     return MemoryEstimate(int(need), f"{n_faces:,} faces x {directions} directions")
 
 
-def estimate_after_facesets(n_faces: int, memberships: int, workers: int) -> MemoryEstimate:
+def estimate_after_facesets(n_faces: int, memberships: int, workers: int, rounds: bool = False) -> MemoryEstimate:
     """The peak from the segmentation on, from the face sets' actual size.
 
     Parameters
@@ -116,8 +123,10 @@ def estimate_after_facesets(n_faces: int, memberships: int, workers: int) -> Mem
         Face-set memberships (``len(FaceSets.members)``).
     workers : int
         Restart worker processes.
+    rounds : bool
+        The run has removal rounds.
     """
-    need = _later_stages(n_faces, memberships, workers)
+    need = _later_stages(n_faces, memberships, workers, rounds)
     return MemoryEstimate(int(need), f"{memberships:,} face-set memberships of {n_faces:,} faces")
 
 

@@ -20,7 +20,7 @@ from mold.assembly import Assembly
 from mold.certify import Verdict, check_build_volume, check_height_fields, check_shell
 from mold.pieces import solid_checks
 from pipeline import export, report
-from pipeline.fabrication import Fabrication
+from pipeline.fabrication import Fabrication, fabrication
 from pipeline.inputs import RELAX_DEPTH_SHARE, Inputs, resolve_inputs, size_warnings
 from pipeline.memory import check_budget, estimate_after_facesets, estimate_before_facesets, release_freed
 from pipeline.meshio import CleanMesh, write_json, write_ply
@@ -159,15 +159,16 @@ def run_pipeline(
         mesh = mesh.scaled(factor)
     inputs = resolve_inputs(mesh, params, fab, previous_dir)
     processes = restart_processes(params.restarts, workers)
-    check_budget(estimate_before_facesets(len(mesh.F), params.direction_budget, processes, until == "facesets"),
-                 memory_budget)
+    rounds = runs_removal_rounds(len(mesh.F), params, until)
+    check_budget(estimate_before_facesets(len(mesh.F), params.direction_budget, processes, until == "facesets",
+                                          rounds), memory_budget)
     os.makedirs(out_dir, exist_ok=True)
     write_ply(os.path.join(out_dir, "mesh.ply"), mesh.V, mesh.F)
 
     fss = run_facesets(mesh, opts, inputs, params.seed, progress)
     fs = fss.facesets
     release_freed()
-    need = estimate_after_facesets(len(mesh.F), len(fs.members), processes)
+    need = estimate_after_facesets(len(mesh.F), len(fs.members), processes, rounds)
     timings = dict(fss.timings_s)
     result = PipelineResult(mesh=mesh, fabrication=fab, facesets=fss)
     rep: dict = {
@@ -199,7 +200,7 @@ def run_pipeline(
     if fab.deform and until in ("deform", "mold"):
         segs, result.deformation = _segment_and_deform(result, fs, segs, params, opts, inputs, progress, timings)
         if until == "mold" and fab.pieces == "mold" and params.removal_rounds:
-            if len(mesh.F) <= ROUND_MAX_FACES:
+            if rounds:
                 segs, result.deformation, asm = _removal_rounds(result, segs, params, opts, inputs, progress,
                                                                 timings)
             else:
@@ -264,6 +265,14 @@ def _with_build_volume(verdict: Verdict, result: PipelineResult, params: JobPara
 #: labeling problem next to the first, which at 400k faces took the peak from
 #: 2.6 GB to 6.7 GB and the run from 205 s to 490 s (CHANGELOG).
 ROUND_MAX_FACES = 100_000
+def runs_removal_rounds(n_faces: int, params: JobParams, until: Stage = "mold") -> bool:
+    """Whether a run of ``n_faces`` faces up to stage ``until`` has removal rounds
+    (mold mode with ``removal_rounds``, at most :data:`ROUND_MAX_FACES` faces)."""
+    fab = fabrication(params.mode)
+    return (until == "mold" and fab.deform and fab.pieces == "mold" and params.removal_rounds > 0
+            and n_faces <= ROUND_MAX_FACES)
+
+
 #: Face rings around the pieces still to fix that a local removal round may relabel.
 LOCAL_ROUND_RINGS = 12
 

@@ -20,6 +20,7 @@ from app.views import job_view, mesh_view
 from app.worker import Runtime
 from pipeline.memory import MemoryBudgetExceeded, check_budget, estimate_before_facesets
 from pipeline.params import JobParams
+from pipeline.run import runs_removal_rounds
 from segment.expansion.driver import restart_processes
 
 
@@ -214,7 +215,8 @@ def _check_memory(params: JobParams, triangles: int, settings: Settings) -> None
     """422 when the job is estimated to need more than a job's memory budget
     (:mod:`pipeline.memory`); the worker checks again once the face sets exist."""
     need = estimate_before_facesets(triangles, params.direction_budget,
-                                    restart_processes(params.restarts, settings.job_workers))
+                                    restart_processes(params.restarts, settings.job_workers),
+                                    rounds=runs_removal_rounds(triangles, params))
     try:
         check_budget(need, settings.estimate_budget_bytes)
     except MemoryBudgetExceeded as exc:

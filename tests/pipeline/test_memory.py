@@ -72,9 +72,31 @@ def test_a_job_is_refused_once_its_face_sets_tell_it_does_not_fit(tmp_path, monk
     built = []
     monkeypatch.setattr(run, "_segment", lambda *a, **k: built.append(1))
     fs = run.run_pipeline(mesh, params, str(tmp_path / "b"), until="facesets").facesets.facesets
-    after = estimate_after_facesets(m, len(fs.members), 2).bytes
-    before = estimate_before_facesets(m, 60, 2).bytes
+    # a mold run of spot's size has removal rounds: both estimates count them
+    after = estimate_after_facesets(m, len(fs.members), 2, rounds=True).bytes
+    before = estimate_before_facesets(m, 60, 2, rounds=True).bytes
     assert before < after
     with pytest.raises(MemoryBudgetExceeded, match="face-set memberships"):
         run.run_pipeline(mesh, params, str(tmp_path / "c"), memory_budget=(before + after) // 2)
     assert built == []  # the segmentation problem was never built
+
+
+def test_removal_rounds_count_a_second_labeling():
+    """A mold run small enough for removal rounds holds a second labeling
+    problem: its estimate grows by ROUND_BYTES_PER_MEMBERSHIP per membership;
+    mill and print runs, runs without rounds, runs that stop before the mold
+    and meshes above ROUND_MAX_FACES have no rounds."""
+    from pipeline.memory import ROUND_BYTES_PER_MEMBERSHIP
+    from pipeline.run import ROUND_MAX_FACES, runs_removal_rounds
+
+    mold = JobParams()
+    assert runs_removal_rounds(50_000, mold) and runs_removal_rounds(ROUND_MAX_FACES, mold)
+    assert not runs_removal_rounds(ROUND_MAX_FACES + 1, mold)
+    assert not runs_removal_rounds(50_000, mold, until="deform")
+    assert not runs_removal_rounds(50_000, JobParams(removal_rounds=0))
+    assert not runs_removal_rounds(50_000, JobParams(mode="mill"))
+    assert not runs_removal_rounds(50_000, JobParams(mode="print"))
+    one = estimate_after_facesets(50_000, 10_000_000, 3).bytes
+    assert estimate_after_facesets(50_000, 10_000_000, 3, rounds=True).bytes - one == int(
+        ROUND_BYTES_PER_MEMBERSHIP * 10_000_000)
+    assert estimate_before_facesets(50_000, 600, 3, rounds=True).bytes > estimate_before_facesets(50_000, 600, 3).bytes
