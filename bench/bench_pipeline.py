@@ -119,6 +119,7 @@ def plot(rows: list[dict], path: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     one = sorted((r for r in rows if r["case"] == "bunny"), key=lambda r: r["faces"])
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
@@ -131,6 +132,13 @@ def plot(rows: list[dict], path: str) -> None:
         b.plot([r["faces"] for r in one], [r["peak_pss_mb"] / 1024 for r in one], "-", color="C0")
     a.axhline(90, ls=":", color="k", label="90 s target (400k)")
     b.axhline(4, ls=":", color="k", label="4 GB target")
+    for r in one:
+        if r["stage_seconds"].get("repair"):
+            a.annotate("with removal rounds", (r["faces"], r["seconds"]), textcoords="offset points",
+                       xytext=(6, -12), fontsize=8)
+    thousands = matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1000:.0f}k")
+    for ax in (a, b):
+        ax.xaxis.set_major_formatter(thousands)
     a.set(xlabel="faces", ylabel="run, s", title="time")
     b.set(xlabel="faces", ylabel="peak PSS of the process tree, GB", title="memory (squares: many bodies)")
     a.legend()
