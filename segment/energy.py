@@ -111,6 +111,18 @@ def transpose_sets(indptr: np.ndarray, members: np.ndarray, marked: np.ndarray, 
     return fptr, lab, mk
 
 
+@nb.njit(cache=True, inline="always")
+def _lower_bound(a, lo, hi, x):
+    """First position p in [lo, hi) of the sorted run ``a[lo:hi]`` with a[p] >= x (hi if none)."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
 @nb.njit(cache=True, nogil=True)
 def _face_counts(members, m):
     """(m + 1,) int64 row pointers of the face-major transpose."""
@@ -134,14 +146,7 @@ def _transpose_range(indptr, members, marked, fptr, f0, f1, lab, mk):
     fill = fptr[f0:f1].copy()
     cur = np.empty(L, dtype=np.int64)
     for lb in range(L):
-        lo, hi = indptr[lb], indptr[lb + 1]
-        while lo < hi:
-            mid = (lo + hi) >> 1
-            if members[mid] < f0:
-                lo = mid + 1
-            else:
-                hi = mid
-        cur[lb] = lo
+        cur[lb] = _lower_bound(members, indptr[lb], indptr[lb + 1], f0)
     block = max(64, (1 << 18) // max(1, nnz // max(1, fptr.shape[0] - 1)))  # about 2 MB of output per block
     for lo in range(f0, f1, block):
         hi = min(f1, lo + block)
@@ -166,13 +171,7 @@ def _marked_rows(indptr: np.ndarray, members: np.ndarray, marked: np.ndarray) ->
 @nb.njit(cache=True, inline="always")
 def _find(indptr, labs, f, lab):
     """Position of label ``lab`` in face f's sorted label row, or -1."""
-    lo, hi = indptr[f], indptr[f + 1]
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if labs[mid] < lab:
-            lo = mid + 1
-        else:
-            hi = mid
+    lo = _lower_bound(labs, indptr[f], indptr[f + 1], lab)
     if lo < indptr[f + 1] and labs[lo] == lab:
         return lo
     return -1

@@ -744,7 +744,7 @@ def _bare_sets(cover, indptr, members):
 
 @nb.njit(cache=True, nogil=True)
 def _copy_kept(indptr, members, marked, flipped, keep, out_members, out_marked, out_flipped, pos):
-    """Append the sets j with ``keep[j]`` to the ``out_`` arrays from ``pos``; the new end."""
+    """Write the sets j with ``keep[j]``, in order, into the ``out_`` arrays from ``pos`` on."""
     for j in range(len(indptr) - 1):
         if keep[j]:
             for p in range(indptr[j], indptr[j + 1]):
@@ -752,7 +752,6 @@ def _copy_kept(indptr, members, marked, flipped, keep, out_members, out_marked, 
                 out_marked[pos] = marked[p]
                 out_flipped[pos] = flipped[p]
                 pos += 1
-    return pos
 
 
 def compute_face_sets(
