@@ -105,13 +105,17 @@ def case(kind: str, size: int, directions: int, level: int = 4, interval: float 
     peaks.pop("setup", None)
     rss_peaks.pop("setup", None)
     seconds.pop("setup", None)
+    failed: dict[str, int] = {}
+    for r in res.report["verdict"]["reasons"]:
+        failed[r["check"]] = failed.get(r["check"], 0) + 1
     return {"case": kind, "size": size, "faces": int(len(mesh.F)), "bodies": int(mesh.bodies),
             "directions": directions, "seconds": total, "stage_seconds": seconds,
             "stage_peak_pss_mb": {k: v / 2**20 for k, v in peaks.items()},
             "peak_pss_mb": max(peaks.values()) / 2**20 if peaks else None,
             "peak_rss_sum_mb": max(rss_peaks.values()) / 2**20 if rss_peaks else None,
             "estimate_mb": res.report["memory"]["estimate_bytes"] / 2**20,
-            "pieces": res.report.get("pieces"), "manufacturable": res.report["verdict"]["manufacturable"]}
+            "pieces": res.report.get("pieces"), "manufacturable": res.report["verdict"]["manufacturable"],
+            "failed_checks": failed}
 
 
 def plot(rows: list[dict], path: str) -> None:
