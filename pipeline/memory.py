@@ -41,8 +41,8 @@ MAIN_BYTES_PER_FACE = 1500.0
 #: Bytes per face a restart worker allocates of its own (labels, move state, max-flow graph).
 WORKER_BYTES_PER_FACE = 700.0
 #: Bytes per membership a removal round adds: its own labeling problem and
-#: restart workers beside the first result, which is kept (peak PSS 0.94 ->
-#: 1.81 GB for a round at 100k faces, 2.6 -> 6.7 GB at 400k; CHANGELOG).
+#: restart workers beside the first result, which is kept (fitted to the
+#: measured peaks in CHANGELOG).
 ROUND_BYTES_PER_MEMBERSHIP = 30.0
 
 

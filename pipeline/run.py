@@ -265,6 +265,8 @@ def _with_build_volume(verdict: Verdict, result: PipelineResult, params: JobPara
 #: labeling problem next to the first, which at 400k faces took the peak from
 #: 2.6 GB to 6.7 GB and the run from 205 s to 490 s (CHANGELOG).
 ROUND_MAX_FACES = 100_000
+
+
 def runs_removal_rounds(n_faces: int, params: JobParams, until: Stage = "mold") -> bool:
     """Whether a run of ``n_faces`` faces up to stage ``until`` has removal rounds
     (mold mode with ``removal_rounds``, at most :data:`ROUND_MAX_FACES` faces)."""

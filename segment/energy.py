@@ -105,9 +105,8 @@ def transpose_sets(indptr: np.ndarray, members: np.ndarray, marked: np.ndarray, 
     if len(spans) > 1:
         with ThreadPoolExecutor(len(spans)) as ex:
             list(ex.map(part, spans))
-    else:
-        for sp_ in spans:
-            part(sp_)
+    elif spans:
+        part(spans[0])
     return fptr, lab, mk
 
 

@@ -309,25 +309,10 @@ def grow_rings(mask: np.ndarray, i: np.ndarray, j: np.ndarray, rings: int) -> np
 def _grow_rings(mask, i, j, rings):
     """Breadth-first search from ``mask`` to depth ``rings`` over a CSR of the edges
     (a pass per reached face, not per ring over every edge)."""
-    m = mask.shape[0]
     out = mask.copy()
-    if rings <= 0:
-        return out
-    ptr = np.zeros(m + 1, dtype=np.int64)
-    for k in range(i.shape[0]):
-        ptr[i[k] + 1] += 1
-        ptr[j[k] + 1] += 1
-    for f in range(m):
-        ptr[f + 1] += ptr[f]
-    adj = np.empty(ptr[m], dtype=np.int64)
-    fill = ptr[:-1].copy()
-    for k in range(i.shape[0]):
-        adj[fill[i[k]]] = j[k]
-        fill[i[k]] += 1
-        adj[fill[j[k]]] = i[k]
-        fill[j[k]] += 1
+    ptr, adj = group_by_key(mask.shape[0], np.concatenate((i, j)), np.concatenate((j, i)))
     front = np.flatnonzero(mask)
-    nxt = np.empty(m, dtype=np.int64)
+    nxt = np.empty(mask.shape[0], dtype=np.int64)
     for _ in range(rings):
         n = 0
         for f in front:
