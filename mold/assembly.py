@@ -20,7 +20,7 @@ get separate molds (:mod:`mold.molds`): every check runs within a mold.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -35,6 +35,7 @@ from mold.pieces import (
     WallPlan,
     contact_walls,
     overlap_volumes,
+    rim_clearance,
     solid_checks,
     sweep_solid,
     to_manifold,
@@ -272,6 +273,7 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         best: dict | None = None
         best_rank: tuple[int, int] = (0, 0)
         plan = wall_plan(V, F, segment_of_face, directions)
+        plan = replace(plan, cap=np.minimum(plan.cap, rim_clearance(plan, V, F, directions, widths)))
         for k, w in enumerate(widths):
             b = _pieces(V, F, segment_of_face, directions, options, w, scene, plan)
             n_rem = sum(r["removable"] for r in b["rem"])

@@ -14,7 +14,9 @@ after deformation) and the walls satisfy Eq. 4, the projected back triangles
 do not overlap and the solid is watertight by construction. The contact
 width starts at a fifth of the wall thickness and is halved (up to three
 times) while pieces overlap or lose their removability; the report lists the
-widths tried.
+widths tried. At a seam vertex whose rim point, swept along the direction of a piece
+meeting there, would enter the cast, the wall is only as wide as clears it
+(:func:`rim_clearance`).
 
 Validation: overlaps between pieces and with the cast by manifold3d booleans;
 the cavity of the assembled mold (the void of the pieces' union) against the
@@ -200,7 +202,8 @@ class WallPlan:
         Unit wall direction at each seam vertex.
     cap : (r,) float64
         Largest width at each seam vertex that keeps every rim edge's
-        orientation (inf: no limit).
+        orientation (inf: no limit); :func:`mold.assembly.build_assembly`
+        lowers it to :func:`rim_clearance`.
     p, q : (h,) int64
         Seam half-edges (p -> q), each in its own segment's winding.
     seg_of, nb_of : (h,) int64
@@ -324,6 +327,55 @@ def wall_plan(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directi
     return WallPlan(n=n, S=S, sv=sv, wv=wv, cap=cap[sv], p=he[seam, 0], q=he[seam, 1], seg_of=seg_of,
                     nb_of=segment_of_face[hf[twin[seam]]], rim=rim, seam_edges=int(seam.sum() // 2),
                     fan_vertex=fan_vertices, faces=patch_faces, rim_fans=rim_fan_list, quads=quads)
+
+
+def rim_clearance(plan: WallPlan, V: np.ndarray, F: np.ndarray, directions: np.ndarray,
+                  widths: list[float]) -> np.ndarray:
+    """Per seam vertex, the widest of ``widths`` at which its rim point clears the cast.
+
+    A rim point is shared by every piece meeting at its seam vertex and is
+    swept along each of their directions; where the ray from it along one
+    of them enters the cast, that piece's wall collides with the cast when
+    it is pulled, although its faces all see out (a neighbour's surface
+    rising beyond a concave seam). The wall there must be narrower, down to
+    none (the pieces then meet along the seam line).
+
+    Parameters
+    ----------
+    plan : WallPlan
+        :func:`wall_plan` of the cast ``V``, ``F`` and ``directions``.
+    V : (n, 3) float64
+        Cast vertices.
+    F : (m, 3) int64
+    directions : (S, 3) float64
+        Unit direction of each segment.
+    widths : list of float
+        Wall widths to try, input units.
+
+    Returns
+    -------
+    (r,) float64
+        The largest width w of ``widths`` such that the rim points at w and at
+        every smaller width of ``widths`` clear the cast along the directions
+        of all pieces at the vertex; 0 where the smallest does not.
+    """
+    from segment.ambient import RayCaster
+
+    r = len(plan.sv)
+    clear = np.zeros(r)
+    if r == 0 or not widths:
+        return clear
+    rows = np.searchsorted(plan.sv, np.r_[plan.p, plan.q])
+    pair = np.unique(rows * plan.S + np.r_[plan.seg_of, plan.seg_of])
+    row, seg = pair // plan.S, pair % plan.S
+    caster = RayCaster(V, F)
+    tmin = 1e-9 * float(np.linalg.norm(np.ptp(V, axis=0)))
+    ok = np.ones(r, dtype=bool)
+    for w in sorted(widths):
+        hit = caster.any_hit(V[plan.sv[row]] + w * plan.wv[row], directions[seg], tmin=tmin, enter_only=True)
+        ok[row[hit]] = False
+        clear[ok] = w
+    return clear
 
 
 def contact_walls(

@@ -304,3 +304,78 @@ def test_overlap_volumes_of_boxes_and_of_the_changed_pieces_only():
     np.testing.assert_allclose([o["volume"] for o in ov], 0.5, rtol=1e-6)
     assert [o["pieces"] for o in overlap_volumes(man, 1e-9, only=np.array([False, False, True]))] == [[1, 2]]
     assert overlap_volumes(man, 1e-9, mold=np.array([0, 1, 2])) == []
+
+
+def _bumpy_sphere_segments():
+    """A bumpy closed surface in six pieces along the axes: its concave dents
+    put neighbours' surfaces in the way of some rim points."""
+    m = trimesh.creation.icosphere(3, radius=10.0)
+    V = np.asarray(m.vertices)
+    u = V / np.linalg.norm(V, axis=1, keepdims=True)
+    V = V * (1.0 + 0.25 * np.sin(5 * u[:, 0]) * np.cos(4 * u[:, 1]) * np.sin(3 * u[:, 2] + 1))[:, None]
+    F = np.asarray(m.faces, dtype=np.int64)
+    D = np.vstack([np.eye(3), -np.eye(3)])
+    N = np.asarray(trimesh.Trimesh(V, F, process=False).face_normals)
+    seg = np.argmax(N @ D.T, axis=1).astype(np.int64)
+    return V, F, seg, D
+
+
+def _rim_clear_bruteforce(V, F, D, vertex_points, seg, tmin):
+    """(k,) bool: the ray from each point along D[seg] enters no triangle beyond
+    tmin (trimesh's ray engine, every hit, facing against the ray)."""
+    tm = trimesh.Trimesh(V, F, process=False)
+    d = D[seg]
+    loc, ray, tri = tm.ray.intersects_location(vertex_points, d, multiple_hits=True)
+    t = np.einsum("ij,ij->i", np.reshape(loc, (-1, 3)) - vertex_points[ray], d[ray])
+    entering = np.einsum("ij,ij->i", np.asarray(tm.face_normals)[tri], d[ray]) < -0.01
+    hit = np.zeros(len(vertex_points), dtype=bool)
+    hit[ray[(t > tmin) & entering]] = True
+    return ~hit
+
+
+def test_rim_clearance_is_the_widest_width_whose_rim_rays_clear_the_cast():
+    """Against trimesh's rays: at each seam vertex the widest width (of those
+    given) whose rim point, and that of every smaller width, leaves the cast
+    along the directions of all pieces meeting there; some vertices are capped."""
+    from mold.pieces import rim_clearance, wall_plan
+
+    V, F, seg, D = _bumpy_sphere_segments()
+    plan = wall_plan(V, F, seg, D)
+    widths = [2.0, 1.0, 0.5, 0.25]
+    clear = rim_clearance(plan, V, F, D, widths)
+    rows = np.searchsorted(plan.sv, np.r_[plan.p, plan.q])
+    pair = np.unique(rows * plan.S + np.r_[plan.seg_of, plan.seg_of])
+    row, s = pair // plan.S, pair % plan.S
+    tmin = 1e-9 * float(np.linalg.norm(np.ptp(V, axis=0)))
+    expect = np.zeros(len(plan.sv))
+    ok = np.ones(len(plan.sv), dtype=bool)
+    for w in sorted(widths):
+        fine = _rim_clear_bruteforce(V, F, D, V[plan.sv[row]] + w * plan.wv[row], s, tmin)
+        ok[row[~fine]] = False
+        expect[ok] = w
+    np.testing.assert_array_equal(clear, expect)
+    assert 0 < (clear < max(widths)).sum() < len(clear)  # some rims are in the cast's way, most are not
+
+
+def test_homers_walls_no_longer_hold_a_piece_on_the_cast():
+    """Homer's cast and segments as the pipeline deformed them (100 mm): one
+    piece's faces all see out along its direction, but a wall rim 0.6 mm off
+    the seam lay in the way of the neighbour's rising surface, so the cast
+    blocked the piece. Narrowed walls free it: no piece is blocked by the
+    cast, and every rim of positive width clears it (trimesh's rays)."""
+    import os
+
+    from mold.assembly import AssemblyOptions, build_assembly
+
+    z = np.load(os.path.join(os.path.dirname(__file__), "..", "data", "homer-cast-segments.npz"))
+    V, F = z["V"], z["F"].astype(np.int64)
+    seg, D = z["segment_of_face"].astype(np.int64), z["directions"]
+    asm = build_assembly(V, F, seg, D, AssemblyOptions(kind="mold", wall=float(z["wall"])), cast_closed=True)
+    assert [r["piece"] for r in asm.removal if r["blocked_by_cast"]] == []
+    w = asm.walls
+    tmin = 1e-9 * float(np.linalg.norm(np.ptp(V, axis=0)))
+    for s in range(len(D)):
+        g = w.patch_global[s]
+        wide = (g >= len(V)) & (np.r_[np.zeros(len(V)), w.widths][g] > 0)
+        if wide.any():
+            assert _rim_clear_bruteforce(V, F, D, w.patch_V[s][wide], np.full(int(wide.sum()), s), tmin).all()
