@@ -988,10 +988,10 @@ components:
           maximum: 10.0
           minimum: 0.0
           title: Repair Rounds
-          description: 'Experimental: after deformation, flipped islands beyond the deviation tolerance or in segments still
-            no height field are taken out of their face sets and the labeling re-optimised, at most this many times (default
-            0: off; so far it trades deviation for many more pieces).'
-          default: 0
+          description: 'While the deformation leaves faces farther from the input than max_deviation, those faces and the
+            flipped islands of segments still no height field are taken out of their face sets and the labeling re-optimised,
+            at most this many times (default 2; meshes up to 100,000 faces; 0: off).'
+          default: 2
         removal_rounds:
           type: integer
           maximum: 5.0

@@ -93,9 +93,9 @@ class JobParams(BaseModel):
         None, gt=0.0, description="Mold wall beyond the cast, input units (default 10% of the bbox diagonal)."
     )
     repair_rounds: int = Field(
-        0, ge=0, le=10, description="Experimental: after deformation, flipped islands beyond the deviation tolerance "
-        "or in segments still no height field are taken out of their face sets and the labeling re-optimised, "
-        "at most this many times (default 0: off; so far it trades deviation for many more pieces).")
+        2, ge=0, le=10, description="While the deformation leaves faces farther from the input than max_deviation, "
+        "those faces and the flipped islands of segments still no height field are taken out of their face sets "
+        "and the labeling re-optimised, at most this many times (default 2; meshes up to 100,000 faces; 0: off).")
     removal_rounds: int = Field(
         2, ge=0, le=5, description="Mold mode: while pieces are blocked by the cast or segments are no height field "
         "after deformation, the faces of the blocked pieces leave every direction's face set along which their ray "

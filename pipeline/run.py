@@ -160,15 +160,16 @@ def run_pipeline(
     inputs = resolve_inputs(mesh, params, fab, previous_dir)
     processes = restart_processes(params.restarts, workers)
     rounds = runs_removal_rounds(len(mesh.F), params, until)
+    repairs = repair_budget(len(mesh.F), params, until)
     check_budget(estimate_before_facesets(len(mesh.F), params.direction_budget, processes, until == "facesets",
-                                          rounds), memory_budget)
+                                          rounds or repairs > 0), memory_budget)
     os.makedirs(out_dir, exist_ok=True)
     write_ply(os.path.join(out_dir, "mesh.ply"), mesh.V, mesh.F)
 
     fss = run_facesets(mesh, opts, inputs, params.seed, progress)
     fs = fss.facesets
     release_freed()
-    need = estimate_after_facesets(len(mesh.F), len(fs.members), processes, rounds)
+    need = estimate_after_facesets(len(mesh.F), len(fs.members), processes, rounds or repairs > 0)
     timings = dict(fss.timings_s)
     result = PipelineResult(mesh=mesh, fabrication=fab, facesets=fss)
     rep: dict = {
@@ -198,11 +199,12 @@ def run_pipeline(
     release_freed()
     asm = None
     if fab.deform and until in ("deform", "mold"):
-        segs, result.deformation = _segment_and_deform(result, fs, segs, params, opts, inputs, progress, timings)
+        segs, result.deformation = _segment_and_deform(result, fs, segs, params, opts, inputs, progress, timings,
+                                                       repairs)
         if until == "mold" and fab.pieces == "mold" and params.removal_rounds:
             if rounds:
                 segs, result.deformation, asm = _removal_rounds(result, segs, params, opts, inputs, progress,
-                                                                timings)
+                                                                timings, repairs)
             else:
                 rep["removal_repair"] = {"rounds": 0, "skipped": f"{len(mesh.F):,} faces: removal rounds run up to "
                                          f"{ROUND_MAX_FACES:,} (a round holds a second labeling in memory)"}
@@ -275,6 +277,15 @@ def runs_removal_rounds(n_faces: int, params: JobParams, until: Stage = "mold") 
             and n_faces <= ROUND_MAX_FACES)
 
 
+def repair_budget(n_faces: int, params: JobParams, until: Stage = "mold") -> int:
+    """Repair rounds a run of ``n_faces`` faces up to stage ``until`` may have:
+    ``params.repair_rounds`` when it deforms, at most :data:`ROUND_MAX_FACES`
+    faces, else 0."""
+    fab = fabrication(params.mode)
+    ok = fab.deform and until in ("deform", "mold") and n_faces <= ROUND_MAX_FACES
+    return params.repair_rounds if ok else 0
+
+
 #: Face rings around the pieces still to fix that a local removal round may relabel.
 LOCAL_ROUND_RINGS = 12
 
@@ -288,24 +299,27 @@ def _segment(mesh: CleanMesh, fs, opts: StageOptions, inputs: Inputs, params: Jo
 
 def _segment_and_deform(
     result: PipelineResult, fs: FaceSets, segs: SegmentationStage, params: JobParams, opts: StageOptions,
-    inputs: Inputs, progress: Progress, timings: dict,
+    inputs: Inputs, progress: Progress, timings: dict, repairs: int,
 ) -> tuple[SegmentationStage, DeformationStage]:
-    """Deform; while faces end up beyond the deviation tolerance or segments fail
-    C1/C2, take those islands out of their face sets and re-optimise from the
-    current labeling (:mod:`pipeline.repair`), at most ``params.repair_rounds`` times."""
+    """Deform; while faces end up beyond the deviation tolerance, take them and
+    the islands of the segments failing C1/C2 out of their face sets and
+    re-optimise from the current labeling (:mod:`pipeline.repair`), at most
+    ``repairs`` times (:func:`repair_budget`). Segments that fail C1/C2 within
+    the tolerance alone start no round: the removal rounds fix those
+    locally, where a repair round re-labels the whole mesh."""
     mesh = result.mesh
     history: list[dict] = []
     while True:
         dfm = run_deformation(mesh, segs.segmentation, opts, inputs, progress)
         timings["deform"] = timings.get("deform", 0.0) + dfm.timings_s["deform"]
         release_freed()
-        if len(history) == params.repair_rounds:  # no round left: nothing to locate
+        if len(history) == repairs:  # no round left: nothing to locate
             break
         off = find_offenders(mesh, segs.segmentation, dfm, inputs.max_deviation)
         row = {"round": len(history), "pieces": segs.segmentation.n_segments, "far_faces": off.far_faces,
                "failing_segments": off.failing_segments, "max_distance": off.max_distance, "dropped": 0}
         history.append(row)
-        if not off.faces.any():
+        if not off.far_faces:
             break
         fs, row["dropped"] = take_out(fs, islands(fs, mesh.F, segs.segmentation.labels, off.faces))
         if row["dropped"] == 0:
@@ -315,6 +329,9 @@ def _segment_and_deform(
         timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
     result.report["repair"] = {"rounds": sum(1 for r in history if r["dropped"]), "history": history,
                                "tolerance": inputs.max_deviation}
+    if repairs < params.repair_rounds:
+        result.report["repair"]["skipped"] = (f"{len(mesh.F):,} faces: repair rounds run up to {ROUND_MAX_FACES:,} "
+                                              "(a round holds a second labeling in memory)")
     if dfm.tilts is not None and dfm.tilts.tilted:  # the pieces are pulled along the tilted directions
         segs = replace(segs, segmentation=replace(segs.segmentation, segment_directions=dfm.tilts.directions))
     return segs, dfm
@@ -322,7 +339,7 @@ def _segment_and_deform(
 
 def _removal_rounds(
     result: PipelineResult, segs: SegmentationStage, params: JobParams, opts: StageOptions, inputs: Inputs,
-    progress: Progress, timings: dict,
+    progress: Progress, timings: dict, repairs: int,
 ) -> tuple[SegmentationStage, DeformationStage, Assembly]:
     """Build the pieces; while some are blocked by the cast or are no height
     field after deformation, take the faces of the blocked ones out of every
@@ -374,7 +391,7 @@ def _removal_rounds(
         rp("segment", 0.0, f"{row['dropped']} memberships taken out")
         segs = _segment(mesh, fs_round, opts, inputs, params, rp, valid_start(fs_round, sg.labels))
         timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
-        segs, dfm = _segment_and_deform(result, fs_round, segs, params, opts, inputs, rp, timings)
+        segs, dfm = _segment_and_deform(result, fs_round, segs, params, opts, inputs, rp, timings, repairs)
         t = time.perf_counter()
         asm = run_pieces(mesh, segs.segmentation, dfm, opts, params.wall_thickness, params.contact_width, rp)
         timings["mold"] += time.perf_counter() - t

@@ -62,7 +62,9 @@ def test_run_cli_sphere(tmp_path):
     assert all(p["cast_overlap_volume"] >= 0 for p in rep["mold"]["pieces"])
     # one deviation measurement serves the deformation section and the verdict
     assert rep["deformation"]["hausdorff_fraction"] == rep["verdict"]["measured"]["deviation"]["max_deviation_fraction"]
-    assert rep["repair"]["rounds"] == 0 and rep["repair"]["history"] == []  # off by default: nothing located
+    # nothing beyond the deviation tolerance: the deformation is checked once and no round runs
+    rh = rep["repair"]["history"]
+    assert rep["repair"]["rounds"] == 0 and len(rh) == 1 and rh[0]["far_faces"] == 0 and rh[0]["dropped"] == 0
     m = rep["mold"]
     assert m["valid_pieces"] == 2 and m["all_removable"] and not m["piece_overlaps"]
     # a great circle in input units, zigzagging along mesh edges: between the

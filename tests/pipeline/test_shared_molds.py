@@ -79,3 +79,35 @@ def test_a_local_round_frees_the_bunnys_last_stuck_piece(tmp_path):
     assert rr["kept"] == 2 and h[2]["failures"] == 0 < h[1]["failures"] < h[0]["failures"], rr
     assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
     _check_outputs(load_mesh(str(out / "mesh.ply")), out, rep)
+
+
+def _two_sided_deviation(mesh, out) -> float:
+    """Largest distance between the input and the written cast, both ways
+    (vertices and 20,000 samples each), over the input's bbox diagonal."""
+    cast = trimesh.load(out / "deformed.ply", process=False)
+    src = trimesh.Trimesh(mesh.V, mesh.F, process=False)
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for a, b in ((src, cast), (cast, src)):
+        pts = np.concatenate([a.vertices, trimesh.sample.sample_surface(a, 20000, seed=rng)[0]])
+        worst = max(worst, float(trimesh.proximity.closest_point(b, pts)[1].max()))
+    return worst / float(np.linalg.norm(np.ptp(mesh.V, axis=0)))
+
+
+@pytest.mark.slow
+def test_repair_rounds_bring_the_cows_cast_within_the_tolerance(tmp_path):
+    """At 100 mm the cow's first deformation leaves faces of its head farther
+    than 1% of the diagonal from the input, in segments that stay folded.
+    The default repair rounds take those islands out and relabel: the report
+    shows the rounds, the written cast is within the tolerance of the input
+    (measured from the files) and the verdict names no segment that fails
+    C1/C2 (the mold itself is still not manufacturable, issue 18)."""
+    mesh = load_mesh(data_path("cow.obj"))
+    out = tmp_path / "out"
+    run_pipeline(mesh, JobParams(target_size=100.0), str(out))
+    rep = json.loads((out / "report.json").read_text())
+    h = rep["repair"]["history"]
+    assert rep["repair"]["rounds"] >= 1 and h[0]["far_faces"] > 0 and h[0]["dropped"] > 0, rep["repair"]
+    assert _two_sided_deviation(load_mesh(str(out / "mesh.ply")), out) <= 0.01
+    checks = {r["check"] for r in rep["verdict"]["reasons"]}
+    assert not checks & {"c1", "c2", "deviation"}, checks
