@@ -153,6 +153,11 @@ def test_removal_rounds_are_skipped_above_the_size_limit_and_say_so(tmp_path, mo
     rr = above.report["removal_repair"]
     assert rr["rounds"] == 0 and f"{len(F):,} faces" in rr["skipped"]
     assert above.pieces is not None and len(above.pieces.solids) == 2
+    # the repair rounds likewise: their budget is 0 above the limit, and the report says why
+    assert "skipped" not in below.report["repair"]
+    rp = above.report["repair"]
+    assert rp["rounds"] == 0 and rp["history"] == [] and f"{len(F):,} faces" in rp["skipped"]
+    assert run.repair_budget(len(F), params) == 0 < params.repair_rounds == run.repair_budget(len(F) - 1, params)
 
 
 def test_a_local_round_relabels_only_near_the_faces_it_is_about():
