@@ -14,9 +14,9 @@ after deformation) and the walls satisfy Eq. 4, the projected back triangles
 do not overlap and the solid is watertight by construction. The contact
 width starts at a fifth of the wall thickness and is halved (up to three
 times) while pieces overlap or lose their removability; the report lists the
-widths tried. At a seam vertex whose rim point, swept along the direction of a piece
-meeting there, would enter the cast, the wall is only as wide as clears it
-(:func:`rim_clearance`).
+widths tried. At a seam vertex whose rim point, swept along the direction
+of a piece meeting there, would enter the cast, the wall is only as wide as
+clears it (:func:`rim_clearance`).
 
 Validation: overlaps between pieces and with the cast by manifold3d booleans;
 the cavity of the assembled mold (the void of the pieces' union) against the

@@ -62,7 +62,7 @@ def overall_percent(stage: str | None, percent: float, status: str | None = None
     return round(min(100.0, done), 1)
 
 
-def within_rounds(progress: Progress, stage: str, k: int, rounds: int) -> Progress:
+def within_rounds(progress: Progress, stage: str, k: int, rounds: int, name: str = "round") -> Progress:
     """The progress of round ``k`` (0-based) of at most ``rounds``, reported as
     ``stage``: the round's own events (:data:`ROUND_STAGES`) map onto its share
     of that stage, so that the overall percent never goes back.
@@ -72,19 +72,22 @@ def within_rounds(progress: Progress, stage: str, k: int, rounds: int) -> Progre
     progress : callable
         ``progress(stage, fraction, message)`` to report to.
     stage : str
-        The stage the rounds are reported as (``repair``).
+        The stage the rounds are reported as (``repair``: removal rounds;
+        ``deform``: the deformation passes of the deviation repair).
     k, rounds : int
         This round and the most there may be.
+    name : str
+        What the messages call a round.
     """
     w = [STAGE_WEIGHTS[s] for s in ROUND_STAGES]
 
     def report(inner: str, fraction: float, message: str) -> None:
         done = 0.0
-        for name, wi in zip(ROUND_STAGES, w, strict=True):
-            if name == inner:
+        for st, wi in zip(ROUND_STAGES, w, strict=True):
+            if st == inner:
                 done += wi * max(0.0, min(1.0, fraction))
                 break
             done += wi
-        progress(stage, (k + done / sum(w)) / rounds, f"round {k + 1}/{rounds}: {inner} {message}".rstrip())
+        progress(stage, (k + done / sum(w)) / rounds, f"{name} {k + 1}/{rounds}: {inner} {message}".rstrip())
 
     return report

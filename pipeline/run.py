@@ -309,8 +309,9 @@ def _segment_and_deform(
     locally, where a repair round re-labels the whole mesh."""
     mesh = result.mesh
     history: list[dict] = []
+    p = _pass_progress(progress, 0, repairs)
     while True:
-        dfm = run_deformation(mesh, segs.segmentation, opts, inputs, progress)
+        dfm = run_deformation(mesh, segs.segmentation, opts, inputs, p)
         timings["deform"] = timings.get("deform", 0.0) + dfm.timings_s["deform"]
         release_freed()
         if len(history) == repairs:  # no round left: nothing to locate
@@ -324,8 +325,9 @@ def _segment_and_deform(
         fs, row["dropped"] = take_out(fs, islands(fs, mesh.F, segs.segmentation.labels, off.faces))
         if row["dropped"] == 0:
             break
-        progress("segment", 0.0, f"repair round {len(history)}: {row['dropped']} memberships taken out")
-        segs = _segment(mesh, fs, opts, inputs, params, progress, valid_start(fs, segs.segmentation.labels))
+        p = _pass_progress(progress, len(history), repairs)
+        p("segment", 0.0, f"{row['dropped']} memberships taken out")
+        segs = _segment(mesh, fs, opts, inputs, params, p, valid_start(fs, segs.segmentation.labels))
         timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
     result.report["repair"] = {"rounds": sum(1 for r in history if r["dropped"]), "history": history,
                                "tolerance": inputs.max_deviation}
@@ -335,6 +337,13 @@ def _segment_and_deform(
     if dfm.tilts is not None and dfm.tilts.tilted:  # the pieces are pulled along the tilted directions
         segs = replace(segs, segmentation=replace(segs.segmentation, segment_directions=dfm.tilts.directions))
     return segs, dfm
+
+
+def _pass_progress(progress: Progress, k: int, repairs: int) -> Progress:
+    """Deformation pass ``k`` of at most ``repairs + 1`` (and the labeling
+    before it), reported within the ``deform`` stage so that the overall
+    percent never goes back (the plain ``progress`` when no round may run)."""
+    return progress if repairs == 0 else within_rounds(progress, "deform", k, repairs + 1, "pass")
 
 
 def _removal_rounds(

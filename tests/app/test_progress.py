@@ -60,3 +60,22 @@ def test_removal_rounds_report_forward_within_repair():
     seq = [overall_percent(s, 100 * f) for s, f, _ in seen]
     assert seq == sorted(seq)
     assert overall_percent("mold", 100.0) <= seq[0] and seq[-1] <= overall_percent("export", 0.0)
+
+
+def test_deviation_repair_passes_report_forward_within_deform():
+    """The deviation repair's passes (a deformation, then per round a labeling
+    and a deformation) report within the deform stage: the overall percent
+    only rises from the first labeling's end to the mold stage."""
+    from pipeline.run import _pass_progress
+
+    seen = []
+    events = [("deform", 0.0), ("deform", 1.0)]  # the first pass: the deformation only
+    for k in range(3):
+        p = _pass_progress(lambda s, f, m: seen.append((s, f, m)), k, 2)
+        for stage, f in events:
+            p(stage, f, "working")
+        events = [("segment", 0.0), ("segment", 1.0), ("deform", 0.0), ("deform", 1.0)]
+    assert {s for s, _, _ in seen} == {"deform"} and seen[0][2].startswith("pass 1/3: deform")
+    seq = [overall_percent(s, 100 * f) for s, f, _ in seen]
+    assert seq == sorted(seq)
+    assert overall_percent("segment", 100.0) <= seq[0] and seq[-1] <= overall_percent("mold", 0.0)
