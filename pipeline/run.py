@@ -161,15 +161,16 @@ def run_pipeline(
     processes = restart_processes(params.restarts, workers)
     rounds = runs_removal_rounds(len(mesh.F), params, until)
     repairs = repair_budget(len(mesh.F), params, until)
+    second_labeling = rounds or repairs > 0  # a round holds a second labeling in memory
     check_budget(estimate_before_facesets(len(mesh.F), params.direction_budget, processes, until == "facesets",
-                                          rounds or repairs > 0), memory_budget)
+                                          second_labeling), memory_budget)
     os.makedirs(out_dir, exist_ok=True)
     write_ply(os.path.join(out_dir, "mesh.ply"), mesh.V, mesh.F)
 
     fss = run_facesets(mesh, opts, inputs, params.seed, progress)
     fs = fss.facesets
     release_freed()
-    need = estimate_after_facesets(len(mesh.F), len(fs.members), processes, rounds or repairs > 0)
+    need = estimate_after_facesets(len(mesh.F), len(fs.members), processes, second_labeling)
     timings = dict(fss.timings_s)
     result = PipelineResult(mesh=mesh, fabrication=fab, facesets=fss)
     rep: dict = {

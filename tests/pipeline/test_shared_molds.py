@@ -14,6 +14,19 @@ from pipeline.params import JobParams
 from pipeline.run import run_pipeline
 
 
+def _two_sided_deviation(mesh, out) -> float:
+    """Largest distance between the input and the written cast, both ways
+    (vertices and 20,000 samples each), over the input's bbox diagonal."""
+    cast = trimesh.load(out / "deformed.ply", process=False)
+    src = trimesh.Trimesh(mesh.V, mesh.F, process=False)
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for a, b in ((src, cast), (cast, src)):
+        pts = np.concatenate([a.vertices, trimesh.sample.sample_surface(a, 20000, seed=rng)[0]])
+        worst = max(worst, float(trimesh.proximity.closest_point(b, pts)[1].max()))
+    return worst / float(np.linalg.norm(np.ptp(mesh.V, axis=0)))
+
+
 def _check_outputs(mesh, out, rep):
     """The verdict's claims, checked from the files: every piece closed, no two
     overlapping, the cast within 1% of the input both ways."""
@@ -23,13 +36,7 @@ def _check_outputs(mesh, out, rep):
     for i in range(len(man)):
         for j in range(i + 1, len(man)):
             assert (man[i] ^ man[j]).volume() <= 1e-9 * diag**3
-    cast = trimesh.load(out / "deformed.ply", process=False)
-    src = trimesh.Trimesh(mesh.V, mesh.F, process=False)
-    rng = np.random.default_rng(0)
-    for a, b in ((src, cast), (cast, src)):
-        pts = np.concatenate([a.vertices, trimesh.sample.sample_surface(a, 20000, seed=rng)[0]])
-        _, dist, _ = trimesh.proximity.closest_point(b, pts)
-        assert dist.max() <= 0.01 * diag
+    assert _two_sided_deviation(mesh, out) <= 0.01
 
 
 @pytest.mark.slow
@@ -79,19 +86,6 @@ def test_a_local_round_frees_the_bunnys_last_stuck_piece(tmp_path):
     assert rr["kept"] == 2 and h[2]["failures"] == 0 < h[1]["failures"] < h[0]["failures"], rr
     assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
     _check_outputs(load_mesh(str(out / "mesh.ply")), out, rep)
-
-
-def _two_sided_deviation(mesh, out) -> float:
-    """Largest distance between the input and the written cast, both ways
-    (vertices and 20,000 samples each), over the input's bbox diagonal."""
-    cast = trimesh.load(out / "deformed.ply", process=False)
-    src = trimesh.Trimesh(mesh.V, mesh.F, process=False)
-    rng = np.random.default_rng(0)
-    worst = 0.0
-    for a, b in ((src, cast), (cast, src)):
-        pts = np.concatenate([a.vertices, trimesh.sample.sample_surface(a, 20000, seed=rng)[0]])
-        worst = max(worst, float(trimesh.proximity.closest_point(b, pts)[1].max()))
-    return worst / float(np.linalg.norm(np.ptp(mesh.V, axis=0)))
 
 
 @pytest.mark.slow
