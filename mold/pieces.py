@@ -161,9 +161,10 @@ class ContactWalls:
     blocking_pairs : (k, 2) int64
         Unique (a, b): a wall between a and b keeps a from sliding off b.
     line_edges : (S,) int64
-        Per segment: seam edges where the wall was shrunk to a sliver
-        because no wall direction lets both pieces slide off (the pieces
-        meet along the seam line there).
+        Per segment: seam edges without a wall at either end, so the pieces
+        meet along the seam line there (expect flash): no wall direction
+        lets both pieces slide off, or the cast is in the rim's way
+        (:func:`rim_clearance`), or the seam bends too sharply.
     seam_edges : int
         Seam edges of the cast (each gives one wall shared by two pieces).
     widths : (r,) float64
@@ -458,7 +459,7 @@ def contact_walls(
         patch_global=patch_global,
         blocking_edges=np.bincount(seg_of[blocking & ~line], minlength=S).astype(np.int64),
         blocking_pairs=pairs,
-        line_edges=np.bincount(seg_of[line], minlength=S).astype(np.int64),
+        line_edges=np.bincount(seg_of[(wd[p] == 0.0) & (wd[q] == 0.0)], minlength=S).astype(np.int64),
         seam_edges=pl.seam_edges,
         widths=wd[sv],
         rim=rim,

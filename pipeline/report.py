@@ -208,9 +208,11 @@ def mold_report(asm: Assembly, unit: str, artifacts: list[dict], features: list[
             "width_min": float(walls.widths.min()) if len(walls.widths) else None,
             "width_median": float(np.median(walls.widths)) if len(walls.widths) else None,
             "blocking_edges": int(walls.blocking_edges.sum()),
-            # seam edges where no wall lets both pieces slide off (Eq. 4 fails):
-            # the wall is a sliver there and the pieces meet along the seam line
-            "line_contact_edges": int(walls.line_edges.sum()),
+            # seam edges without a wall at either end (Eq. 4 fails for every wall,
+            # the cast is in the rim's way or the seam bends): the pieces meet
+            # along the seam line there (expect flash)
+            "line_contact_edges": int(walls.line_edges.sum()) // 2,
+            "line_contact_vertices": int((walls.widths == 0.0).sum()),
         },
         # the enclosed cavity against the deformed cast (manifold3d computes in float32)
         "cavity": cavity,

@@ -379,3 +379,15 @@ def test_homers_walls_no_longer_hold_a_piece_on_the_cast():
         wide = (g >= len(V)) & (np.r_[np.zeros(len(V)), w.widths][g] > 0)
         if wide.any():
             assert _rim_clear_bruteforce(V, F, D, w.patch_V[s][wide], np.full(int(wide.sum()), s), tmin).all()
+    # every seam edge left without a wall (at both ends) is counted as line contact, on both sides
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    fe = np.tile(np.arange(len(F)), 3)
+    _, inv = np.unique(E, axis=0, return_inverse=True)
+    first = np.full(inv.max() + 1, -1)
+    first[inv[::-1]] = fe[::-1]
+    twin = first[inv] != fe
+    ea, eb = E[twin], (seg[first[inv]][twin], seg[fe[twin]])
+    on_seam = eb[0] != eb[1]
+    width = np.r_[np.zeros(len(V)), w.widths][w.rim[ea[on_seam]]]
+    bare = (width == 0).all(1)
+    assert bare.sum() > 0 and w.line_edges.sum() == 2 * bare.sum()
