@@ -38,6 +38,7 @@ from pipeline.repair import (
     valid_start,
     violating_segments,
 )
+from pipeline.smallpieces import merge_small_pieces
 from pipeline.stages import (
     ChannelStage,
     DeformationStage,
@@ -206,6 +207,10 @@ def run_pipeline(
             if rounds:
                 segs, result.deformation, asm = _removal_rounds(result, segs, params, opts, inputs, progress,
                                                                 timings, repairs)
+                t = time.perf_counter()
+                segs, result.deformation, asm, rep["small_pieces"] = merge_small_pieces(
+                    mesh, fs, segs, result.deformation, asm, opts, inputs, params, progress)
+                timings["small_pieces"] = time.perf_counter() - t
             else:
                 rep["removal_repair"] = {"rounds": 0, "skipped": f"{len(mesh.F):,} faces: removal rounds run up to "
                                          f"{ROUND_MAX_FACES:,} (a round holds a second labeling in memory)"}

@@ -254,9 +254,36 @@ def segment_mesh(
         t1 = time.perf_counter()
         res = minimize(problem, expansion, progress, labels0)
     t2 = time.perf_counter()
-    N, A = face_normals_areas(V, F)
+    _, A = face_normals_areas(V, F)
     tol = merge_area if energy.kind == "overhang" else 0.0
     labels, merges = merge_fragments(problem, g, res.best.labels, A, tolerate_area=tol * float(A.sum()))
+    timings = {"problem": t1 - t0, "expansion": t2 - t1, "merge": time.perf_counter() - t2}
+    return segmentation_of(V, F, problem, g, labels, res, timings, merges)
+
+
+def segmentation_of(V: np.ndarray, F: np.ndarray, problem: SegmentationProblem, g: FaceGraph, labels: np.ndarray,
+                    res: ExpansionResult, timings_s: dict, merged_fragments: int = 0) -> Segmentation:
+    """The segments of a labeling, with their directions, marks and energy.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Unit-cube vertices.
+    F : (m, 3) int64
+    problem : SegmentationProblem
+        The labeling problem over ``V``, ``F``.
+    g : FaceGraph
+    labels : (m,) int64
+        Label of each face (every face a member of its label's set).
+    res : ExpansionResult
+        The optimizer's record that led to ``labels``.
+    timings_s : dict
+        Seconds so far; ``merge`` (this call) is added.
+    merged_fragments : int
+    """
+    t2 = time.perf_counter()
+    facesets = problem.facesets
+    N, A = face_normals_areas(V, F)
     seg, seg_label = segments_from_labels(F, g, labels, A)
     S = len(seg_label)
     D = facesets.label_directions[seg_label]
@@ -272,6 +299,6 @@ def segment_mesh(
         energy=problem.energy(labels),
         violations=check_labeling(problem, labels),
         expansion=res,
-        timings_s={"problem": t1 - t0, "expansion": t2 - t1, "merge": time.perf_counter() - t2},
-        merged_fragments=merges,
+        timings_s={**timings_s, "merge": timings_s.get("merge", 0.0) + time.perf_counter() - t2},
+        merged_fragments=merged_fragments,
     )
