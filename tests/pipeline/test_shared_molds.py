@@ -68,6 +68,15 @@ def test_a_removal_round_frees_the_rocker_arms_bore(tmp_path):
     assert rr["history"][rr["kept"]]["failures"] < rr["history"][0]["failures"]
     assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
     _check_outputs(mesh, out, rep)
+    # its one-triangle shell buffers went to a neighbour, and no piece of the
+    # written cast is smaller than (2% of the diagonal)^2
+    sp = rep["small_pieces"]
+    assert sp["merged"] >= 1 and sp["checks_failed"]["after"] == 0, sp
+    cast = trimesh.load(out / "deformed.ply", process=False)
+    sof = np.asarray(json.loads((out / "deformed_labels.json").read_text())["segment_of_face"])
+    area = np.bincount(sof, weights=cast.area_faces)
+    assert len(area) == rep["pieces"]
+    assert area.min() >= (0.02 * np.linalg.norm(np.ptp(mesh.V, axis=0))) ** 2
 
 
 @pytest.mark.slow
