@@ -122,7 +122,8 @@ def merge_small_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, d
     that only where the verdict on the outputs is no worse (module docstring).
 
     ``fs`` are the face sets before any round took memberships out; the
-    returned dict is ``report.json``'s ``small_pieces``.
+    returned dict is ``report.json``'s ``small_pieces`` (its ``found`` numbers
+    the pieces as they were before the merge).
     """
     sg = segs.segmentation
     sp = small_pieces(mesh.V, mesh.F, segs.graph, fs, sg.segment_of_face, sg.seg_label)
