@@ -23,6 +23,7 @@ from pipeline import export, report
 from pipeline.fabrication import Fabrication, fabrication
 from pipeline.inputs import RELAX_DEPTH_SHARE, Inputs, resolve_inputs, size_warnings
 from pipeline.memory import check_budget, estimate_after_facesets, estimate_before_facesets, release_freed
+from pipeline.merges import merge_pieces
 from pipeline.meshio import CleanMesh, write_json, write_ply
 from pipeline.options import StageOptions, stage_options
 from pipeline.params import JobParams
@@ -38,7 +39,6 @@ from pipeline.repair import (
     valid_start,
     violating_segments,
 )
-from pipeline.smallpieces import merge_small_pieces
 from pipeline.stages import (
     ChannelStage,
     DeformationStage,
@@ -208,9 +208,9 @@ def run_pipeline(
                 segs, result.deformation, asm = _removal_rounds(result, segs, params, opts, inputs, progress,
                                                                 timings, repairs)
                 t = time.perf_counter()
-                segs, result.deformation, asm, rep["small_pieces"] = merge_small_pieces(
+                segs, result.deformation, asm, rep["piece_merges"] = merge_pieces(
                     mesh, fs, segs, result.deformation, asm, opts, inputs, params, progress)
-                timings["small_pieces"] = time.perf_counter() - t
+                timings["piece_merges"] = time.perf_counter() - t
             else:
                 rep["removal_repair"] = {"rounds": 0, "skipped": f"{len(mesh.F):,} faces: removal rounds run up to "
                                          f"{ROUND_MAX_FACES:,} (a round holds a second labeling in memory)"}

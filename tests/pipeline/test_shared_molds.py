@@ -70,8 +70,9 @@ def test_a_removal_round_frees_the_rocker_arms_bore(tmp_path):
     _check_outputs(mesh, out, rep)
     # its one-triangle shell buffers went to a neighbour, and no piece of the
     # written cast is smaller than (2% of the diagonal)^2
-    sp = rep["small_pieces"]
-    assert sp["merged"] >= 1 and sp["checks_failed"]["after"] == 0, sp
+    pm = rep["piece_merges"]
+    assert len(pm["small"]) >= 1 and pm["trials"][0]["kept"] and pm["trials"][0]["failed_checks"] == {}, pm
+    assert pm["pieces_after"] == rep["pieces"] < pm["pieces_before"]
     cast = trimesh.load(out / "deformed.ply", process=False)
     sof = np.asarray(json.loads((out / "deformed_labels.json").read_text())["segment_of_face"])
     area = np.bincount(sof, weights=cast.area_faces)

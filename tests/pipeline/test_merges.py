@@ -4,7 +4,7 @@ import numpy as np
 import trimesh
 from helpers.facesets import make_facesets
 
-from pipeline.smallpieces import small_pieces
+from pipeline.merges import small_pieces
 from segment.geometry import face_graph, face_normals_areas
 from segment.segments import segments_from_labels
 
