@@ -1,12 +1,13 @@
 """Pieces too small to make and the neighbour each would join."""
 
+
 import numpy as np
 import trimesh
 from helpers.facesets import make_facesets
 
 from pipeline.merges import small_pieces
 from segment.geometry import face_graph, face_normals_areas
-from segment.segments import segments_from_labels
+from segment.segments import segmentation_of, segments_from_labels
 
 
 def _sphere_with_a_speck():
@@ -51,3 +52,81 @@ def test_a_small_piece_no_neighbours_label_holds_stays():
     assert (sp.relabeled(labels, seg) == labels).all()
     # with a smaller threshold nothing is small
     assert len(small_pieces(V, F, g, fs, seg, seg_label, side=1e-4).segments) == 0
+
+
+def test_a_result_is_no_worse_only_when_no_check_fails_more_often():
+    from mold.certify import Reason, Verdict
+    from pipeline.merges import no_worse
+
+    def v(*checks):
+        return Verdict(not checks, [Reason(c, c, {}) for c in checks], {})
+
+    assert no_worse(v(), v())
+    assert not no_worse(v(), v("shell"))  # a mold must stay a mold
+    assert no_worse(v("shell", "removal"), v("removal"))
+    assert no_worse(v("removal", "removal"), v("removal", "removal"))
+    assert not no_worse(v("removal", "overlap"), v("removal", "removal"))  # traded one failure for another
+    assert not no_worse(v("shell"), v("shell", "c2"))
+
+
+def test_merge_candidates_offer_only_labels_that_hold_the_whole_piece_and_cost_fewest_hard_terms_first():
+    from pipeline.merges import merge_candidates
+    from segment.energy import EnergyOptions, SegmentationProblem
+
+    V, F, g, labels, speck, z = _sphere_with_a_speck()
+    upper, lower = np.flatnonzero(z > 0), np.flatnonzero(z <= 0)
+    fs = make_facesets([[0, 0, 1], [0, 0, -1], [0, 0.1, 1]], [upper, lower, [speck]])
+    _, A = face_normals_areas(V, F)
+    seg, seg_label = segments_from_labels(F, g, labels, A)
+    problem = SegmentationProblem(V, F, g, fs, EnergyOptions())
+    cands = merge_candidates(problem, g, labels, seg, seg_label)
+    # the speck may join the upper half; neither half fits in another label's set
+    assert cands == [(int(seg[speck]), 0)]
+    # once the upper label also holds the lower half, the lower half may join it
+    # too, after the speck: the speck's move heals the seam (a hard term the
+    # labeling has), the lower half's leaves it
+    fs2 = make_facesets([[0, 0, 1], [0, 0, -1], [0, 0.1, 1]], [np.arange(len(F)), lower, [speck]])
+    problem2 = SegmentationProblem(V, F, g, fs2, EnergyOptions())
+    assert problem2.energy(labels).hard_violations == 1
+    cands2 = merge_candidates(problem2, g, labels, seg, seg_label)
+    assert cands2 == [(int(seg[speck]), 0), (int(seg[lower[0]]), 0)]
+
+
+def test_a_sphere_split_in_three_is_merged_back_to_two_pieces_and_stays_a_mold(tmp_path, sphere):
+    """A band around one half's pole is put in another label whose face set
+    holds it: the merge gives the band back, and the result is the sphere's
+    two-piece mold again, checked by the verdict."""
+    from pipeline.inputs import resolve_inputs
+    from pipeline.merges import merge_pieces
+    from pipeline.meshio import clean_mesh
+    from pipeline.options import stage_options
+    from pipeline.params import JobParams
+    from pipeline.run import run_pipeline
+    from pipeline.stages import SegmentationStage, no_progress, run_certify, run_deformation, run_pieces
+    from segment.energy import SegmentationProblem
+
+    mesh = clean_mesh(*sphere)
+    params = JobParams(direction_budget=60, restarts=1)
+    res = run_pipeline(mesh, params, str(tmp_path), workers=1)
+    assert res.segmentation is not None and res.segmentation.segmentation.n_segments == 2
+    fs, sg, g = res.facesets.facesets, res.segmentation.segmentation, res.segmentation.graph
+    c = mesh.V[mesh.F].mean(1) - mesh.V.mean(0)
+    z = c @ sg.segment_directions[0] / np.linalg.norm(c, axis=1)
+    band = np.flatnonzero((sg.segment_of_face == 0) & (z < 0.9) & (z > 0.7))
+    other = [k for k in range(fs.n_labels) if k != sg.seg_label[0] and np.isin(band, fs.faces_of(k)).all()]
+    assert len(band) and other
+    labels = sg.labels.copy()
+    labels[band] = other[0]
+    opts = stage_options(params, 1)
+    inputs = resolve_inputs(mesh, params, opts.fabrication, None)
+    problem = SegmentationProblem(mesh.V_unit, mesh.F, g, fs, opts.energy)
+    split = segmentation_of(mesh.V_unit, mesh.F, problem, g, labels, sg.expansion, {})
+    assert split.n_segments == 4  # the cap inside the band, the band, the rest of the half, the other half
+    dfm = run_deformation(mesh, split, opts, inputs)
+    asm = run_pieces(mesh, split, dfm, opts, None, None)
+    segs, dfm2, asm2, pm = merge_pieces(mesh, fs, SegmentationStage(split, g, None), dfm, asm, opts, inputs,
+                                        params, no_progress)
+    assert pm["pieces_before"] == 4 and pm["pieces_after"] == 2 == len(asm2.solids), pm["trials"]
+    assert all(t["failed_checks"] == {} for t in pm["trials"] if t["kept"])
+    verdict = run_certify(mesh, segs.segmentation, dfm2, asm2, None, opts, inputs.max_deviation)
+    assert verdict.manufacturable, verdict.reasons
