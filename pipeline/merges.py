@@ -126,8 +126,8 @@ def small_pieces(V: np.ndarray, F: np.ndarray, g: FaceGraph, fs: FaceSets, segme
 #: Single merges tried after the small pieces, at most (each deforms the whole
 #: result again, and builds and certifies it where the cast passes) ...
 MAX_MERGE_TRIALS = 16
-#: ... and at most this many faces over all of them (a 69k-face bunny: 3 trials).
-MERGE_FACE_BUDGET = 240_000
+#: ... and at most this many faces over all of them (a 69k-face bunny: 11 trials).
+MERGE_FACE_BUDGET = 800_000
 
 
 @dataclass
