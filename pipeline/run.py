@@ -214,6 +214,7 @@ def run_pipeline(
             else:
                 rep["removal_repair"] = {"rounds": 0, "skipped": f"{len(mesh.F):,} faces: removal rounds run up to "
                                          f"{ROUND_MAX_FACES:,} (a round holds a second labeling in memory)"}
+                rep["piece_merges"] = {"skipped": f"{len(mesh.F):,} faces: piece merges run with the removal rounds"}
     result.segmentation = segs
     labels = report.segmentation_labels(mesh, segs)
     seg_files = fork_submit(export.write_segmentation, out_dir, mesh, segs, labels,  # beside the later stages

@@ -152,6 +152,8 @@ def test_removal_rounds_are_skipped_above_the_size_limit_and_say_so(tmp_path, mo
     above = run.run_pipeline(mesh, params, str(tmp_path / "above"), workers=1)
     rr = above.report["removal_repair"]
     assert rr["rounds"] == 0 and f"{len(F):,} faces" in rr["skipped"]
+    assert f"{len(F):,} faces" in above.report["piece_merges"]["skipped"]
+    assert below.report["piece_merges"]["pieces_after"] == len(below.pieces.solids)
     assert above.pieces is not None and len(above.pieces.solids) == 2
     # the repair rounds likewise: their budget is 0 above the limit, and the report says why
     assert "skipped" not in below.report["repair"]
