@@ -71,14 +71,15 @@ class SmallPieces:
         return out
 
 
-def _holds(fs: FaceSets, label: int, faces: np.ndarray) -> bool:
-    members = fs.faces_of(label)
-    i = np.searchsorted(members, faces)
-    return bool(np.all((i < len(members)) & (members[np.minimum(i, len(members) - 1)] == faces)))
+def _seam_pairs(g: FaceGraph, segment_of_face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The segments on the two sides of every seam edge, (k,) int64 twice."""
+    a, b = segment_of_face[g.dual_i], segment_of_face[g.dual_j]
+    seam = a != b
+    return a[seam], b[seam]
 
 
-def small_pieces(V: np.ndarray, F: np.ndarray, g: FaceGraph, fs: FaceSets, segment_of_face: np.ndarray,
-                 seg_label: np.ndarray, side: float = SMALL_PIECE_SIDE) -> SmallPieces:
+def small_pieces(V: np.ndarray, F: np.ndarray, g: FaceGraph, problem: SegmentationProblem,
+                 segment_of_face: np.ndarray, seg_label: np.ndarray, side: float = SMALL_PIECE_SIDE) -> SmallPieces:
     """Segments smaller than ``(side * diagonal) ** 2`` and the label each could join.
 
     Parameters
@@ -88,8 +89,8 @@ def small_pieces(V: np.ndarray, F: np.ndarray, g: FaceGraph, fs: FaceSets, segme
     F : (m, 3) int64
     g : FaceGraph
         Dual graph of ``F``.
-    fs : FaceSets
-        The face sets the labeling was made from (indices into ``F``).
+    problem : SegmentationProblem
+        The labeling problem over ``F`` (its face sets say which label holds a face).
     segment_of_face : (m,) int64
     seg_label : (S,) int64
         Label of each segment.
@@ -106,9 +107,7 @@ def small_pieces(V: np.ndarray, F: np.ndarray, g: FaceGraph, fs: FaceSets, segme
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     small = np.flatnonzero(area < (side * diag) ** 2)
     small = small[np.argsort(area[small], kind="stable")]
-    a, b = segment_of_face[g.dual_i], segment_of_face[g.dual_j]
-    seam = a != b
-    a, b = a[seam], b[seam]
+    a, b = _seam_pairs(g, segment_of_face)
     targets = np.full(len(small), -1, dtype=np.int64)
     for k, s in enumerate(small):
         nb = np.r_[b[a == s], a[b == s]]
@@ -117,7 +116,7 @@ def small_pieces(V: np.ndarray, F: np.ndarray, g: FaceGraph, fs: FaceSets, segme
         for o in np.argsort(-shared, kind="stable"):
             if shared[o] == 0:
                 break
-            if area[o] >= (side * diag) ** 2 and _holds(fs, int(seg_label[o]), faces):
+            if area[o] >= (side * diag) ** 2 and problem.lookup(faces, np.full(len(faces), seg_label[o]))[0].all():
                 targets[k] = seg_label[o]
                 break
     return SmallPieces(small.astype(np.int64), area[small], targets)
@@ -161,9 +160,7 @@ def merge_candidates(problem: SegmentationProblem, g: FaceGraph, labels: np.ndar
     list of (segment, label)
     """
     S = len(seg_label)
-    a, b = segment_of_face[g.dual_i], segment_of_face[g.dual_j]
-    seam = a != b
-    a, b = a[seam], b[seam]
+    a, b = _seam_pairs(g, segment_of_face)
     h0 = problem.energy(labels).hard_violations
     ranked = []
     for s in range(S):
@@ -199,7 +196,7 @@ def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: De
     sg = segs.segmentation
     problem = _problem(mesh, fs, segs, opts, inputs, params)
     cur = _Result(segs, dfm, asm, run_certify(mesh, sg, dfm, asm, None, opts, inputs.max_deviation))
-    sp = small_pieces(mesh.V, mesh.F, segs.graph, fs, sg.segment_of_face, sg.seg_label)
+    sp = small_pieces(mesh.V, mesh.F, segs.graph, problem, sg.segment_of_face, sg.seg_label)
     budget = min(MAX_MERGE_TRIALS, MERGE_FACE_BUDGET // max(len(mesh.F), 1))
     rep: dict = {"small_side_fraction": SMALL_PIECE_SIDE, "small": [
         {"piece": int(s), "area": float(a), "joins_label": int(t) if t >= 0 else None}

@@ -6,6 +6,7 @@ import trimesh
 from helpers.facesets import make_facesets
 
 from pipeline.merges import small_pieces
+from segment.energy import EnergyOptions, SegmentationProblem
 from segment.geometry import face_graph, face_normals_areas
 from segment.segments import segmentation_of, segments_from_labels
 
@@ -23,13 +24,20 @@ def _sphere_with_a_speck():
     return V, F, g, labels, speck, z
 
 
-def test_the_smallest_pieces_join_the_neighbour_whose_label_holds_them():
-    V, F, g, labels, speck, z = _sphere_with_a_speck()
-    upper, lower = np.flatnonzero(z > 0), np.flatnonzero(z <= 0)
-    fs = make_facesets([[0, 0, 1], [0, 0, -1], [0, 0.1, 1]], [upper, lower, [speck]])
+def _posed(V, F, g, labels, speck, z, upper_members):
+    """Face sets (+z holding ``upper_members``, -z the lower half, a tilted one
+    the speck), their problem, and the labeling's segments and face areas."""
+    fs = make_facesets([[0, 0, 1], [0, 0, -1], [0, 0.1, 1]], [upper_members, np.flatnonzero(z <= 0), [speck]])
     _, A = face_normals_areas(V, F)
     seg, seg_label = segments_from_labels(F, g, labels, A)
-    sp = small_pieces(V, F, g, fs, seg, seg_label)
+    return SegmentationProblem(V, F, g, fs, EnergyOptions()), seg, seg_label, A
+
+
+def test_the_smallest_pieces_join_the_neighbour_whose_label_holds_them():
+    V, F, g, labels, speck, z = _sphere_with_a_speck()
+    upper = np.flatnonzero(z > 0)
+    problem, seg, seg_label, A = _posed(V, F, g, labels, speck, z, upper)
+    sp = small_pieces(V, F, g, problem, seg, seg_label)
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     # only the speck is below (2% of the diagonal)^2; it joins the upper half's label
     assert sp.segments.tolist() == [seg[speck]]
@@ -42,16 +50,13 @@ def test_the_smallest_pieces_join_the_neighbour_whose_label_holds_them():
 
 def test_a_small_piece_no_neighbours_label_holds_stays():
     V, F, g, labels, speck, z = _sphere_with_a_speck()
-    upper, lower = np.flatnonzero(z > 0), np.flatnonzero(z <= 0)
     # the upper label does not hold the speck's face: no neighbour can take it
-    fs = make_facesets([[0, 0, 1], [0, 0, -1], [0, 0.1, 1]], [np.setdiff1d(upper, [speck]), lower, [speck]])
-    _, A = face_normals_areas(V, F)
-    seg, seg_label = segments_from_labels(F, g, labels, A)
-    sp = small_pieces(V, F, g, fs, seg, seg_label)
+    problem, seg, seg_label, _ = _posed(V, F, g, labels, speck, z, np.setdiff1d(np.flatnonzero(z > 0), [speck]))
+    sp = small_pieces(V, F, g, problem, seg, seg_label)
     assert sp.segments.tolist() == [seg[speck]] and sp.targets.tolist() == [-1]
     assert (sp.relabeled(labels, seg) == labels).all()
     # with a smaller threshold nothing is small
-    assert len(small_pieces(V, F, g, fs, seg, seg_label, side=1e-4).segments) == 0
+    assert len(small_pieces(V, F, g, problem, seg, seg_label, side=1e-4).segments) == 0
 
 
 def test_a_result_is_no_worse_only_when_no_check_fails_more_often():
@@ -71,22 +76,17 @@ def test_a_result_is_no_worse_only_when_no_check_fails_more_often():
 
 def test_merge_candidates_offer_only_labels_that_hold_the_whole_piece_and_cost_fewest_hard_terms_first():
     from pipeline.merges import merge_candidates
-    from segment.energy import EnergyOptions, SegmentationProblem
 
     V, F, g, labels, speck, z = _sphere_with_a_speck()
-    upper, lower = np.flatnonzero(z > 0), np.flatnonzero(z <= 0)
-    fs = make_facesets([[0, 0, 1], [0, 0, -1], [0, 0.1, 1]], [upper, lower, [speck]])
-    _, A = face_normals_areas(V, F)
-    seg, seg_label = segments_from_labels(F, g, labels, A)
-    problem = SegmentationProblem(V, F, g, fs, EnergyOptions())
+    lower = np.flatnonzero(z <= 0)
+    problem, seg, seg_label, _ = _posed(V, F, g, labels, speck, z, np.flatnonzero(z > 0))
     cands = merge_candidates(problem, g, labels, seg, seg_label)
     # the speck may join the upper half; neither half fits in another label's set
     assert cands == [(int(seg[speck]), 0)]
     # once the upper label also holds the lower half, the lower half may join it
     # too, after the speck: the speck's move heals the seam (a hard term the
     # labeling has), the lower half's leaves it
-    fs2 = make_facesets([[0, 0, 1], [0, 0, -1], [0, 0.1, 1]], [np.arange(len(F)), lower, [speck]])
-    problem2 = SegmentationProblem(V, F, g, fs2, EnergyOptions())
+    problem2, _, _, _ = _posed(V, F, g, labels, speck, z, np.arange(len(F)))
     assert problem2.energy(labels).hard_violations == 1
     cands2 = merge_candidates(problem2, g, labels, seg, seg_label)
     assert cands2 == [(int(seg[speck]), 0), (int(seg[lower[0]]), 0)]
@@ -103,7 +103,6 @@ def test_a_sphere_split_in_three_is_merged_back_to_two_pieces_and_stays_a_mold(t
     from pipeline.params import JobParams
     from pipeline.run import run_pipeline
     from pipeline.stages import SegmentationStage, no_progress, run_certify, run_deformation, run_pieces
-    from segment.energy import SegmentationProblem
 
     mesh = clean_mesh(*sphere)
     params = JobParams(direction_budget=60, restarts=1)
