@@ -12,8 +12,10 @@ needles a caster cannot make or handle. So, after the removal rounds:
 1. every piece smaller than ``(SMALL_PIECE_SIDE * diagonal) ** 2`` joins the
    neighbour sharing its longest boundary whose label holds all its faces,
    all in one trial;
-2. then one piece at a time joins a neighbour's label that holds all its
-   faces (:func:`merge_candidates` orders them), within a trial budget.
+2. then, one merge per trial within a budget, a piece joins a neighbour's
+   label that holds all its faces, or two neighbouring pieces take together
+   a third label that holds both (a direction between theirs);
+   :func:`merge_candidates` orders them.
 
 Each trial is deformed, built and certified from its outputs
 (:mod:`mold.certify`) and kept only when it fails no check more often than
@@ -139,43 +141,110 @@ class _Result:
     verdict: Verdict
 
 
+def failure_tally(verdict: Verdict) -> Counter[str]:
+    """How often each kind of check fails: its reasons (one per segment, piece
+    or pair of pieces), and for the shell constraint its violating seam edges."""
+    tally = Counter(r.check for r in verdict.reasons)
+    for r in verdict.reasons:
+        if r.check == "shell":
+            tally["shell"] += max(len(r.where.get("edges", ())), 1) - 1
+    return tally
+
+
 def no_worse(before: Verdict, after: Verdict) -> bool:
     """Whether ``after`` fails no check more often than ``before`` (per kind of
-    check) and is manufacturable if ``before`` is."""
+    check, :func:`failure_tally`) and is manufacturable if ``before`` is."""
     if before.manufacturable and not after.manufacturable:
         return False
-    b, a = Counter(r.check for r in before.reasons), Counter(r.check for r in after.reasons)
+    b, a = failure_tally(before), failure_tally(after)
     return all(a[k] <= b[k] for k in a)
 
 
-def merge_candidates(problem: SegmentationProblem, g: FaceGraph, labels: np.ndarray, segment_of_face: np.ndarray,
-                     seg_label: np.ndarray) -> list[tuple[int, int]]:
-    """Every (segment, label) where a neighbouring segment's label holds all of the
-    segment's faces, the fewest hard terms the move adds first (the energy's
-    count on the input), then the fewest marked faces, then the longest shared
-    boundary (dual edges).
+@dataclass(frozen=True)
+class Merge:
+    """A candidate merge: ``segments`` all take ``label``.
+
+    Attributes
+    ----------
+    segments : tuple of int
+        One segment joining a neighbour's label, or two neighbouring segments
+        taking a third label together (a direction between theirs).
+    label : int
+    """
+
+    segments: tuple[int, ...]
+    label: int
+
+
+#: Labels tried per pair of neighbouring segments, the fewest marked faces first.
+PAIR_LABELS = 3
+
+
+def labels_holding(problem: SegmentationProblem, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The labels whose face sets hold every face of ``faces``, and how many of
+    them each marks.
+
+    Parameters
+    ----------
+    problem : SegmentationProblem
+    faces : (k,) int64
+        Distinct faces.
 
     Returns
     -------
-    list of (segment, label)
+    labels : (j,) int64
+        Increasing.
+    marked : (j,) int64
+        Faces of ``faces`` flipped or occluded in each.
+    """
+    fp = problem.face_indptr
+    start, count = fp[faces], fp[faces + 1] - fp[faces]
+    idx = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+    lab = problem.face_labels[idx]
+    held = np.bincount(lab, minlength=problem.L)
+    marked = np.bincount(lab, weights=problem.face_label_marked[idx], minlength=problem.L)
+    full = np.flatnonzero(held == len(faces))
+    return full.astype(np.int64), marked[full].astype(np.int64)
+
+
+def merge_candidates(problem: SegmentationProblem, g: FaceGraph, labels: np.ndarray, segment_of_face: np.ndarray,
+                     seg_label: np.ndarray, pair_labels: int = PAIR_LABELS) -> list[Merge]:
+    """Every merge whose label holds all the faces it moves: a segment into a
+    neighbouring segment's label, and two neighbouring segments into one of
+    the ``pair_labels`` labels that mark fewest of their faces. Ordered by the
+    fewest hard terms the move adds (the energy's count on the input), then the
+    fewest marked faces, then the most seam edges (dual edges) it removes.
+
+    Returns
+    -------
+    list of Merge
     """
     S = len(seg_label)
     a, b = _seam_pairs(g, segment_of_face)
     h0 = problem.energy(labels).hard_violations
-    ranked = []
+    seams0 = int((labels[g.dual_i] != labels[g.dual_j]).sum())
+    faces_of = np.split(np.argsort(segment_of_face, kind="stable"),
+                        np.cumsum(np.bincount(segment_of_face, minlength=S))[:-1])
+    moves: list[tuple[tuple[int, ...], int, int]] = []  # (segments, label, marked)
     for s in range(S):
-        faces = np.flatnonzero(segment_of_face == s)
-        shared = np.bincount(np.r_[b[a == s], a[b == s]], minlength=S)
-        for lab in np.unique(seg_label[np.flatnonzero(shared)]):
-            member, marked = problem.lookup(faces, np.full(len(faces), lab))
-            if not member.all():
-                continue
-            trial = labels.copy()
-            trial[faces] = lab
-            added = problem.energy(trial).hard_violations - h0
-            ranked.append((added, int(marked.sum()), -int(shared[seg_label == lab].sum()), s, int(lab)))
+        held, marked = labels_holding(problem, faces_of[s])
+        near = np.intersect1d(seg_label[np.r_[b[a == s], a[b == s]]], held)
+        moves += [((s,), int(lab), int(marked[np.searchsorted(held, lab)])) for lab in near]
+    for s, u in np.unique(np.sort(np.c_[a, b], axis=1), axis=0):
+        held, marked = labels_holding(problem, np.r_[faces_of[s], faces_of[u]])
+        new = ~np.isin(held, seg_label[[s, u]])  # a label of s or u: a single move already
+        order = np.argsort(marked[new], kind="stable")[:pair_labels]
+        moves += [((int(s), int(u)), int(lab), int(k)) for lab, k in zip(held[new][order], marked[new][order],
+                                                                        strict=True)]
+    ranked = []
+    for segs, lab, k in moves:
+        trial = labels.copy()
+        trial[np.concatenate([faces_of[s] for s in segs])] = lab
+        added = problem.energy(trial).hard_violations - h0
+        removed = seams0 - int((trial[g.dual_i] != trial[g.dual_j]).sum())
+        ranked.append((added, k, -removed, segs, lab))
     ranked.sort()
-    return [(r[3], r[4]) for r in ranked]
+    return [Merge(r[3], r[4]) for r in ranked]
 
 
 def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: DeformationStage,
@@ -183,9 +252,10 @@ def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: De
                  progress: Progress) -> tuple[SegmentationStage, DeformationStage, Assembly, dict]:
     """Fewer pieces where the verdict on the outputs agrees (module docstring).
 
-    First every small piece joins its neighbour, all in one trial; then single
-    pieces join a neighbour's label one trial at a time, in the order of
-    :func:`merge_candidates`, each kept when :func:`no_worse` than the result
+    First every small piece joins its neighbour, all in one trial; then one
+    merge per trial (a piece into a neighbour's label, or two neighbours into
+    a third label), in the order of :func:`merge_candidates`, each kept when
+    :func:`no_worse` than the result
     so far (at most :data:`MAX_MERGE_TRIALS` trials and
     :data:`MERGE_FACE_BUDGET` faces over them).
 
@@ -205,25 +275,32 @@ def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: De
     if (sp.targets >= 0).any():
         cur = _try(cur, sp.relabeled(sg.labels, sg.segment_of_face), [int(x) for x in sp.segments[sp.targets >= 0]],
                    -1, mesh, problem, opts, inputs, params, progress, rep)
-    refused: set[tuple[int, int]] = set()  # (first face of the segment, label)
+    refused: set[tuple[tuple[int, ...], int]] = set()  # (first face of each segment, label)
+    tries: Counter[tuple[int, ...]] = Counter()  # refusals per set of segments: try other pieces first
     for _ in range(budget):
         sg = cur.segs.segmentation
         first = np.full(sg.n_segments, len(mesh.F))
         np.minimum.at(first, sg.segment_of_face, np.arange(len(mesh.F)))
-        todo = [(s, lab) for s, lab in merge_candidates(problem, cur.segs.graph, sg.labels, sg.segment_of_face,
-                                                        sg.seg_label) if (int(first[s]), lab) not in refused]
+        todo = [m for m in merge_candidates(problem, cur.segs.graph, sg.labels, sg.segment_of_face, sg.seg_label)
+                if _key(m, first) not in refused]
         if not todo:
             break
-        s, lab = todo[0]
+        m = min(todo, key=lambda m: tries[_key(m, first)[0]])  # the first of the least refused
         labels = sg.labels.copy()
-        labels[sg.segment_of_face == s] = lab
+        labels[np.isin(sg.segment_of_face, m.segments)] = m.label
         before = cur
-        cur = _try(cur, labels, [s], lab, mesh, problem, opts, inputs, params, progress, rep)
+        cur = _try(cur, labels, list(m.segments), m.label, mesh, problem, opts, inputs, params, progress, rep)
         if cur is before:
-            refused.add((int(first[s]), lab))
+            refused.add(_key(m, first))
+            tries[_key(m, first)[0]] += 1
     rep["pieces_after"] = cur.segs.segmentation.n_segments
     rep["merged"] = rep["pieces_before"] - rep["pieces_after"]
     return cur.segs, cur.dfm, cur.asm, rep
+
+
+def _key(m: Merge, first: np.ndarray) -> tuple[tuple[int, ...], int]:
+    """A merge named by the first face of each segment (segment numbers change between trials)."""
+    return tuple(sorted(int(first[s]) for s in m.segments)), m.label
 
 
 def _problem(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, opts: StageOptions, inputs: Inputs,
@@ -258,7 +335,7 @@ def _try(cur: _Result, labels: np.ndarray, pieces: list[int], label: int, mesh: 
         verdict = run_certify(mesh, seg2, dfm2, asm2, None, opts, inputs.max_deviation)
         kept = no_worse(cur.verdict, verdict)
     rep["trials"].append({"pieces": pieces, "label": None if label < 0 else label, "kept": kept,
-                          "failed_checks": dict(Counter(r.check for r in verdict.reasons))})
+                          "failed_checks": dict(failure_tally(verdict))})
     return _Result(replace(cur.segs, segmentation=seg2), dfm2, asm2, verdict) if kept else cur
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import trimesh
 from helpers.facesets import make_facesets
 
-from pipeline.merges import small_pieces
+from pipeline.merges import Merge, small_pieces
 from segment.energy import EnergyOptions, SegmentationProblem
 from segment.geometry import face_graph, face_normals_areas
 from segment.segments import segmentation_of, segments_from_labels
@@ -61,7 +61,7 @@ def test_a_small_piece_no_neighbours_label_holds_stays():
 
 def test_a_result_is_no_worse_only_when_no_check_fails_more_often():
     from mold.certify import Reason, Verdict
-    from pipeline.merges import no_worse
+    from pipeline.merges import failure_tally, no_worse
 
     def v(*checks):
         return Verdict(not checks, [Reason(c, c, {}) for c in checks], {})
@@ -73,6 +73,14 @@ def test_a_result_is_no_worse_only_when_no_check_fails_more_often():
     assert not no_worse(v("removal", "overlap"), v("removal", "removal"))  # traded one failure for another
     assert not no_worse(v("shell"), v("shell", "c2"))
 
+    def shell(edges):  # the shell check fails once, with its violating seam edges listed
+        return Verdict(False, [Reason("shell", "", {"edges": [{}] * edges})], {})
+
+    assert failure_tally(shell(16)) == {"shell": 16} and failure_tally(v("shell", "removal")) == {"shell": 1,
+                                                                                                   "removal": 1}
+    assert no_worse(shell(16), shell(16)) and no_worse(shell(16), shell(3))
+    assert not no_worse(shell(16), shell(23))  # more edges that cannot come apart
+
 
 def test_merge_candidates_offer_only_labels_that_hold_the_whole_piece_and_cost_fewest_hard_terms_first():
     from pipeline.merges import merge_candidates
@@ -82,14 +90,44 @@ def test_merge_candidates_offer_only_labels_that_hold_the_whole_piece_and_cost_f
     problem, seg, seg_label, _ = _posed(V, F, g, labels, speck, z, np.flatnonzero(z > 0))
     cands = merge_candidates(problem, g, labels, seg, seg_label)
     # the speck may join the upper half; neither half fits in another label's set
-    assert cands == [(int(seg[speck]), 0)]
+    assert cands == [Merge((int(seg[speck]),), 0)]
     # once the upper label also holds the lower half, the lower half may join it
     # too, after the speck: the speck's move heals the seam (a hard term the
     # labeling has), the lower half's leaves it
     problem2, _, _, _ = _posed(V, F, g, labels, speck, z, np.arange(len(F)))
     assert problem2.energy(labels).hard_violations == 1
     cands2 = merge_candidates(problem2, g, labels, seg, seg_label)
-    assert cands2 == [(int(seg[speck]), 0), (int(seg[lower[0]]), 0)]
+    assert cands2 == [Merge((int(seg[speck]),), 0), Merge((int(seg[lower[0]]),), 0)]
+
+
+def test_two_neighbours_may_take_a_third_label_that_holds_them_both():
+    """The upper half in two quarters (labels tilted to +x and -x) and a +z
+    label holding the whole half: the two quarters may take +z together, and
+    only the label that marks none of their faces is offered first."""
+    from pipeline.merges import labels_holding, merge_candidates
+
+    s = trimesh.creation.icosphere(3)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    c = V[F].mean(1)
+    g = face_graph(F)
+    up, low = np.flatnonzero(c[:, 2] > 0), np.flatnonzero(c[:, 2] <= 0)
+    east, west = up[c[up, 0] > 0], up[c[up, 0] <= 0]
+    labels = np.zeros(len(F), dtype=np.int64)
+    labels[west], labels[low] = 1, 2
+    fs = make_facesets([[1, 0, 1], [-1, 0, 1], [0, 0, -1], [0, 0, 1], [0, 0.2, 1]],
+                       [east, west, low, up, up], [[], [], [], [], [up[0]]])
+    _, A = face_normals_areas(V, F)
+    seg, seg_label = segments_from_labels(F, g, labels, A)
+    problem = SegmentationProblem(V, F, g, fs, EnergyOptions())
+    held, marked = labels_holding(problem, up)
+    assert held.tolist() == [3, 4] and marked.tolist() == [0, 1]
+    assert labels_holding(problem, east)[0].tolist() == [0, 3, 4]
+    assert labels_holding(problem, np.r_[east, low[:1]])[0].tolist() == []
+    cands = merge_candidates(problem, g, labels, seg, seg_label)
+    pair = tuple(sorted((int(seg[east[0]]), int(seg[west[0]]))))
+    assert cands[:2] == [Merge(pair, 3), Merge(pair, 4)]  # the unmarked label first
+    assert len(cands) == 2  # no label holds a quarter with the lower half
+    assert merge_candidates(problem, g, labels, seg, seg_label, pair_labels=1) == [Merge(pair, 3)]
 
 
 def test_a_sphere_split_in_three_is_merged_back_to_two_pieces_and_stays_a_mold(tmp_path, sphere):
