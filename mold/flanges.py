@@ -17,7 +17,8 @@ a third piece, or blocked by one or by the cast: each is kept only where
 every piece leaving before its own misses it and it misses every piece
 leaving after (:func:`mold.removal.blocked_by`). The finished pieces are
 tested again (:func:`mold.removal.removal_table`); the flanges and keys of
-pieces that no longer come out are taken back.
+pieces that no longer come out are taken back, and so is every flange or key
+after which a mold no longer seals its cavity (:func:`mold.pieces.cavity_check`).
 
 Where no flange fits, keys go where the two pieces touch (:mod:`mold.keys`).
 """
@@ -31,7 +32,7 @@ import numpy as np
 
 from mold.keys import KEY_MIN_ANGLE_DEG, Key, KeyOptions, contact, cylinder, key_at, key_solids, meets, spread
 from mold.molds import MoldGroups, mold_casts
-from mold.pieces import ContactWalls, Solid, from_manifold, to_manifold
+from mold.pieces import CAVITY_TOLERANCE, ContactWalls, Solid, cavity_check, from_manifold, signed_volume, to_manifold
 from mold.removal import blocked_by, frame, removal_table
 
 #: A flange's pin reaches this share of a lug's thickness into each lug.
@@ -111,7 +112,8 @@ class Flanged:
         ``flanges``, ``keys``, ``bolts`` and ``reason`` (why fewer than two
         flanges, or None).
     taken_back : list of dict
-        Flanges removed because a piece stopped coming out: ``pieces``, ``center``.
+        Flanges and keys removed because a piece stopped coming out or because
+        they opened the cavity: ``pieces``, ``flange``, ``center``, ``reason``.
     """
 
     solids: list[Solid]
@@ -441,6 +443,34 @@ def _place(man: list, V: np.ndarray, F: np.ndarray, pairs: list[_Seam], walls: C
     return cut, parts, rows
 
 
+def _sealed(pieces: list, cast: Solid, bodies: int) -> bool:
+    """Whether the pieces (manifold3d) enclose their cast's cavity (:func:`mold.pieces.cavity_check`)."""
+    rel = cavity_check(pieces, signed_volume(cast.V, cast.F), bodies)["relative_difference"]
+    return rel is not None and rel <= CAVITY_TOLERANCE
+
+
+def _leaking(man: list, cut: list, parts: list[_Parts], casts: list, groups: MoldGroups,
+             sealed: list[bool]) -> set:
+    """The parts that open a cavity the bare pieces ``man`` sealed: in every mold
+    whose flanged pieces ``cut`` leak, its parts are applied again one by one
+    and each one after which the mold leaks is left out (its ``ident``)."""
+    out: set = set()
+    for g in range(groups.count):
+        own = [int(s) for s in groups.pieces_of(g)]
+        if not sealed[g] or _sealed([cut[s] for s in own], casts[g][1], int(groups.bodies[g])):
+            continue
+        trial = list(man)
+        for p in parts:
+            if not set(p.pieces) <= set(own):
+                continue
+            before = list(trial)
+            _apply(trial, p)
+            if not _sealed([trial[s] for s in own], casts[g][1], int(groups.bodies[g])):
+                out.add(p.ident)
+                trial = before
+    return out
+
+
 def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray,
                 directions: np.ndarray, walls: ContactWalls, groups: MoldGroups, order: list[int | None],
                 options: FlangeOptions | None, keys: KeyOptions | None,
@@ -475,8 +505,10 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
     Returns
     -------
     Flanged
-        Every piece that came out before still comes out (else the flanges
-        and keys on it are taken back; after :data:`MAX_ROUNDS` rounds, all).
+        Every piece that came out before still comes out, and every mold whose
+        pieces sealed its cavity still seals it (else the flanges and keys on
+        such a piece, or the ones that opened the cavity, are taken back; after
+        :data:`MAX_ROUNDS` rounds, all).
     """
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     man = [to_manifold(p, precise=True) for p in pieces]
@@ -485,6 +517,8 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
                "options": options, "keys": keys, "tol": 1e-9 * diag**3, "scale": diag}
     pairs = seams(F, segment_of_face)
     came_out = {s for s, r in enumerate(order) if r is not None}
+    sealed = [_sealed([man[s] for s in groups.pieces_of(g)], casts[g][1], int(groups.bodies[g]))
+              for g in range(groups.count)]
     skip: set = set()
     taken: list[dict] = []
     for r in range(MAX_ROUNDS):
@@ -496,13 +530,15 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
         tab = removal_table(solids, directions, V, F, True, diag, molds=(groups.segment, groups.face))
         split = {s for s, c in enumerate(cut) if c is not man[s] and len(c.decompose()) > 1}
         lost = (came_out - set(tab.order)) | split
-        if not lost:
+        leaks = _leaking(man, cut, parts, casts, groups, sealed) if not lost else set()
+        if not lost and not leaks:
             return Flanged(solids, [p.flange for p in parts if p.flange is not None],
                            [p.key for p in parts if p.key is not None], rows, taken)
         for p in parts:
-            if set(p.pieces) & lost:
+            if set(p.pieces) & lost or p.ident in leaks:
                 skip.add(p.ident)
                 taken.append({"pieces": list(p.pieces), "flange": p.flange is not None,
-                              "center": (p.flange.center if p.flange is not None else p.key.start).tolist()})
+                              "center": (p.flange.center if p.flange is not None else p.key.start).tolist(),
+                              "reason": "it opened the cavity" if p.ident in leaks else "a piece stopped coming out"})
     rows = [dict(r, flanges=0, keys=0, bolts=0, reason="flanges and keys kept a piece from coming out") for r in rows]
     return Flanged(list(pieces), [], [], rows, taken)

@@ -142,3 +142,28 @@ def test_a_flat_torus_gets_flanges_around_its_rim(tmp_path):
     assert fs["made"], fs
     assert sum(f["bolt_hole"] is not None for f in fs["flanges"]) >= 2
     assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
+
+
+def test_a_part_that_opens_the_cavity_is_found_and_left_out():
+    """Two 4 mm half-boxes around a 2 mm cube seal its cavity. A bolt hole
+    drilled down through the upper half into the cavity opens it, one drilled
+    beside the cube does not; only the first is left out, and the second is
+    still applied after it."""
+    from mold.flanges import _leaking, _Parts
+    from mold.keys import cylinder
+    from mold.molds import one_mold
+
+    cube = _box([-1, -1, -1], [1, 1, 1])
+    cm = to_manifold(cube, precise=True)
+    man = [to_manifold(_box([-2, -2, 0], [2, 2, 2]), precise=True) - cm,
+           to_manifold(_box([-2, -2, -2], [2, 2, 0]), precise=True) - cm]
+    groups, casts = one_mold(len(cube.F), 2), [(cm, cube)]
+    into = _Parts((0, 1), None, None, cylinder(np.array([0.0, 0, 3]), np.array([0.0, 0, -1]), 2.5, 0.3), None,
+                  ("into",))
+    beside = _Parts((0, 1), None, None, cylinder(np.array([1.6, 1.6, 3]), np.array([0.0, 0, -1]), 6.0, 0.2), None,
+                    ("beside",))
+    drilled = [m - into.hole - beside.hole for m in man]
+    assert _leaking(man, drilled, [into, beside], casts, groups, [True]) == {("into",)}
+    ok = [m - beside.hole for m in man]
+    assert _leaking(man, ok, [into, beside], casts, groups, [True]) == set()  # the flanged pieces seal it
+    assert _leaking(man, drilled, [into, beside], casts, groups, [False]) == set()  # never sealed: nothing to keep
