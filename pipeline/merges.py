@@ -143,11 +143,12 @@ class _Result:
 
 def failure_tally(verdict: Verdict) -> Counter[str]:
     """How often each kind of check fails: its reasons (one per segment, piece
-    or pair of pieces), and for the shell constraint its violating seam edges."""
+    or pair of pieces), and for the shell constraint the pairs of pieces
+    whose seam violates it somewhere (as the removal rounds count failures)."""
     tally = Counter(r.check for r in verdict.reasons)
     for r in verdict.reasons:
         if r.check == "shell":
-            tally["shell"] += max(len(r.where.get("edges", ())), 1) - 1
+            tally["shell"] += max(len(r.where.get("segment_pairs", ())), 1) - 1
     return tally
 
 

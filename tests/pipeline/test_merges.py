@@ -73,13 +73,14 @@ def test_a_result_is_no_worse_only_when_no_check_fails_more_often():
     assert not no_worse(v("removal", "overlap"), v("removal", "removal"))  # traded one failure for another
     assert not no_worse(v("shell"), v("shell", "c2"))
 
-    def shell(edges):  # the shell check fails once, with its violating seam edges listed
-        return Verdict(False, [Reason("shell", "", {"edges": [{}] * edges})], {})
+    def shell(pairs):  # the shell check fails once, listing the pairs of pieces at its violating edges
+        return Verdict(False, [Reason("shell", "", {"segment_pairs": [[0, k + 1] for k in range(pairs)],
+                                                    "edges": [{}] * 3 * pairs})], {})
 
-    assert failure_tally(shell(16)) == {"shell": 16} and failure_tally(v("shell", "removal")) == {"shell": 1,
-                                                                                                   "removal": 1}
-    assert no_worse(shell(16), shell(16)) and no_worse(shell(16), shell(3))
-    assert not no_worse(shell(16), shell(23))  # more edges that cannot come apart
+    assert failure_tally(shell(5)) == {"shell": 5} and failure_tally(v("shell", "removal")) == {"shell": 1,
+                                                                                                 "removal": 1}
+    assert no_worse(shell(5), shell(5)) and no_worse(shell(5), shell(1))
+    assert not no_worse(shell(1), shell(5))  # more pairs of pieces that cannot come apart
 
 
 def test_merge_candidates_offer_only_labels_that_hold_the_whole_piece_and_cost_fewest_hard_terms_first():
