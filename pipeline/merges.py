@@ -181,31 +181,35 @@ class Merge:
 PAIR_LABELS = 3
 
 
-def labels_holding(problem: SegmentationProblem, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The labels whose face sets hold every face of ``faces``, and how many of
-    them each marks.
+def holding(problem: SegmentationProblem, segment_of_face: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Which labels' face sets hold every face of each segment, and how many of
+    its faces each marks, in one pass over the problem's memberships.
 
     Parameters
     ----------
     problem : SegmentationProblem
-    faces : (k,) int64
-        Distinct faces.
+    segment_of_face : (m,) int64
+    n : int
+        Segments.
 
     Returns
     -------
-    labels : (j,) int64
-        Increasing.
-    marked : (j,) int64
-        Faces of ``faces`` flipped or occluded in each.
+    full : (n, L) bool
+        Label l's face set holds all of segment s's faces.
+    marked : (n, L) int64
+        Faces of segment s flipped or occluded in label l (where a member).
     """
-    fp = problem.face_indptr
-    start, count = fp[faces], fp[faces + 1] - fp[faces]
-    idx = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
-    lab = problem.face_labels[idx]
-    held = np.bincount(lab, minlength=problem.L)
-    marked = np.bincount(lab, weights=problem.face_label_marked[idx], minlength=problem.L)
-    full = np.flatnonzero(held == len(faces))
-    return full.astype(np.int64), marked[full].astype(np.int64)
+    L = problem.L
+    key = np.repeat(segment_of_face * L, np.diff(problem.face_indptr)) + problem.face_labels
+    count = np.bincount(key, minlength=n * L).reshape(n, L)
+    marked = np.bincount(key[problem.face_label_marked], minlength=n * L).reshape(n, L)
+    return count == np.bincount(segment_of_face, minlength=n)[:, None], marked
+
+
+def _groups(keys: np.ndarray, n: int) -> list[np.ndarray]:
+    """The positions of each key 0..n-1 in ``keys``, increasing."""
+    order = np.argsort(keys, kind="stable")
+    return np.split(order, np.cumsum(np.bincount(keys, minlength=n))[:-1])
 
 
 def merge_candidates(problem: SegmentationProblem, g: FaceGraph, labels: np.ndarray, segment_of_face: np.ndarray,
@@ -222,27 +226,30 @@ def merge_candidates(problem: SegmentationProblem, g: FaceGraph, labels: np.ndar
     """
     S = len(seg_label)
     a, b = _seam_pairs(g, segment_of_face)
-    h0 = problem.energy(labels).hard_violations
-    seams0 = int((labels[g.dual_i] != labels[g.dual_j]).sum())
-    faces_of = np.split(np.argsort(segment_of_face, kind="stable"),
-                        np.cumsum(np.bincount(segment_of_face, minlength=S))[:-1])
+    # a move changes only the dual edges at the faces it moves (their labels all hold them)
+    ends = np.r_[segment_of_face[g.dual_i], segment_of_face[g.dual_j]]
+    edges_of = [np.unique(e % len(g.dual_i)) for e in _groups(ends, S)]
+    full, marked = holding(problem, segment_of_face, S)
     moves: list[tuple[tuple[int, ...], int, int]] = []  # (segments, label, marked)
     for s in range(S):
-        held, marked = labels_holding(problem, faces_of[s])
-        near = np.intersect1d(seg_label[np.r_[b[a == s], a[b == s]]], held)
-        moves += [((s,), int(lab), int(marked[np.searchsorted(held, lab)])) for lab in near]
+        near = np.unique(seg_label[np.r_[b[a == s], a[b == s]]])
+        moves += [((s,), int(lab), int(marked[s, lab])) for lab in near[full[s, near]]]
     for s, u in np.unique(np.sort(np.c_[a, b], axis=1), axis=0):
-        held, marked = labels_holding(problem, np.r_[faces_of[s], faces_of[u]])
-        new = ~np.isin(held, seg_label[[s, u]])  # a label of s or u: a single move already
-        order = np.argsort(marked[new], kind="stable")[:pair_labels]
-        moves += [((int(s), int(u)), int(lab), int(k)) for lab, k in zip(held[new][order], marked[new][order],
-                                                                        strict=True)]
+        both = full[s] & full[u]
+        both[seg_label[[s, u]]] = False  # a label of s or u: a single move already
+        held = np.flatnonzero(both)
+        k = marked[s, held] + marked[u, held]
+        order = np.argsort(k, kind="stable")[:pair_labels]
+        moves += [((int(s), int(u)), int(lab), int(c)) for lab, c in zip(held[order], k[order], strict=True)]
     ranked = []
     for segs, lab, k in moves:
-        trial = labels.copy()
-        trial[np.concatenate([faces_of[s] for s in segs])] = lab
-        added = problem.energy(trial).hard_violations - h0
-        removed = seams0 - int((trial[g.dual_i] != trial[g.dual_j]).sum())
+        e = np.unique(np.concatenate([edges_of[s] for s in segs]))
+        la, lb = labels[g.dual_i[e]], labels[g.dual_j[e]]
+        ta, tb = la.copy(), lb.copy()
+        ta[np.isin(segment_of_face[g.dual_i[e]], segs)] = lab
+        tb[np.isin(segment_of_face[g.dual_j[e]], segs)] = lab
+        added = int(problem.pairwise_hard(e, ta, tb).sum()) - int(problem.pairwise_hard(e, la, lb).sum())
+        removed = int((la != lb).sum()) - int((ta != tb).sum())
         ranked.append((added, k, -removed, segs, lab))
     ranked.sort()
     return [Merge(r[3], r[4]) for r in ranked]

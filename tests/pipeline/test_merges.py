@@ -105,7 +105,7 @@ def test_two_neighbours_may_take_a_third_label_that_holds_them_both():
     """The upper half in two quarters (labels tilted to +x and -x) and a +z
     label holding the whole half: the two quarters may take +z together, and
     only the label that marks none of their faces is offered first."""
-    from pipeline.merges import labels_holding, merge_candidates
+    from pipeline.merges import holding, merge_candidates
 
     s = trimesh.creation.icosphere(3)
     V, F = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
@@ -120,10 +120,14 @@ def test_two_neighbours_may_take_a_third_label_that_holds_them_both():
     _, A = face_normals_areas(V, F)
     seg, seg_label = segments_from_labels(F, g, labels, A)
     problem = SegmentationProblem(V, F, g, fs, EnergyOptions())
-    held, marked = labels_holding(problem, up)
-    assert held.tolist() == [3, 4] and marked.tolist() == [0, 1]
-    assert labels_holding(problem, east)[0].tolist() == [0, 3, 4]
-    assert labels_holding(problem, np.r_[east, low[:1]])[0].tolist() == []
+    full, marked = holding(problem, seg, len(seg_label))
+    e, w, lo = seg[east[0]], seg[west[0]], seg[low[0]]
+    assert np.flatnonzero(full[e]).tolist() == [0, 3, 4] and np.flatnonzero(full[w]).tolist() == [1, 3, 4]
+    assert np.flatnonzero(full[lo]).tolist() == [2]
+    assert marked[e, 4] + marked[w, 4] == 1 and marked[:, :4].sum() == 0  # up[0], in label 4 only
+    members = [fs.faces_of(k) for k in range(fs.n_labels)]  # the same from the face sets themselves
+    assert all(full[s_, k] == np.isin(np.flatnonzero(seg == s_), members[k]).all()
+               for s_ in range(len(seg_label)) for k in range(fs.n_labels))
     cands = merge_candidates(problem, g, labels, seg, seg_label)
     pair = tuple(sorted((int(seg[east[0]]), int(seg[west[0]]))))
     assert cands[:2] == [Merge(pair, 3), Merge(pair, 4)]  # the unmarked label first
