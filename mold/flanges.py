@@ -450,14 +450,16 @@ def _sealed(pieces: list, cast: Solid, bodies: int) -> bool:
 
 
 def _leaking(man: list, cut: list, parts: list[_Parts], casts: list, groups: MoldGroups,
-             sealed: list[bool]) -> set:
-    """The parts that open a cavity the bare pieces ``man`` sealed: in every mold
+             sealed: list[bool], plugs: list[list] | None = None) -> set:
+    """The parts that open a cavity the bare pieces ``man`` sealed (with each
+    mold's ``plugs``, manifold3d, in the channels cut into it): in every mold
     whose flanged pieces ``cut`` leak, its parts are applied again one by one
     and each one after which the mold leaks is left out (its ``ident``)."""
     out: set = set()
     for g in range(groups.count):
         own = [int(s) for s in groups.pieces_of(g)]
-        if not sealed[g] or _sealed([cut[s] for s in own], casts[g][1], int(groups.bodies[g])):
+        fill = [] if plugs is None else plugs[g]
+        if not sealed[g] or _sealed([cut[s] for s in own] + fill, casts[g][1], int(groups.bodies[g])):
             continue
         trial = list(man)
         for p in parts:
@@ -465,7 +467,7 @@ def _leaking(man: list, cut: list, parts: list[_Parts], casts: list, groups: Mol
                 continue
             before = list(trial)
             _apply(trial, p)
-            if not _sealed([trial[s] for s in own], casts[g][1], int(groups.bodies[g])):
+            if not _sealed([trial[s] for s in own] + fill, casts[g][1], int(groups.bodies[g])):
                 out.add(p.ident)
                 trial = before
     return out
@@ -475,7 +477,8 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
                 directions: np.ndarray, walls: ContactWalls, groups: MoldGroups, order: list[int | None],
                 options: FlangeOptions | None, keys: KeyOptions | None,
                 keep_clear: list[Solid] | None = None,
-                progress: Callable[[float, str], None] | None = None) -> Flanged:
+                progress: Callable[[float, str], None] | None = None,
+                plugs: list[tuple[int, Solid]] | None = None) -> Flanged:
     """Flanges with bolt holes, and keys, between every two neighbouring pieces.
 
     Parameters
@@ -501,6 +504,10 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
     keep_clear : list of Solid, optional
         Solids no lug or socket may meet (the channels).
     progress : callable (fraction, message), optional
+    plugs : list of (int, Solid), optional
+        (mold, solid) pairs that fill the channels cut into that mold's
+        pieces (:attr:`mold.channels.CutChannels.plugs`): the cavity is
+        checked with them.
 
     Returns
     -------
@@ -517,7 +524,8 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
                "options": options, "keys": keys, "tol": 1e-9 * diag**3, "scale": diag}
     pairs = seams(F, segment_of_face)
     came_out = {s for s, r in enumerate(order) if r is not None}
-    sealed = [_sealed([man[s] for s in groups.pieces_of(g)], casts[g][1], int(groups.bodies[g]))
+    fill = [[to_manifold(p, precise=True) for k, p in plugs or [] if k == g and len(p.F)] for g in range(groups.count)]
+    sealed = [_sealed([man[s] for s in groups.pieces_of(g)] + fill[g], casts[g][1], int(groups.bodies[g]))
               for g in range(groups.count)]
     skip: set = set()
     taken: list[dict] = []
@@ -530,7 +538,7 @@ def add_flanges(pieces: list[Solid], V: np.ndarray, F: np.ndarray, segment_of_fa
         tab = removal_table(solids, directions, V, F, True, diag, molds=(groups.segment, groups.face))
         split = {s for s, c in enumerate(cut) if c is not man[s] and len(c.decompose()) > 1}
         lost = (came_out - set(tab.order)) | split
-        leaks = _leaking(man, cut, parts, casts, groups, sealed) if not lost else set()
+        leaks = _leaking(man, cut, parts, casts, groups, sealed, fill) if not lost else set()
         if not lost and not leaks:
             return Flanged(solids, [p.flange for p in parts if p.flange is not None],
                            [p.key for p in parts if p.key is not None], rows, taken)

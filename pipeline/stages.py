@@ -359,7 +359,9 @@ def run_fasteners(dfm: DeformationStage, seg: Segmentation, asm: Assembly, unit:
                        order, flange, keys,
                        None if channels is None else [clearance(c, 2.0 * float(np.linalg.norm(np.ptp(dfm.V, axis=0))))
                                                       for c in channels.channels],
-                       lambda f, msg: progress("fasteners", 0.95 * f, msg))
+                       lambda f, msg: progress("fasteners", 0.95 * f, msg),
+                       None if channels is None else [(c.mold, p) for c, p in zip(channels.channels, channels.plugs,
+                                                                                   strict=True)])
     progress("fasteners", 1.0, f"{len(done.flanges)} flanges, {len(done.keys)} keys")
     return FastenerStage(done, None, {"fasteners": time.perf_counter() - t})
 

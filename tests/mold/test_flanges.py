@@ -167,3 +167,13 @@ def test_a_part_that_opens_the_cavity_is_found_and_left_out():
     ok = [m - beside.hole for m in man]
     assert _leaking(man, ok, [into, beside], casts, groups, [True]) == set()  # the flanged pieces seal it
     assert _leaking(man, drilled, [into, beside], casts, groups, [False]) == set()  # never sealed: nothing to keep
+    # a channel drilled into the cavity leaks by design; its plug seals it again,
+    # and with the plug the part that opens the cavity is still the one found
+    from mold.flanges import _sealed
+
+    channel = cylinder(np.array([0.5, 0.5, 3]), np.array([0.0, 0, -1]), 2.5, 0.2)
+    plug = channel - cm
+    piped = [m - channel for m in man]
+    assert not _sealed(piped, cube, 1) and _sealed(piped + [plug], cube, 1)
+    assert _leaking(piped, [m - into.hole - beside.hole for m in piped], [into, beside], casts, groups, [True],
+                    [[plug]]) == {("into",)}
