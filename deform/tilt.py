@@ -7,7 +7,10 @@ degrees that every face of the segment faces is as good. For each segment
 that fails C1, a linear program finds the tilt within a limit that
 maximises the smallest d . n, for growing limits up to ``max_angle``; the
 first tilt is kept where every face then faces it, C2 gets no worse, and no
-more seams of the segment break the shell constraint than before.
+more seams of the segment break the shell constraint than before. Then every
+segment with seam edges that break the shell constraint may tilt too, where
+that leaves fewer of them and keeps C1 and C2 (:func:`_shell_tilt`): a
+direction a few degrees off often meets Eq. 4 across the seam as well.
 """
 
 from __future__ import annotations
@@ -61,11 +64,39 @@ def _best_tilt(N: np.ndarray, d: np.ndarray, max_angle: float) -> np.ndarray | N
     return w / np.linalg.norm(w)
 
 
+def _seam_tilt(T: np.ndarray, N: np.ndarray, floor: float, d: np.ndarray, max_angle: float) -> np.ndarray | None:
+    """The unit direction within ``max_angle`` (radians) of d maximising
+    min(T @ d') while every N @ d' stays at least ``floor``; None if infeasible."""
+    R = projection_frame(d)
+    u, v = R[0], R[1]
+    r = np.tan(max_angle) / np.sqrt(2.0)
+    c = N @ d
+    N = N[c <= floor + 2.0 * np.sqrt(2.0) * r + 1e-12]  # the others stay above floor
+    A = np.r_[np.column_stack([-(T @ u), -(T @ v), np.ones(len(T))]),
+              np.column_stack([-(N @ u), -(N @ v), np.zeros(len(N))])]
+    b = np.r_[T @ d, N @ d - floor]
+    res = linprog(np.array([0.0, 0.0, -1.0]), A_ub=A, b_ub=b, bounds=[(-r, r), (-r, r), (None, None)],
+                  method="highs")
+    if not res.success:
+        return None
+    w = d + res.x[0] * u + res.x[1] * v
+    return w / np.linalg.norm(w)
+
+
+def _shell_failing(seg, D, s, g, ti, tj, ev) -> tuple[np.ndarray, np.ndarray]:
+    """Segment s's seam edges where the shell constraint fails: (k,) int64 dual
+    edges, and (k, 3) the outward tangents of the faces across them (Eq. 4
+    asks d_s . t >= 0 of each)."""
+    mine = np.flatnonzero((seg[g.dual_i] == s) ^ (seg[g.dual_j] == s))
+    i, j = g.dual_i[mine], g.dual_j[mine]
+    bad = wall_shell_fails(D[seg[i]], D[seg[j]], ti[mine], tj[mine], ev[mine], 1e-9)
+    across = np.where((seg[i] == s)[:, None], tj[mine], ti[mine])
+    return mine[bad], across[bad]
+
+
 def _shell_failures(seg, D, s, g, ti, tj, ev) -> int:
     """Seam edges of segment s where the shell constraint fails."""
-    mine = (seg[g.dual_i] == s) ^ (seg[g.dual_j] == s)
-    i, j = g.dual_i[mine], g.dual_j[mine]
-    return int(wall_shell_fails(D[seg[i]], D[seg[j]], ti[mine], tj[mine], ev[mine], 1e-9).sum())
+    return len(_shell_failing(seg, D, s, g, ti, tj, ev)[0])
 
 
 def tilt_directions(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
@@ -118,5 +149,44 @@ def tilt_directions(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, d
         tilted.append({"segment": s, "degrees": float(np.degrees(np.arccos(np.clip(w @ D[s], -1, 1)))),
                        "min_dot_before": before, "min_dot_after": float((Ns @ w).min())})
         D[s] = w
+    for s in range(len(D)):  # then the seams: each side may turn to meet Eq. 4 there
+        w = _shell_tilt(V, F, N, A, segment_of_face, D, s, g, ti, tj, ev, np.deg2rad(max_angle_deg))
+        if w is not None:
+            Ns = N[(segment_of_face == s) & (A > 0)]
+            tilted.append({"segment": s, "degrees": float(np.degrees(np.arccos(np.clip(w @ D[s], -1, 1)))),
+                           "min_dot_before": float((Ns @ D[s]).min()), "min_dot_after": float((Ns @ w).min()),
+                           "shell_edges_before": _shell_failures(segment_of_face, D, s, g, ti, tj, ev)})
+            D[s] = w
+            tilted[-1]["shell_edges_after"] = _shell_failures(segment_of_face, D, s, g, ti, tj, ev)
     return Tilts(D, tilted)
+
+
+def _shell_tilt(V, F, N, A, seg, D, s, g, ti, tj, ev, max_angle: float) -> np.ndarray | None:
+    """The smallest tilt of segment s's direction (growing limits up to
+    ``max_angle``, radians) after which fewer of its seam edges break the
+    shell constraint, every face that faced it still does and C2 gets no
+    worse; None if there is none. The program maximises the smallest d . t
+    over the tangents across its failing edges (Eq. 4's half that s's
+    direction decides) and keeps every d . n of its faces above the smallest
+    now (or 1e-3)."""
+    bad, T = _shell_failing(seg, D, s, g, ti, tj, ev)
+    if not len(bad):
+        return None
+    faces = np.flatnonzero((seg == s) & (A > 0))
+    Ns, Fs = N[faces], F[faces]
+    faced = bool((Ns @ D[s]).min() > 0.0)
+    over = None
+    floor = min(float((Ns @ D[s]).min()), 1e-3)  # no face turns further from facing it
+    for frac in TILT_STEPS:
+        c = _seam_tilt(T, Ns, floor, D[s], frac * max_angle)
+        if c is None or (faced and (Ns @ c).min() <= 0.0):
+            continue
+        trial = D.copy()
+        trial[s] = c
+        if _shell_failures(seg, trial, s, g, ti, tj, ev) >= len(bad):
+            continue
+        over = overlapped_faces(V, Fs, D[s]).sum() if over is None else over
+        if overlapped_faces(V, Fs, c).sum() <= over:
+            return c
+    return None
 

@@ -61,3 +61,43 @@ def test_the_tilt_program_skips_only_faces_that_cannot_bind():
         wf /= np.linalg.norm(wf)
         assert (N @ w).min() > (N @ d).min()  # the tilt helps
         assert abs((N @ w).min() - (N @ wf).min()) < 1e-9
+
+
+def _flat_seam(lean_deg):
+    """A flat 10 x 10 grid in z = 0 split at x = 0: segment 0 (x < 0) pulled
+    along +z leaning ``lean_deg`` towards +x, segment 1 straight up."""
+    x, y = np.meshgrid(np.linspace(-1, 1, 11), np.linspace(-1, 1, 11), indexing="ij")
+    V = np.c_[x.ravel(), y.ravel(), np.zeros(x.size)]
+    k = np.arange(121).reshape(11, 11)[:-1, :-1].ravel()
+    F = np.r_[np.c_[k, k + 11, k + 12], np.c_[k, k + 12, k + 1]].astype(np.int64)
+    seg = (V[F].mean(1)[:, 0] > 0).astype(np.int64)
+    t = np.deg2rad(lean_deg)
+    return V, F, seg, np.array([[np.sin(t), 0.0, np.cos(t)], [0.0, 0.0, 1.0]])
+
+
+def test_a_seam_that_no_wall_opens_is_opened_by_a_small_tilt():
+    """Leaning 3 degrees towards its neighbour, segment 0 cannot leave past it
+    (Eq. 4: d_0 . t_1 < 0, and no tilted wall helps while segment 1 goes
+    straight up): the shell pass tilts it upright or beyond, every face still
+    facing it, and the seam then passes the verdict's check."""
+    from mold.certify import check_shell
+
+    V, F, seg, D = _flat_seam(3.0)
+    assert check_shell(V, F, seg, D)[0]  # 10 violating seam edges
+    t = tilt_directions(V, F, seg, D)
+    assert [x["segment"] for x in t.tilted] == [0]
+    row = t.tilted[0]
+    assert row["shell_edges_before"] == 10 and row["shell_edges_after"] == 0
+    assert t.directions[0] @ [1.0, 0, 0] <= 1e-12 and t.directions[0][2] > 0
+    assert row["degrees"] <= 10.0 + 1e-9
+    assert check_shell(V, F, seg, t.directions)[0] == []
+    np.testing.assert_array_equal(t.directions[1], D[1])
+
+
+def test_a_seam_beyond_the_tilt_limit_stays_and_is_still_reported():
+    from mold.certify import check_shell
+
+    V, F, seg, D = _flat_seam(20.0)
+    t = tilt_directions(V, F, seg, D)
+    assert t.tilted == [] and np.array_equal(t.directions, D)
+    assert check_shell(V, F, seg, t.directions)[0]
