@@ -52,6 +52,24 @@ def test_default_run_gives_a_mold(tmp_path, name):
 
 
 @pytest.mark.slow
+def test_spots_flanges_that_would_open_its_cavity_are_taken_back(tmp_path):
+    """At 100 mm two of spot's flanges join the cavity to the outside (a lug
+    trimmed by the cast); they are taken back, the others stay, and the mold
+    with its channels plugged seals the cast."""
+    mesh = load_mesh(data_path("spot.obj"))
+    out = tmp_path / "out"
+    run_pipeline(mesh, JobParams(target_size=100.0), str(out))
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["verdict"]["manufacturable"] is True, rep["verdict"]["reasons"]
+    fa = rep["fasteners"]
+    assert any(t["reason"] == "it opened the cavity" for t in fa["taken_back"]), fa["taken_back"]
+    assert len(fa["flanges"]) >= 1
+    cav = rep["verdict"]["measured"]["pieces"]["cavity"]
+    assert cav["relative_difference"] <= 1e-4, cav
+    _check_outputs(load_mesh(str(out / "mesh.ply")), out, rep)
+
+
+@pytest.mark.slow
 def test_a_removal_round_frees_the_rocker_arms_bore(tmp_path):
     """The first labeling of the rocker arm leaves a piece inside its bore that
     the cast blocks (its faces' rays along its direction hit the bore's far
