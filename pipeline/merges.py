@@ -179,6 +179,8 @@ class Merge:
 
 #: Labels tried per pair of neighbouring segments, the fewest marked faces first.
 PAIR_LABELS = 3
+#: Memberships per pass of :func:`holding` (bounds its temporaries to ~16 MB each).
+HOLDING_CHUNK = 2_000_000
 
 
 def holding(problem: SegmentationProblem, segment_of_face: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -199,11 +201,17 @@ def holding(problem: SegmentationProblem, segment_of_face: np.ndarray, n: int) -
     marked : (n, L) int64
         Faces of segment s flipped or occluded in label l (where a member).
     """
-    L = problem.L
-    key = np.repeat(segment_of_face * L, np.diff(problem.face_indptr)) + problem.face_labels
-    count = np.bincount(key, minlength=n * L).reshape(n, L)
-    marked = np.bincount(key[problem.face_label_marked], minlength=n * L).reshape(n, L)
-    return count == np.bincount(segment_of_face, minlength=n)[:, None], marked
+    L, fp = problem.L, problem.face_indptr
+    count = np.zeros(n * L, dtype=np.int64)
+    marked = np.zeros(n * L, dtype=np.int64)
+    cuts = np.unique(np.searchsorted(fp, np.arange(0, fp[-1], HOLDING_CHUNK)).clip(0, len(fp) - 1))
+    for lo, hi in zip(cuts, np.r_[cuts[1:], len(fp) - 1], strict=True):  # faces, ~HOLDING_CHUNK memberships each
+        if hi <= lo:
+            continue
+        key = np.repeat(segment_of_face[lo:hi] * L, np.diff(fp[lo:hi + 1])) + problem.face_labels[fp[lo]:fp[hi]]
+        count += np.bincount(key, minlength=n * L)
+        marked += np.bincount(key[problem.face_label_marked[fp[lo]:fp[hi]]], minlength=n * L)
+    return count.reshape(n, L) == np.bincount(segment_of_face, minlength=n)[:, None], marked.reshape(n, L)
 
 
 def _groups(keys: np.ndarray, n: int) -> list[np.ndarray]:

@@ -101,7 +101,7 @@ def test_merge_candidates_offer_only_labels_that_hold_the_whole_piece_and_cost_f
     assert cands2 == [Merge((int(seg[speck]),), 0), Merge((int(seg[lower[0]]),), 0)]
 
 
-def test_two_neighbours_may_take_a_third_label_that_holds_them_both():
+def test_two_neighbours_may_take_a_third_label_that_holds_them_both(monkeypatch):
     """The upper half in two quarters (labels tilted to +x and -x) and a +z
     label holding the whole half: the two quarters may take +z together, and
     only the label that marks none of their faces is offered first."""
@@ -125,6 +125,9 @@ def test_two_neighbours_may_take_a_third_label_that_holds_them_both():
     assert np.flatnonzero(full[e]).tolist() == [0, 3, 4] and np.flatnonzero(full[w]).tolist() == [1, 3, 4]
     assert np.flatnonzero(full[lo]).tolist() == [2]
     assert marked[e, 4] + marked[w, 4] == 1 and marked[:, :4].sum() == 0  # up[0], in label 4 only
+    monkeypatch.setattr("pipeline.merges.HOLDING_CHUNK", 7)  # in passes of 7 memberships: the same table
+    full7, marked7 = holding(problem, seg, len(seg_label))
+    assert (full7 == full).all() and (marked7 == marked).all()
     members = [fs.faces_of(k) for k in range(fs.n_labels)]  # the same from the face sets themselves
     assert all(full[s_, k] == np.isin(np.flatnonzero(seg == s_), members[k]).all()
                for s_ in range(len(seg_label)) for k in range(fs.n_labels))
