@@ -1035,11 +1035,13 @@ components:
           enum:
           - plane
           - shell
+          - mixed
           title: Piece Back
           description: 'Mold mode: each piece is its cavity surface and contact walls swept along its direction to a flat
             back wall_thickness beyond its highest point (plane: a block that lies flat on a machine bed), or swept by wall_thickness
-            only (shell: less material, for printing).'
-          default: plane
+            only (shell: less material, for printing); mixed: flat backs, and a shell back for a piece whose flat back reaches
+            into the cast or another piece where that frees pieces.'
+          default: mixed
         accessibility:
           type: string
           enum:

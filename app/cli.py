@@ -10,6 +10,7 @@ import json
 import os
 import sys
 from importlib import resources
+from typing import get_args
 
 from pydantic import ValidationError
 
@@ -22,6 +23,11 @@ def _default_mesh() -> str:
     return str(resources.files("app") / "data" / DEMO_MESH)
 
 
+def _choices(name: str) -> list[str]:
+    """The values a Literal job parameter takes (the model decides them)."""
+    return list(get_args(JobParams.model_fields[name].annotation))
+
+
 def _add_common(p: argparse.ArgumentParser, cmd: str) -> None:
     """The flags of facesets, segment or run: each command takes those of the stages it runs."""
     level = {"facesets": 0, "segment": 1, "run": 2}[cmd]
@@ -32,14 +38,14 @@ def _add_common(p: argparse.ArgumentParser, cmd: str) -> None:
                    help="directions sampled on the Gauss sphere (default 600)")
     p.add_argument("--gamma", type=float, help="relaxation threshold, unit-cube area (default 0.05)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
-    p.add_argument("--mode", choices=["mold", "mill", "print"],
+    p.add_argument("--mode", choices=_choices("mode"),
                    help="mold (shell constraint), mill or print (default mold)")
     p.add_argument("--overhang-angle", type=float, dest="overhang_angle", help="print mode: degrees (default 45)")
     p.add_argument("--build-volume", type=float, nargs=3, metavar=("DX", "DY", "DZ"), dest="build_volume",
                    help="largest piece, input units (DZ along the piece's direction)")
     p.add_argument("--max-deviation", type=float, dest="max_deviation",
                    help="largest distance between input and cast, input units (default 1%% of the diagonal)")
-    p.add_argument("--unit", choices=["mm", "cm", "m", "in"], help="unit of the input coordinates (default mm)")
+    p.add_argument("--unit", choices=_choices("unit"), help="unit of the input coordinates (default mm)")
     p.add_argument("--size", type=float, dest="target_size",
                    help="scale the input so its longest side is this long, in --unit (default: as it is)")
     p.add_argument("--params", help="JSON file with job parameters, incl. no_seam / no_deform regions "
@@ -60,7 +66,7 @@ def _add_common(p: argparse.ArgumentParser, cmd: str) -> None:
                        help="JSON file: a region {name, faces, strokes: [{points, radius, metric}]} or a list")
         p.add_argument("--no-deform", dest="no_deform", metavar="JSON",
                        help="JSON file: no-deformation region(s), as --no-seam")
-        p.add_argument("--seam-cost", choices=["length", "hidden"], dest="seam_cost",
+        p.add_argument("--seam-cost", choices=_choices("seam_cost"), dest="seam_cost",
                        help="seam cost: length, or hidden in folds by ambient occlusion (default length)")
         p.add_argument("--hidden-power", type=float, dest="hidden_power",
                        help="exponent of the accessibility weight (default 2)")
@@ -71,9 +77,10 @@ def _add_common(p: argparse.ArgumentParser, cmd: str) -> None:
                        help="mold wall beyond the cast, input units")
         p.add_argument("--contact-width", type=float, dest="contact_width",
                        help="width of the contact walls between mold pieces, input units (default a fifth of the wall)")
-        p.add_argument("--piece-back", choices=["plane", "shell"], dest="piece_back",
-                       help="mold pieces swept to a flat back (plane, default) or by the wall only (shell)")
-        p.add_argument("--accessibility", choices=["off", "exclude"],
+        p.add_argument("--piece-back", choices=_choices("piece_back"), dest="piece_back",
+                       help="mold pieces swept to a flat back (plane), by the wall only (shell), or flat with a "
+                       "shell where a flat back reaches into the cast or another piece (mixed, default)")
+        p.add_argument("--accessibility", choices=_choices("accessibility"),
                        help="experimental: exclude faces whose ray along a direction hits the surface from that "
                        "direction's face sets (default off)")
         p.add_argument("--strict", action="store_true", help="exit 3 when the result is not manufacturable")

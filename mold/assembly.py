@@ -12,8 +12,11 @@ Every result is checked from its solids: watertightness and volume per
 piece, pairwise overlap volumes and overlap with the cast by manifold3d
 booleans, the enclosed cavity against the cast (mold, closed cast) and the
 removal order (:func:`mold.removal.removal_table`, exact). Where pieces
-overlap or block each other, they are carved along a removal order
-(:mod:`mold.sequence`) and checked again. Separate bodies
+overlap or block each other, a piece whose planar back reaches into the
+cast or another piece may take a shell back instead (the issue's "shell of
+constant thickness, a flat back only where it clears", decided per piece),
+and then they are carved along a removal order (:mod:`mold.sequence`) and
+checked again. Separate bodies
 get separate molds (:mod:`mold.molds`): every check runs within a mold.
 """
 
@@ -32,6 +35,7 @@ from mold.pieces import (
     ContactWalls,
     PieceBack,
     Solid,
+    SweepBack,
     WallPlan,
     contact_walls,
     overlap_volumes,
@@ -65,10 +69,12 @@ class AssemblyOptions:
     contact_width : float or None
         mold: the contact walls' width, input units (default None: a fifth
         of ``wall``, halved while pieces overlap or get blocked).
-    back : {"plane", "shell"}
+    back : {"plane", "shell", "mixed"}
         mold: the piece is its patch swept to a plane ``wall`` beyond its
-        highest point (plane, default: a block, Sec. 8.1), or swept ``wall``
-        along +d (shell). Milled parts always get a flat base.
+        highest point (plane: a block, Sec. 8.1), or swept ``wall`` along +d
+        (shell); mixed (default): planar, and a shell for a piece whose
+        planar back reaches into the cast or another piece where that ranks
+        better (:func:`_shell_backs`). Milled parts always get a flat base.
     workers : int
         Threads of the removal test (default 2); the pieces do not depend on it.
     """
@@ -76,7 +82,7 @@ class AssemblyOptions:
     kind: PieceKind
     wall: float
     contact_width: float | None = None
-    back: PieceBack = "plane"
+    back: PieceBack = "mixed"
     workers: int = 2
 
 
@@ -117,6 +123,9 @@ class Assembly:
     groups : MoldGroups or None
         The separate molds of separate bodies (:mod:`mold.molds`); pieces of
         different molds are never checked against each other.
+    shell_backs : list of int
+        Pieces built with a shell back instead of a planar one because their
+        planar back reached into the cast or another piece (:func:`_shell_backs`).
     """
 
     options: AssemblyOptions
@@ -133,6 +142,7 @@ class Assembly:
     overlap_tolerance: float
     carved: list = field(default_factory=list)
     groups: MoldGroups | None = None
+    shell_backs: list[int] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -167,8 +177,8 @@ def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | N
     S = len(D)
     walls = None if width is None else contact_walls(V, F, segment_of_face, D, width, plan=plan)
     if walls is not None:
-        solids = [sweep_solid(walls.patch_V[s], walls.patch_faces[s], D[s], options.wall, options.back)
-                  for s in range(S)]
+        back: SweepBack = "shell" if options.back == "shell" else "plane"
+        solids = [sweep_solid(walls.patch_V[s], walls.patch_faces[s], D[s], options.wall, back) for s in range(S)]
     else:
         solids = [sweep_solid(V, F[segment_of_face == s], -D[s], options.wall) for s in range(S)]
     return {"width": width, "walls": walls, **_checked(solids, D, options, scene)}
@@ -224,12 +234,43 @@ def _carved(best: dict, directions, options: AssemblyOptions, scene: _Scene) -> 
         return best, []
     trial = {**best, **_checked(seq.solids, directions, options, scene, best)}
 
-    def rank(b: dict) -> tuple[int, int]:
-        return len(b["overlaps"]), -sum(r["removable"] for r in b["rem"])
-
-    if rank(trial) > rank(best):
+    if _rank(trial) > _rank(best):
         return best, []
     return trial, seq.carved
+
+
+def _rank(b: dict) -> tuple[int, int]:
+    """Overlapping pairs, then pieces that cannot leave (fewer is better)."""
+    return len(b["overlaps"]), -sum(r["removable"] for r in b["rem"])
+
+
+def _sealed(b: dict, scene: _Scene) -> bool:
+    rel = cavity_by_mold(b["man"], scene.casts, scene.groups)["relative_difference"]
+    return rel is not None and rel <= CAVITY_TOLERANCE
+
+
+def _shell_backs(best: dict, directions, options: AssemblyOptions, scene: _Scene) -> tuple[dict, list[int]]:
+    """Pieces whose planar back reaches into the cast or into another piece,
+    tried one at a time with a shell back (the patch swept ``wall`` along d,
+    :func:`mold.pieces.sweep_solid`), which stays next to its own patch;
+    each kept where the pieces then rank better (:func:`_rank`) and a mold
+    that sealed its cavity still does. Returns the pieces and those changed."""
+    walls, S = best["walls"], len(directions)
+    if options.back != "mixed" or walls is None:
+        return best, []
+    tol = OVERLAP_TOLERANCE * scene.diag**3
+    inside = cast_overlaps(best["man"], scene.casts, scene.groups) if scene.cast_closed else [0.0] * S
+    touched = {s for o in best["overlaps"] for s in o["pieces"]} | {s for s in range(S) if inside[s] > tol}
+    sealed = scene.cast_closed and _sealed(best, scene)
+    changed = []
+    for s in sorted(touched, key=lambda s: -inside[s]):  # the deepest into the cast first
+        solids = list(best["solids"])
+        solids[s] = sweep_solid(walls.patch_V[s], walls.patch_faces[s], directions[s], options.wall, "shell")
+        trial = {**best, **_checked(solids, directions, options, scene, best)}
+        if _rank(trial) < _rank(best) and (not sealed or _sealed(trial, scene)):
+            best = trial
+            changed.append(s)
+    return best, changed
 
 
 def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
@@ -289,6 +330,9 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         best = _pieces(V, F, segment_of_face, directions, options, None, scene)
     assert best is not None
     carved: list[dict] = []
+    shell_backs: list[int] = []
+    if options.kind == "mold" and (best["overlaps"] or not all(r["removable"] for r in best["rem"])):
+        best, shell_backs = _shell_backs(best, directions, options, scene)
     if options.kind == "mold" and (best["overlaps"] or not all(r["removable"] for r in best["rem"])):
         if progress is not None:
             progress("mold", 0.5, "carving the pieces along a removal order")
@@ -309,4 +353,5 @@ def build_assembly(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, di
         overlap_tolerance=OVERLAP_TOLERANCE * diag**3,
         carved=carved,
         groups=groups,
+        shell_backs=shell_backs,
     )

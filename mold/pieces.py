@@ -53,8 +53,12 @@ CAVITY_TOLERANCE = 1e-4
 #: seam edges whose built triangles still lead their piece).
 MAX_WALL_ROUNDS = 8
 
-#: The back of a mold piece: a plane orthogonal to its direction, or a shell.
-PieceBack = Literal["plane", "shell"]
+#: Where a sweep ends: a plane orthogonal to its direction, or a shell.
+SweepBack = Literal["plane", "shell"]
+#: How mold pieces are backed: all planar, all shells, or planar with a shell
+#: where a planar back reaches into the cast or another piece
+#: (:func:`mold.assembly.build_assembly`).
+PieceBack = Literal["plane", "shell", "mixed"]
 
 
 @dataclass(frozen=True)
@@ -78,7 +82,7 @@ def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
 
 
 def sweep_solid(V: np.ndarray, F: np.ndarray, u: np.ndarray, offset: float,
-                back: PieceBack = "plane") -> Solid:
+                back: SweepBack = "plane") -> Solid:
     """Solid swept by the surface patch (V, F) along u to its back.
 
     Parameters

@@ -75,7 +75,7 @@ class StageOptions:
     accessibility : {"off", "exclude"}
         Mold mode: whether face-set memberships blocked along their direction
         are taken out before the labeling (:mod:`segment.visibility`).
-    piece_back : {"plane", "shell"}
+    piece_back : {"plane", "shell", "mixed"}
         Mold pieces' back (:class:`mold.assembly.AssemblyOptions`).
     channels : ChannelSizes or None
         Mold mode: the sprue and vents to cut; None: none.
@@ -92,7 +92,7 @@ class StageOptions:
     expansion: ExpansionOptions
     arap: ArapOptions
     accessibility: AccessMode = "off"
-    piece_back: PieceBack = "plane"
+    piece_back: PieceBack = "mixed"
     channels: ChannelSizes | None = None
     fasteners: FastenerSizes | None = None
     cavity_scale: float = 1.0

@@ -121,11 +121,12 @@ class JobParams(BaseModel):
         description="Width of the contact walls between neighbouring mold pieces, along the surface "
         "normal at the seam, input units (default a fifth of the wall thickness; narrower where a seam bends).",
     )
-    piece_back: Literal["plane", "shell"] = Field(
-        "plane",
+    piece_back: Literal["plane", "shell", "mixed"] = Field(
+        "mixed",
         description="Mold mode: each piece is its cavity surface and contact walls swept along its direction to "
         "a flat back wall_thickness beyond its highest point (plane: a block that lies flat on a machine bed), or "
-        "swept by wall_thickness only (shell: less material, for printing).",
+        "swept by wall_thickness only (shell: less material, for printing); mixed: flat backs, and a shell back "
+        "for a piece whose flat back reaches into the cast or another piece where that frees pieces.",
     )
     accessibility: Literal["off", "exclude"] = Field(
         "off",

@@ -203,6 +203,8 @@ def mold_report(asm: Assembly, unit: str, artifacts: list[dict], features: list[
         "all_removable": all(r["removable"] for r in rem) if mold else None,
         "overlap_tolerance_volume": asm.overlap_tolerance,
         "carved": asm.carved,
+        # built with a shell back: their flat back reached into the cast or another piece
+        "shell_backs": asm.shell_backs,
         "contact_walls": None if walls is None else {
             "width": asm.width, "tried": asm.tried, "seam_edges": walls.seam_edges,
             "width_min": float(walls.widths.min()) if len(walls.widths) else None,

@@ -123,7 +123,9 @@ def test_repair_rounds_bring_the_cows_cast_within_the_tolerance(tmp_path):
     The default repair rounds take those islands out and relabel: the report
     shows the rounds, the written cast is within the tolerance of the input
     (measured from the files) and the verdict names no segment that fails
-    C1/C2 (the mold itself is still not manufacturable, issue 18)."""
+    C1/C2 (the mold itself is still not manufacturable, issue 18). Rebuilt
+    from the written cast, its pieces with the default mixed backs are
+    blocked less often than with flat backs only."""
     mesh = load_mesh(data_path("cow.obj"))
     out = tmp_path / "out"
     run_pipeline(mesh, JobParams(target_size=100.0), str(out))
@@ -133,3 +135,23 @@ def test_repair_rounds_bring_the_cows_cast_within_the_tolerance(tmp_path):
     assert _two_sided_deviation(load_mesh(str(out / "mesh.ply")), out) <= 0.01
     checks = {r["check"] for r in rep["verdict"]["reasons"]}
     assert not checks & {"c1", "c2", "deviation"}, checks
+    # its pieces, rebuilt from the written cast: the default mixed backs free
+    # pieces that flat backs alone leave blocked, and a shell-back piece
+    # reaches no farther than the wall beyond its own patch
+    from mold.assembly import AssemblyOptions, build_assembly
+
+    lab = json.loads((out / "deformed_labels.json").read_text())
+    sof = np.asarray(lab["segment_of_face"])
+    D = np.array([s["direction"] for s in lab["segments"]])
+    cast = trimesh.load(out / "deformed.ply", process=False)
+    V, F = np.asarray(cast.vertices), np.asarray(cast.faces, dtype=np.int64)
+    wall = rep["mold"]["wall_thickness"]
+    built = {b: build_assembly(V, F, sof, D, AssemblyOptions("mold", wall, back=b), True) for b in ("plane", "mixed")}
+    stuck = {b: sum(not r["removable"] for r in a.removal) for b, a in built.items()}
+    assert built["mixed"].shell_backs and stuck["mixed"] < stuck["plane"], stuck
+    assert len(built["mixed"].overlaps) <= len(built["plane"].overlaps)
+    mixed = built["mixed"]
+    assert mixed.walls is not None
+    for s in mixed.shell_backs:  # its patch with the contact walls, swept by the wall
+        reach, patch = mixed.solids[s].V @ D[s], mixed.walls.patch_V[s] @ D[s]
+        assert reach.max() <= patch.max() + wall * (1 + 1e-9) + 1e-9
