@@ -13,9 +13,9 @@ piece, pairwise overlap volumes and overlap with the cast by manifold3d
 booleans, the enclosed cavity against the cast (mold, closed cast) and the
 removal order (:func:`mold.removal.removal_table`, exact). Where pieces
 overlap or block each other, a piece whose planar back reaches into the
-cast or another piece may take a shell back instead (the issue's "shell of
-constant thickness, a flat back only where it clears", decided per piece),
-and then they are carved along a removal order (:mod:`mold.sequence`) and
+cast or another piece may take a shell back instead (constant thickness
+along d, decided per piece: a flat back only where it clears), and then
+they are carved along a removal order (:mod:`mold.sequence`) and
 checked again. Separate bodies
 get separate molds (:mod:`mold.molds`): every check runs within a mold.
 """
@@ -30,7 +30,6 @@ import numpy as np
 
 from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, open_casts
 from mold.pieces import (
-    CAVITY_TOLERANCE,
     OVERLAP_TOLERANCE,
     ContactWalls,
     PieceBack,
@@ -40,6 +39,7 @@ from mold.pieces import (
     contact_walls,
     overlap_volumes,
     rim_clearance,
+    seals,
     solid_checks,
     sweep_solid,
     to_manifold,
@@ -221,14 +221,10 @@ def _carved(best: dict, directions, options: AssemblyOptions, scene: _Scene) -> 
     accept: Callable[[list[Solid]], bool] | None = None
     if scene.cast_closed:
 
-        def sealed(man: list) -> bool:
-            rel = cavity_by_mold(man, casts, groups)["relative_difference"]
-            return rel is not None and rel <= CAVITY_TOLERANCE
-
         def encloses(trial: list[Solid]) -> bool:
-            return sealed([to_manifold(p) for p in trial])
+            return seals(cavity_by_mold([to_manifold(p) for p in trial], casts, groups))
 
-        accept = encloses if sealed(best["man"]) else None  # a leaking mold cannot get worse
+        accept = encloses if _sealed(best, scene) else None  # a leaking mold cannot get worse
     seq = carve_sequence(best["solids"], paths, patches, blocked, by_cast, diag, accept)
     if not seq.carved:
         return best, []
@@ -245,8 +241,8 @@ def _rank(b: dict) -> tuple[int, int]:
 
 
 def _sealed(b: dict, scene: _Scene) -> bool:
-    rel = cavity_by_mold(b["man"], scene.casts, scene.groups)["relative_difference"]
-    return rel is not None and rel <= CAVITY_TOLERANCE
+    """Whether the pieces of ``b`` (a :func:`_checked` result) enclose every mold's cast."""
+    return seals(cavity_by_mold(b["man"], scene.casts, scene.groups))
 
 
 def _shell_backs(best: dict, directions, options: AssemblyOptions, scene: _Scene) -> tuple[dict, list[int]]:

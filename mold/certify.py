@@ -41,10 +41,10 @@ from mold.channels import MAX_TILT_DEG, CutChannels, channel_solid
 from mold.keys import Key, key_solids
 from mold.molds import MoldGroups, cast_overlaps, cavity_by_mold, mold_casts, mold_groups, one_mold, open_casts
 from mold.pieces import (
-    CAVITY_TOLERANCE,
     Solid,
     body_count,
     overlap_volumes,
+    seals,
     solid_checks,
     to_manifold,
 )
@@ -393,8 +393,7 @@ def check_pieces(solids: list[Solid], directions: np.ndarray, cast: Solid, cast_
         cav = cavity_by_mold([to_manifold(p, precise=True) for p in solids] if plugs else man, casts, groups, plugs)
         measured["cavity"] = cav
         for g, c in enumerate(cav["molds"] or [cav]):
-            rel = c["relative_difference"]
-            if rel is None or rel > CAVITY_TOLERANCE:
+            if not seals(c):
                 of = f"mold {g}'s pieces" if groups.count > 1 else "the pieces"
                 reasons.append(Reason("cavity", f"{of} enclose a cavity of {c['cavity_volume']:.6g}, its cast "
                                       f"has {c['cast_volume']:.6g}: the mold does not cast the input",

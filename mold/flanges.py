@@ -32,7 +32,7 @@ import numpy as np
 
 from mold.keys import KEY_MIN_ANGLE_DEG, Key, KeyOptions, contact, cylinder, key_at, key_solids, meets, spread
 from mold.molds import MoldGroups, mold_casts
-from mold.pieces import CAVITY_TOLERANCE, ContactWalls, Solid, cavity_check, from_manifold, signed_volume, to_manifold
+from mold.pieces import ContactWalls, Solid, cavity_check, from_manifold, seals, signed_volume, to_manifold
 from mold.removal import blocked_by, frame, removal_table
 
 #: A flange's pin reaches this share of a lug's thickness into each lug.
@@ -445,8 +445,7 @@ def _place(man: list, V: np.ndarray, F: np.ndarray, pairs: list[_Seam], walls: C
 
 def _sealed(pieces: list, cast: Solid, bodies: int) -> bool:
     """Whether the pieces (manifold3d) enclose their cast's cavity (:func:`mold.pieces.cavity_check`)."""
-    rel = cavity_check(pieces, signed_volume(cast.V, cast.F), bodies)["relative_difference"]
-    return rel is not None and rel <= CAVITY_TOLERANCE
+    return seals(cavity_check(pieces, signed_volume(cast.V, cast.F), bodies))
 
 
 def _leaking(man: list, cut: list, parts: list[_Parts], casts: list, groups: MoldGroups,

@@ -615,6 +615,13 @@ def _edge_wall_directions(V, F, N, fa, fb, E, da, db, samples: int = 61) -> np.n
     return W[np.arange(len(E)), best]
 
 
+def seals(check: dict) -> bool:
+    """Whether a :func:`cavity_check` (or :func:`mold.molds.cavity_by_mold`)
+    result encloses its cast: the cavity within :data:`CAVITY_TOLERANCE` of it."""
+    rel = check["relative_difference"]
+    return rel is not None and rel <= CAVITY_TOLERANCE
+
+
 def cavity_check(pieces: list, cast_volume: float, bodies: int = 1) -> dict:
     """Voids the assembled pieces enclose, against the cast's volume.
 

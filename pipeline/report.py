@@ -12,7 +12,7 @@ import numpy as np
 
 from mold.assembly import Assembly
 from mold.certify import Verdict
-from mold.pieces import CAVITY_TOLERANCE
+from mold.pieces import CAVITY_TOLERANCE, seals
 from pipeline.meshio import CleanMesh
 from pipeline.stages import ChannelStage, DeformationStage, FastenerStage, PrintStage, SegmentationStage
 from segment.facesets import FaceSets
@@ -219,8 +219,7 @@ def mold_report(asm: Assembly, unit: str, artifacts: list[dict], features: list[
         # the enclosed cavity against the deformed cast (manifold3d computes in float32)
         "cavity": cavity,
         "cavity_tolerance": CAVITY_TOLERANCE,
-        "cavity_matches_cast": None if cavity is None else bool(
-            cavity["relative_difference"] is not None and cavity["relative_difference"] <= CAVITY_TOLERANCE),
+        "cavity_matches_cast": None if cavity is None else seals(cavity),
         "artifacts": artifacts,
     }
 
