@@ -45,7 +45,7 @@ from mold.pieces import (
     to_manifold,
     wall_plan,
 )
-from mold.removal import cast_faces, removal_table
+from mold.removal import RemovalTable, cast_faces, removal_table
 from mold.sequence import carve_sequence
 
 PieceKind = Literal["mold", "mill"]
@@ -160,15 +160,19 @@ class _Scene:
     workers: int
 
 
-def _removal(solids, D, scene: _Scene, overlapping: list) -> list[dict]:
+def _removal(solids, D, scene: _Scene, overlapping: list, before: RemovalTable | None = None,
+             same: np.ndarray | None = None) -> tuple[list[dict], RemovalTable]:
     """Per piece: ``removable``, ``order``, ``blocked_by_cast``, ``blocked_by``
-    from the exact test (:func:`mold.removal.removal_table`), each piece in its own mold."""
+    from the exact test (:func:`mold.removal.removal_table`), each piece in its
+    own mold, and the table (``before``, ``same``: the table of the pieces
+    flagged unchanged, whose pairs are not tested again)."""
     g = scene.groups
     t = removal_table(solids, D, scene.cast.V, scene.cast.F, scene.cast_closed, scene.diag, overlapping,
-                      molds=(g.segment, g.face), workers=scene.workers, casts=scene.targets)
+                      molds=(g.segment, g.face), workers=scene.workers, casts=scene.targets, before=before,
+                      same=same)
     return [{"piece": i, "removable": i in t.order, "order": t.order.index(i) if i in t.order else None,
              "blocked_by_cast": bool(t.by_cast[i]), "blocked_by": np.flatnonzero(t.blocked[i]).tolist()}
-            for i in range(len(solids))]
+            for i in range(len(solids))], t
 
 
 def _pieces(V, F, segment_of_face, D, options: AssemblyOptions, width: float | None, scene: _Scene,
@@ -196,12 +200,14 @@ def _checked(solids: list[Solid], D, options: AssemblyOptions, scene: _Scene, be
     if before is not None:  # pairs of unchanged pieces overlap as before
         overlaps = sorted(overlaps + [o for o in before["overlaps"] if same[o["pieces"]].all()],
                           key=lambda o: tuple(o["pieces"]))
+    table = None
     if options.kind == "mold":
-        rem = _removal(solids, D, scene, [o["pieces"] for o in overlaps])
+        rem, table = _removal(solids, D, scene, [o["pieces"] for o in overlaps],
+                              None if before is None else before["table"], same)
     else:
         rem = [{"piece": i, "removable": None, "order": None, "blocked_by_cast": None, "blocked_by": []}
                for i in range(S)]
-    return {"solids": solids, "man": man, "overlaps": overlaps, "rem": rem}
+    return {"solids": solids, "man": man, "overlaps": overlaps, "rem": rem, "table": table}
 
 
 def _carved(best: dict, directions, options: AssemblyOptions, scene: _Scene) -> tuple[dict, list[dict]]:

@@ -376,7 +376,8 @@ def cast_faces(cast_V: np.ndarray, cast_F: np.ndarray, cast_closed: bool,
 def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast_F: np.ndarray, cast_closed: bool,
                   scale: float, overlapping: list[list[int]] | None = None,
                   molds: tuple[np.ndarray, np.ndarray] | None = None, workers: int = 2,
-                  casts: dict[int, Faces] | None = None, **tol) -> RemovalTable:
+                  casts: dict[int, Faces] | None = None, before: RemovalTable | None = None,
+                  same: np.ndarray | None = None, **tol) -> RemovalTable:
     """Exact blocking between every ordered pair of pieces and with the cast, and a removal order.
 
     Parameters
@@ -400,6 +401,12 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
     casts : dict, optional
         :func:`cast_faces` of ``cast_V, cast_F, cast_closed`` and the faces'
         molds, when already made (several tables of one cast).
+    before : RemovalTable, optional
+        The table of the same scene with the pieces flagged in ``same`` as
+        they are now: only the pairs with a changed piece are tested again
+        (the result equals a full table's).
+    same : (k,) bool, optional
+        With ``before``: the pieces unchanged since it.
     **tol
         ``dot_tol``, ``area_rel``, ``h_rel`` of :func:`blocked_by`.
     """
@@ -407,6 +414,7 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
     blocked = np.zeros((k, k), dtype=bool)
     for a, b in overlapping or []:
         blocked[a, b] = blocked[b, a] = True
+    kept = np.zeros(k, dtype=bool) if before is None or same is None else np.asarray(same, dtype=bool)
     dot_tol = tol.pop("dot_tol", 1e-6)
     h_tol = tol.get("h_rel", 1e-9) * scale
     mold, face_mold = molds if molds is not None else (np.zeros(k, dtype=np.int64), np.zeros(len(cast_F), np.int64))
@@ -416,15 +424,26 @@ def removal_table(solids: list, directions: np.ndarray, cast_V: np.ndarray, cast
 
     def row(a: int) -> tuple[np.ndarray, bool, list]:
         """Piece a's blockers (its row of ``blocked``), the cast's verdict, contacts."""
+        if kept[a]:  # against the unchanged pieces as before; only the changed ones are tested
+            assert before is not None
+            out = blocked[a] | (before.blocked[a] & kept)
+            contact = [c for c in before.contacts.get(a, []) if c["by"] == "cast" or kept[int(c["by"][6:])]]
+            if kept.all():
+                return out, bool(before.by_cast[a]), contact
+        else:
+            out, contact = blocked[a].copy(), []
         R = frame(directions[a])
         A = project(faces[a], R, 1.0, dot_tol)
-        out, contact = blocked[a].copy(), []
         for b in range(k):
-            if a != b and mold[a] == mold[b] and not out[b]:
+            if a != b and mold[a] == mold[b] and not out[b] and not (kept[a] and kept[b]):
                 r = blocked_projected(A, _facing(A, faces[b], R, dot_tol, h_tol), R, scale, **tol)
                 out[b] = r.blocked
                 if r.blocked:
                     contact.append({"by": f"piece {b}", "point": r.point.tolist()})
+        if kept[a]:  # in a full row's order: the pieces by number, then the cast
+            assert before is not None
+            contact.sort(key=lambda c: (c["by"] == "cast", int(c["by"][6:]) if c["by"] != "cast" else 0))
+            return out, bool(before.by_cast[a]), contact
         cast = casts.get(int(mold[a]))
         if cast is None:  # a mold without cast faces: nothing of the cast in the way
             return out, False, contact

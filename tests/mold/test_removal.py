@@ -80,3 +80,28 @@ def test_table_does_not_depend_on_threads_or_prepared_cast():
     b = tabs[0].blocked
     assert b[0, 1] and b[0, 2] and b[1, 2] and not b[2].any() and b[3, 1] and b.sum() == 4
     assert tabs[0].order == [2, 1, 3, 0] and not tabs[0].by_cast.any()
+
+
+def test_table_from_a_previous_one_equals_a_full_table():
+    """The column of three boxes and the side box; the side box moved beside
+    the top box (now held by it, no longer by the middle one), then the top box
+    moved away: a table that tests only the pairs with a changed piece, from
+    the previous table, equals a full table each time, contacts included."""
+    from mold.removal import removal_table
+
+    D = np.array([UP, UP, UP, [-1.0, 0, 0]])
+    cV, cF = _box([-1, -1, -2], [4, 2, -1])
+    solids = [Solid(*_box([0, 0, z], [1, 1, z + 1])) for z in (0, 2, 4)] + [Solid(*_box([2, 0, 2], [3, 1, 3]))]
+    prev = removal_table(solids, D, cV, cF, True, 10.0)
+    for i, box in ((3, ([2, 0, 4], [3, 1, 5])), (2, ([5, 5, 4], [6, 6, 5]))):
+        solids = list(solids)
+        solids[i] = Solid(*_box(*box))
+        same = np.arange(4) != i
+        full = removal_table(solids, D, cV, cF, True, 10.0)
+        inc = removal_table(solids, D, cV, cF, True, 10.0, before=prev, same=same)
+        np.testing.assert_array_equal(inc.blocked, full.blocked)
+        np.testing.assert_array_equal(inc.by_cast, full.by_cast)
+        assert inc.order == full.order and inc.contacts == full.contacts
+        assert not np.array_equal(full.blocked, prev.blocked)  # the move changed who holds whom
+        prev = inc
+    assert full.blocked[0, 1] and not full.blocked[1].any() and not full.blocked[3].any()
