@@ -8,8 +8,9 @@ height-field check of :mod:`deform.validate`.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -73,6 +74,7 @@ def deform_segments(
     progress: Callable[[str, float, str], None] | None = None,
     max_fill_distance: float | None = None,
     workers: int = 1,
+    memo: dict | None = None,
 ) -> Deformation:
     """Constrained ARAP + remeshing per segment.
 
@@ -96,6 +98,12 @@ def deform_segments(
         Segments deformed at a time, each in a forked process (largest
         first, :func:`segment.parallel.fork_imap`); the result does not
         depend on it.
+    memo : dict, optional
+        Segments deformed by earlier calls, filled in here: a segment with
+        the same faces, direction and fixed vertices on the same mesh and
+        options is taken from it, not solved again (trials that change a
+        few segments of a labeling). Keep one per mesh: it holds every
+        segment it has seen.
 
     Returns
     -------
@@ -118,10 +126,15 @@ def deform_segments(
                                diag, max_fill_distance)
 
     sizes = np.bincount(segment_of_face, minlength=S)
-    order = [int(s) for s in np.argsort(-sizes, kind="stable")]  # largest first: the workers finish together
+    keys = _memo_keys(V, F, segment_of_face, directions, fixed, options, max_fill_distance) if memo is not None else []
     done: dict[int, _Deformed] = {}
+    if memo is not None:
+        done = {s: replace(memo[k], report=replace(memo[k].report, id=s)) for s, k in enumerate(keys) if k in memo}
+    order = [int(s) for s in np.argsort(-sizes, kind="stable") if s not in done]  # largest first: workers end together
     for s, res in zip(order, fork_imap(one, order, workers), strict=True):
         done[s] = res
+        if memo is not None:
+            memo[keys[s]] = res
         if progress is not None:
             progress("deform", len(done) / S, f"segment {len(done)}/{S}")
     parts = [done[s] for s in range(S)]
@@ -131,6 +144,26 @@ def deform_segments(
     return Deformation(Vd, np.concatenate([r.verts[r.F] for r in parts]).reshape(-1, 3),
                        np.concatenate([np.full(len(r.F), s, dtype=np.int64) for s, r in enumerate(parts)]),
                        [r.report for r in parts])
+
+
+def _memo_keys(V: np.ndarray, F: np.ndarray, segment_of_face: np.ndarray, directions: np.ndarray,
+               fixed: np.ndarray, options: ArapOptions, max_fill_distance: float | None) -> list[bytes]:
+    """Per segment, a digest of what its deformation depends on: the mesh, the
+    options, its faces, its direction and which of its vertices are fixed."""
+    base = hashlib.blake2b(V.tobytes(), digest_size=16)
+    base.update(F.tobytes())
+    base.update(repr((options, max_fill_distance)).encode())
+    order = np.argsort(segment_of_face, kind="stable")
+    cuts = np.searchsorted(segment_of_face[order], np.arange(len(directions) + 1))
+    keys = []
+    for s in range(len(directions)):
+        fs = order[cuts[s]:cuts[s + 1]]
+        h = base.copy()
+        h.update(fs.tobytes())
+        h.update(np.ascontiguousarray(directions[s], dtype=np.float64).tobytes())
+        h.update(np.packbits(fixed[np.unique(F[fs])]).tobytes())
+        keys.append(h.digest())
+    return keys
 
 
 @dataclass

@@ -265,7 +265,8 @@ def merge_candidates(problem: SegmentationProblem, g: FaceGraph, labels: np.ndar
 
 def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: DeformationStage,
                  asm: Assembly, opts: StageOptions, inputs: Inputs, params: JobParams,
-                 progress: Progress) -> tuple[SegmentationStage, DeformationStage, Assembly, dict]:
+                 progress: Progress, memo: dict | None = None,
+                 ) -> tuple[SegmentationStage, DeformationStage, Assembly, dict]:
     """Fewer pieces where the verdict on the outputs agrees (module docstring).
 
     First every small piece joins its neighbour, all in one trial; then one
@@ -277,10 +278,12 @@ def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: De
 
     ``fs`` are the face sets before any round took memberships out; the
     returned dict is ``report.json``'s ``piece_merges`` (pieces numbered as
-    they were when each trial started).
+    they were when each trial started). ``memo``: the segments deformed so
+    far (:func:`deform.deformation.deform_segments`); a trial changes a few.
     """
     sg = segs.segmentation
     problem = _problem(mesh, fs, segs, opts, inputs, params)
+    memo = {} if memo is None else memo
     cur = _Result(segs, dfm, asm, run_certify(mesh, sg, dfm, asm, None, opts, inputs.max_deviation))
     sp = small_pieces(mesh.V, mesh.F, segs.graph, problem, sg.segment_of_face, sg.seg_label)
     budget = min(MAX_MERGE_TRIALS, MERGE_FACE_BUDGET // max(len(mesh.F), 1))
@@ -290,7 +293,7 @@ def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: De
         "pieces_before": sg.n_segments, "trial_budget": budget, "trials": []}
     if (sp.targets >= 0).any():
         cur = _try(cur, sp.relabeled(sg.labels, sg.segment_of_face), [int(x) for x in sp.segments[sp.targets >= 0]],
-                   -1, mesh, problem, opts, inputs, params, progress, rep)
+                   -1, mesh, problem, opts, inputs, params, progress, rep, memo)
     refused: set[tuple[tuple[int, ...], int]] = set()  # (first face of each segment, label)
     tries: Counter[tuple[int, ...]] = Counter()  # refusals per set of segments: try other pieces first
     for _ in range(budget):
@@ -305,7 +308,8 @@ def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: De
         labels = sg.labels.copy()
         labels[np.isin(sg.segment_of_face, m.segments)] = m.label
         before = cur
-        cur = _try(cur, labels, list(m.segments), m.label, mesh, problem, opts, inputs, params, progress, rep)
+        cur = _try(cur, labels, list(m.segments), m.label, mesh, problem, opts, inputs, params, progress, rep,
+                   memo)
         if cur is before:
             refused.add(_key(m, first))
             tries[_key(m, first)[0]] += 1
@@ -332,8 +336,9 @@ def _problem(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, opts: Stage
 
 def _try(cur: _Result, labels: np.ndarray, pieces: list[int], label: int, mesh: CleanMesh,
          problem: SegmentationProblem, opts: StageOptions, inputs: Inputs, params: JobParams, progress: Progress,
-         rep: dict) -> _Result:
-    """Deform, build and certify ``labels``; the new result where it is no worse, else ``cur``."""
+         rep: dict, memo: dict | None = None) -> _Result:
+    """Deform, build and certify ``labels``; the new result where it is no worse, else ``cur``
+    (``memo``: the segments deformed so far, :func:`deform.deformation.deform_segments`)."""
     k = len(rep["trials"]) + 1
 
     def p(stage: str, fraction: float, message: str) -> None:  # the removal rounds' stage is done
@@ -341,7 +346,7 @@ def _try(cur: _Result, labels: np.ndarray, pieces: list[int], label: int, mesh: 
     sg = cur.segs.segmentation
     seg2 = segmentation_of(mesh.V_unit, mesh.F, problem, cur.segs.graph, labels, sg.expansion, dict(sg.timings_s),
                            sg.merged_fragments)
-    dfm2 = run_deformation(mesh, seg2, opts, inputs, p)
+    dfm2 = run_deformation(mesh, seg2, opts, inputs, p, memo)
     if dfm2.tilts is not None and dfm2.tilts.tilted:  # the pieces are pulled along the tilted directions
         seg2 = replace(seg2, segment_directions=dfm2.tilts.directions)
     verdict = _surface_verdict(dfm2, seg2.segment_directions, inputs.max_deviation)

@@ -200,16 +200,17 @@ def run_pipeline(
     timings.update(segs.timings_s)
     release_freed()
     asm = None
+    memo: dict | None = {} if second_labeling else None  # segments deformed once, reused by later passes
     if fab.deform and until in ("deform", "mold"):
         segs, result.deformation = _segment_and_deform(result, fs, segs, params, opts, inputs, progress, timings,
-                                                       repairs)
+                                                       repairs, memo)
         if until == "mold" and fab.pieces == "mold" and params.removal_rounds:
             if rounds:
                 segs, result.deformation, asm = _removal_rounds(result, segs, params, opts, inputs, progress,
-                                                                timings, repairs)
+                                                                timings, repairs, memo)
                 t = time.perf_counter()
                 segs, result.deformation, asm, rep["piece_merges"] = merge_pieces(
-                    mesh, fs, segs, result.deformation, asm, opts, inputs, params, progress)
+                    mesh, fs, segs, result.deformation, asm, opts, inputs, params, progress, memo)
                 timings["piece_merges"] = time.perf_counter() - t
             else:
                 rep["removal_repair"] = {"rounds": 0, "skipped": f"{len(mesh.F):,} faces: removal rounds run up to "
@@ -306,19 +307,20 @@ def _segment(mesh: CleanMesh, fs, opts: StageOptions, inputs: Inputs, params: Jo
 
 def _segment_and_deform(
     result: PipelineResult, fs: FaceSets, segs: SegmentationStage, params: JobParams, opts: StageOptions,
-    inputs: Inputs, progress: Progress, timings: dict, repairs: int,
+    inputs: Inputs, progress: Progress, timings: dict, repairs: int, memo: dict | None = None,
 ) -> tuple[SegmentationStage, DeformationStage]:
     """Deform; while faces end up beyond the deviation tolerance, take them and
     the islands of the segments failing C1/C2 out of their face sets and
     re-optimise from the current labeling (:mod:`pipeline.repair`), at most
     ``repairs`` times (:func:`repair_budget`). Segments that fail C1/C2 within
     the tolerance alone start no round: the removal rounds fix those
-    locally, where a repair round re-labels the whole mesh."""
+    locally, where a repair round re-labels the whole mesh. ``memo``: the
+    segments deformed so far (:func:`deform.deformation.deform_segments`)."""
     mesh = result.mesh
     history: list[dict] = []
     p = _pass_progress(progress, 0, repairs)
     while True:
-        dfm = run_deformation(mesh, segs.segmentation, opts, inputs, p)
+        dfm = run_deformation(mesh, segs.segmentation, opts, inputs, p, memo)
         timings["deform"] = timings.get("deform", 0.0) + dfm.timings_s["deform"]
         release_freed()
         if len(history) == repairs:  # no round left: nothing to locate
@@ -355,7 +357,7 @@ def _pass_progress(progress: Progress, k: int, repairs: int) -> Progress:
 
 def _removal_rounds(
     result: PipelineResult, segs: SegmentationStage, params: JobParams, opts: StageOptions, inputs: Inputs,
-    progress: Progress, timings: dict, repairs: int,
+    progress: Progress, timings: dict, repairs: int, memo: dict | None = None,
 ) -> tuple[SegmentationStage, DeformationStage, Assembly]:
     """Build the pieces; while some are blocked by the cast or are no height
     field after deformation, take the faces of the blocked ones out of every
@@ -407,7 +409,7 @@ def _removal_rounds(
         rp("segment", 0.0, f"{row['dropped']} memberships taken out")
         segs = _segment(mesh, fs_round, opts, inputs, params, rp, valid_start(fs_round, sg.labels))
         timings["segment"] = timings.get("segment", 0.0) + segs.timings_s["segment"]
-        segs, dfm = _segment_and_deform(result, fs_round, segs, params, opts, inputs, rp, timings, repairs)
+        segs, dfm = _segment_and_deform(result, fs_round, segs, params, opts, inputs, rp, timings, repairs, memo)
         t = time.perf_counter()
         asm = run_pieces(mesh, segs.segmentation, dfm, opts, params.wall_thickness, params.contact_width, rp)
         timings["mold"] += time.perf_counter() - t

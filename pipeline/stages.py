@@ -215,14 +215,17 @@ def run_segmentation(mesh: CleanMesh, fs: FaceSets, opts: StageOptions, inputs: 
 
 
 def run_deformation(mesh: CleanMesh, seg: Segmentation, opts: StageOptions, inputs: Inputs,
-                    progress: Progress = no_progress) -> DeformationStage:
+                    progress: Progress = no_progress, memo: dict | None = None) -> DeformationStage:
     """Constrained ARAP per segment, residual remeshing and the height-field check (Sec. 6).
 
-    Remeshing fills a hole only within the deviation tolerance of the input."""
+    Remeshing fills a hole only within the deviation tolerance of the input.
+    ``memo``: segments deformed before on this mesh
+    (:func:`deform.deformation.deform_segments`)."""
     t = time.perf_counter()
     dfm = deform_segments(mesh.V_unit, mesh.F, seg.segment_of_face, seg.segment_directions, opts.arap,
                           progress=progress, fixed_faces=inputs.no_deform,
-                          max_fill_distance=inputs.max_deviation / mesh.scale, workers=opts.expansion.workers)
+                          max_fill_distance=inputs.max_deviation / mesh.scale, workers=opts.expansion.workers,
+                          memo=memo)
     Vd = mesh.to_input(dfm.V)
     Vc, Fc = compact(Vd, dfm.F)
     dev = deviation(mesh.V, mesh.F, Vd, dfm.F, moved=True)

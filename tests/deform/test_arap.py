@@ -242,3 +242,33 @@ def test_segments_deformed_in_workers_give_the_same_result():
     np.testing.assert_array_equal(two.F, one.F)
     np.testing.assert_array_equal(two.segment_of_face, one.segment_of_face)
     assert two.segments == one.segments and [s.id for s in two.segments] == [0, 1, 2]
+
+
+def test_memo_reuses_unchanged_segments_and_gives_the_same_result():
+    """The sphere's three segments deformed with a memo, then the labeling with
+    segments 1 and 2 swapped in number and segment 0 pulled along another
+    direction: the two renumbered segments come from the memo (one new entry),
+    and every result equals a deformation without memo."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(3)
+    V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    c = V[F].mean(1)
+    seg = np.where(c[:, 2] > 0.3, 0, np.where(c[:, 0] > 0, 1, 2)).astype(np.int64)
+    Dn = np.array([[0.5, 0.0, 1.0], [1.0, 0.4, -0.3], [-1.0, -0.2, -0.5]])
+    Dn /= np.linalg.norm(Dn, axis=1, keepdims=True)
+    memo: dict = {}
+    opts = ArapOptions(max_iter=10)
+    first = deform_segments(V, F, seg, Dn, opts, memo=memo)
+    assert len(memo) == 3
+    seg2 = np.where(seg == 1, 2, np.where(seg == 2, 1, seg))
+    D2 = np.array([[0.3, 0.3, 1.0] / np.linalg.norm([0.3, 0.3, 1.0]), Dn[2], Dn[1]])
+    second = deform_segments(V, F, seg2, D2, opts, memo=memo)
+    assert len(memo) == 4  # only segment 0, with its new direction, was solved
+    for got, s, D in ((first, seg, Dn), (second, seg2, D2)):
+        ref = deform_segments(V, F, s, D, opts)
+        np.testing.assert_array_equal(got.V, ref.V)
+        np.testing.assert_array_equal(got.F, ref.F)
+        np.testing.assert_array_equal(got.segment_of_face, ref.segment_of_face)
+        assert got.segments == ref.segments
+    assert [s.id for s in second.segments] == [0, 1, 2]
