@@ -124,11 +124,14 @@ def small_pieces(V: np.ndarray, F: np.ndarray, g: FaceGraph, problem: Segmentati
     return SmallPieces(small.astype(np.int64), area[small], targets)
 
 
-#: Single merges tried after the small pieces, at most (each deforms the whole
-#: result again, and builds and certifies it where the cast passes) ...
-MAX_MERGE_TRIALS = 16
-#: ... and at most this many faces over all of them (a 69k-face bunny: 11 trials).
-MERGE_FACE_BUDGET = 800_000
+#: Single merges tried after the small pieces, at most (each deforms the
+#: segments it changes, and builds and certifies the result where the cast
+#: passes) ...
+MAX_MERGE_TRIALS = 40
+#: ... at most this many faces over all of them (a 69k-face bunny: 34 trials) ...
+MERGE_FACE_BUDGET = 2_400_000
+#: ... and no more once this many trials in a row were refused.
+MERGE_PATIENCE = 8
 
 
 @dataclass
@@ -274,7 +277,8 @@ def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: De
     a third label), in the order of :func:`merge_candidates`, each kept when
     :func:`no_worse` than the result
     so far (at most :data:`MAX_MERGE_TRIALS` trials and
-    :data:`MERGE_FACE_BUDGET` faces over them).
+    :data:`MERGE_FACE_BUDGET` faces over them, and none after
+    :data:`MERGE_PATIENCE` refusals in a row).
 
     ``fs`` are the face sets before any round took memberships out; the
     returned dict is ``report.json``'s ``piece_merges`` (pieces numbered as
@@ -296,7 +300,11 @@ def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: De
                    -1, mesh, problem, opts, inputs, params, progress, rep, memo)
     refused: set[tuple[tuple[int, ...], int]] = set()  # (first face of each segment, label)
     tries: Counter[tuple[int, ...]] = Counter()  # refusals per set of segments: try other pieces first
+    refusals = 0  # in a row
     for _ in range(budget):
+        if refusals == MERGE_PATIENCE:
+            rep["stopped"] = f"{MERGE_PATIENCE} trials in a row refused"
+            break
         sg = cur.segs.segmentation
         first = np.full(sg.n_segments, len(mesh.F))
         np.minimum.at(first, sg.segment_of_face, np.arange(len(mesh.F)))
@@ -310,6 +318,7 @@ def merge_pieces(mesh: CleanMesh, fs: FaceSets, segs: SegmentationStage, dfm: De
         before = cur
         cur = _try(cur, labels, list(m.segments), m.label, mesh, problem, opts, inputs, params, progress, rep,
                    memo)
+        refusals = refusals + 1 if cur is before else 0
         if cur is before:
             refused.add(_key(m, first))
             tries[_key(m, first)[0]] += 1
