@@ -6,6 +6,7 @@ documented schema, content type and status code.
 
 import tempfile
 
+import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import (
@@ -23,6 +24,7 @@ APP = create_app(Settings(data_dir=_DIR, auth=False, max_active_jobs=1000, max_u
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
 
 
+@pytest.mark.slow  # 15 s: keeps the default run under 5 minutes
 @schema.parametrize()
 @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
 def test_api_conforms_to_openapi(case):

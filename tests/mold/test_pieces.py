@@ -357,6 +357,7 @@ def test_rim_clearance_is_the_widest_width_whose_rim_rays_clear_the_cast():
     assert 0 < (clear < max(widths)).sum() < len(clear)  # some rims are in the cast's way, most are not
 
 
+@pytest.mark.slow  # 7 s: keeps the default run under 5 minutes
 def test_homers_walls_no_longer_hold_a_piece_on_the_cast():
     """Homer's cast and segments as the pipeline deformed them (100 mm): one
     piece's faces all see out along its direction, but a wall rim 0.6 mm off

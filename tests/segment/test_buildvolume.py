@@ -67,6 +67,7 @@ def test_every_piece_fits_the_build_volume(tmp_path):
     print("pieces in an 80 mm box:", len(pieces), [np.round(p["stock_size"], 1).tolist() for p in pieces])
 
 
+@pytest.mark.slow  # 7 s: keeps the default run under 5 minutes
 def test_pieces_over_the_build_volume_are_named_by_the_verdict(tmp_path):
     """The box is checked on the exported pieces (deformation moves segments after
     trimming): exactly the pieces whose mill stock exceeds it are named."""
