@@ -223,10 +223,8 @@ def test_a_non_convex_hole_keeps_its_boundary_and_every_envelope_vertex():
     assert set(np.unique(T)) == set(range(11))
 
 
-def test_segments_deformed_in_workers_give_the_same_result():
-    """Three segments of a sphere, pulled along tilted directions so that each has
-    flipped faces to fix: two forked workers (numba's serial kernels) give the
-    one-process result (its parallel kernels), also after those kernels ran here."""
+def _three_segment_sphere():
+    """An icosphere cut in three segments with tilted directions: each has flipped faces."""
     import trimesh
 
     m = trimesh.creation.icosphere(3)
@@ -234,7 +232,14 @@ def test_segments_deformed_in_workers_give_the_same_result():
     c = V[F].mean(1)
     seg = np.where(c[:, 2] > 0.3, 0, np.where(c[:, 0] > 0, 1, 2)).astype(np.int64)
     Dn = np.array([[0.5, 0.0, 1.0], [1.0, 0.4, -0.3], [-1.0, -0.2, -0.5]])
-    Dn /= np.linalg.norm(Dn, axis=1, keepdims=True)
+    return V, F, seg, Dn / np.linalg.norm(Dn, axis=1, keepdims=True)
+
+
+def test_segments_deformed_in_workers_give_the_same_result():
+    """Three segments of a sphere, pulled along tilted directions so that each has
+    flipped faces to fix: two forked workers (numba's serial kernels) give the
+    one-process result (its parallel kernels), also after those kernels ran here."""
+    V, F, seg, Dn = _three_segment_sphere()
     one = deform_segments(V, F, seg, Dn, ArapOptions(max_iter=10))
     two = deform_segments(V, F, seg, Dn, ArapOptions(max_iter=10), workers=2)
     assert all(s.flipped_before for s in one.segments) and any(s.arap_iterations > 1 for s in one.segments)
@@ -249,14 +254,7 @@ def test_memo_reuses_unchanged_segments_and_gives_the_same_result():
     segments 1 and 2 swapped in number and segment 0 pulled along another
     direction: the two renumbered segments come from the memo (one new entry),
     and every result equals a deformation without memo."""
-    import trimesh
-
-    m = trimesh.creation.icosphere(3)
-    V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
-    c = V[F].mean(1)
-    seg = np.where(c[:, 2] > 0.3, 0, np.where(c[:, 0] > 0, 1, 2)).astype(np.int64)
-    Dn = np.array([[0.5, 0.0, 1.0], [1.0, 0.4, -0.3], [-1.0, -0.2, -0.5]])
-    Dn /= np.linalg.norm(Dn, axis=1, keepdims=True)
+    V, F, seg, Dn = _three_segment_sphere()
     memo: dict = {}
     opts = ArapOptions(max_iter=10)
     first = deform_segments(V, F, seg, Dn, opts, memo=memo)
